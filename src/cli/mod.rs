@@ -1,0 +1,66 @@
+//! The command line: each subcommand is a file here that maps flags onto the library.
+//! Nothing below `cli` prints for the user.
+
+use std::io::Write;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use crate::error::{Error, Result};
+
+mod dist;
+mod play;
+
+/// PPO with squashed-Gaussian, Kumaraswamy and Beta policies on a mini-crane and
+/// LunarLanderContinuous.
+#[derive(Parser, Debug)]
+#[command(name = "crane-rl", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Log-prob, entropy, mean and mode of one action distribution, in action space.
+    Dist(dist::DistArgs),
+    /// Run a built-in controller on an environment and print per-episode results.
+    Play(play::PlayArgs),
+}
+
+/// Parses the process arguments, runs the command, and maps errors to one line and an exit
+/// code (2 for bad input, 1 for run-time failures, 0 on success or a closed pipe).
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+        }
+    };
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    match run(cli, &mut out).and_then(|()| out.flush().map_err(|e| Error::io("<stdout>", e))) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::BrokenPipe => {
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("crane-rl: error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+fn run(cli: Cli, out: &mut dyn Write) -> Result<()> {
+    match cli.command {
+        Command::Dist(args) => dist::run(&args, out),
+        Command::Play(args) => play::run(&args, out),
+    }
+}
+
+/// Writes to the user's stdout, turning an I/O failure into an [`Error`].
+pub(crate) fn emit(out: &mut dyn Write, text: &str) -> Result<()> {
+    out.write_all(text.as_bytes())
+        .map_err(|e| Error::io("<stdout>", e))
+}

@@ -1,0 +1,14 @@
+//! crane-rl: PPO with squashed-Gaussian, Kumaraswamy and Beta policies on a mini-crane
+//! simulator (rapier3d) and a LunarLanderContinuous port (rapier2d).
+//!
+//! Layers, bottom up: [`rng`], [`env`] and [`policy`] know nothing of each other; `ppo` knows
+//! the Env and distribution traits; [`cli`] maps commands onto the library. `main.rs` only calls
+//! [`cli::main`].
+
+pub mod cli;
+pub mod env;
+pub mod error;
+pub mod policy;
+pub mod rng;
+
+pub use error::Error;

@@ -1,0 +1,3 @@
+fn main() -> std::process::ExitCode {
+    crane_rl::cli::main()
+}

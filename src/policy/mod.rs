@@ -1,0 +1,1 @@
+//! Action distributions and the networks that parameterise them.
