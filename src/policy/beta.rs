@@ -1,0 +1,250 @@
+//! The Beta(a, b) policy: `a = 1 + softplus(z_a)`, `b = 1 + softplus(z_b)`; the latent is the
+//! logit `t = ln x - ln(1 - x)`, so that `ln x = -softplus(-t)` and `ln(1 - x) = -softplus(t)`
+//! stay exact where x rounds to 0 or 1. Samples are two Gamma draws, `t = ln G1 - ln G2`.
+//!
+//! ```
+//! use candle_core::{Device, Tensor};
+//! use crane_rl::policy::beta;
+//! let s = |v: f64| Tensor::new(&[[v]], &Device::Cpu).unwrap();
+//! let h = beta::entropy_x(&s(1.0), &s(4.0)).unwrap(); // a = 2, b = 5
+//! assert!((h.to_vec2::<f64>().unwrap()[0][0] - -0.48453071499548871).abs() < 1e-12);
+//! ```
+
+use candle_core::{Result, Tensor};
+
+use super::ops::{self, scalar, LN_2};
+use super::{action_of_x, sum_dims, ActionDistribution, Deterministic};
+use crate::rng::Rng;
+
+/// ln B(a, b) = lnΓ(a) + lnΓ(b) - lnΓ(a + b).
+fn ln_beta(a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    (ops::lgamma(a)? + ops::lgamma(b)?)? - ops::lgamma(&(a + b)?)?
+}
+
+/// ln f(x) with `sa = a - 1`, `sb = b - 1` and the logit `t` of x.
+pub fn log_pdf_x(sa: &Tensor, sb: &Tensor, t: &Tensor) -> Result<Tensor> {
+    let ln_x = ops::softplus(&t.neg()?)?.neg()?;
+    let ln_1mx = ops::softplus(t)?.neg()?;
+    let a = (sa + 1.0)?;
+    let b = (sb + 1.0)?;
+    ((sa * ln_x)? + (sb * ln_1mx)?)? - ln_beta(&a, &b)?
+}
+
+/// Entropy of x: `ln B - (a-1) ψ(a) - (b-1) ψ(b) + (a+b-2) ψ(a+b)`.
+pub fn entropy_x(sa: &Tensor, sb: &Tensor) -> Result<Tensor> {
+    let a = (sa + 1.0)?;
+    let b = (sb + 1.0)?;
+    let ab = (&a + &b)?;
+    let ln_b = ln_beta(&a, &b)?;
+    ln_b - (sa * ops::digamma(&a)?)? - (sb * ops::digamma(&b)?)?
+        + ((sa + sb)? * ops::digamma(&ab)?)?
+}
+
+/// Mean on x: a / (a + b).
+pub fn mean_x(a: f64, b: f64) -> f64 {
+    a / (a + b)
+}
+
+/// Mode on x: `(a-1)/(a+b-2)` for a, b > 1; at the boundary when a or b is 1; NaN for the
+/// uniform a = b = 1.
+pub fn mode_x(a: f64, b: f64) -> f64 {
+    match (a > 1.0, b > 1.0) {
+        (true, true) => (a - 1.0) / (a + b - 2.0),
+        (false, true) => 0.0,
+        (true, false) => 1.0,
+        (false, false) => f64::NAN,
+    }
+}
+
+/// The registered `beta` family.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Beta;
+
+impl ActionDistribution for Beta {
+    fn name(&self) -> &'static str {
+        "beta"
+    }
+
+    fn head_names(&self) -> [&'static str; 2] {
+        ["alpha", "beta"]
+    }
+
+    fn sample(
+        &self,
+        za: &[f64],
+        zb: &[f64],
+        rng: &mut Rng,
+        action: &mut [f64],
+        latent: &mut [f64],
+    ) {
+        for i in 0..action.len() {
+            let a = 1.0 + scalar::softplus(za[i]);
+            let b = 1.0 + scalar::softplus(zb[i]);
+            let t = rng.ln_gamma_draw(a) - rng.ln_gamma_draw(b);
+            latent[i] = t;
+            action[i] = self.action_of_latent(t);
+        }
+    }
+
+    fn action_of_latent(&self, t: f64) -> f64 {
+        (0.5 * t).tanh()
+    }
+
+    fn latent_of_action(&self, action: f64) -> f64 {
+        2.0 * action.atanh()
+    }
+
+    fn log_prob_per_dim(&self, za: &Tensor, zb: &Tensor, t: &Tensor) -> Result<Tensor> {
+        log_pdf_x(&ops::softplus(za)?, &ops::softplus(zb)?, t)? - LN_2
+    }
+
+    fn log_prob(&self, za: &Tensor, zb: &Tensor, t: &Tensor) -> Result<Tensor> {
+        sum_dims(self.log_prob_per_dim(za, zb, t)?)
+    }
+
+    fn entropy(&self, za: &Tensor, zb: &Tensor) -> Result<Tensor> {
+        sum_dims((entropy_x(&ops::softplus(za)?, &ops::softplus(zb)?)? + LN_2)?)
+    }
+
+    fn deterministic(&self, za: &[f64], zb: &[f64], kind: Deterministic, action: &mut [f64]) {
+        for i in 0..action.len() {
+            let a = 1.0 + scalar::softplus(za[i]);
+            let b = 1.0 + scalar::softplus(zb[i]);
+            let x = match kind {
+                Deterministic::Mean => mean_x(a, b),
+                Deterministic::Mode => {
+                    let m = mode_x(a, b);
+                    if m.is_nan() {
+                        0.5
+                    } else {
+                        m
+                    }
+                }
+            };
+            action[i] = action_of_x(x);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::testutil::*;
+    use statrs::distribution::ContinuousCDF;
+
+    fn raw(a: f64, b: f64) -> (f64, f64) {
+        (scalar::softplus_inv(a - 1.0), scalar::softplus_inv(b - 1.0))
+    }
+
+    fn log_pdf_scalar(a: f64, b: f64, x: f64) -> f64 {
+        let (za, zb) = raw(a, b);
+        let t_ = x.ln() - (-x).ln_1p();
+        Beta.log_prob(&t(za), &t(zb), &t(t_))
+            .unwrap()
+            .to_vec1::<f64>()
+            .unwrap()[0]
+            + LN_2
+    }
+
+    fn entropy_scalar(a: f64, b: f64) -> f64 {
+        let (za, zb) = raw(a, b);
+        Beta.entropy(&t(za), &t(zb))
+            .unwrap()
+            .to_vec1::<f64>()
+            .unwrap()[0]
+            - LN_2
+    }
+
+    #[test]
+    fn spec_reference_values() {
+        assert_rel(
+            log_pdf_scalar(2.0, 5.0, 0.3),
+            0.770_524_801_581_289_87,
+            1e-10,
+        );
+        assert_rel(entropy_scalar(2.0, 5.0), -0.484_530_714_995_488_71, 1e-10);
+    }
+
+    #[test]
+    fn gradients_match_finite_differences() {
+        check_gradients(
+            &Beta,
+            &[(-1.0, 0.5), (0.3, 2.0), (4.0, -2.0)],
+            &[-30.0, 0.2, 12.0],
+        );
+    }
+
+    /// statrs's density: an implementation nobody here wrote.
+    fn reference_ln_pdf(a: f64, b: f64, x: f64) -> f64 {
+        use statrs::distribution::Continuous;
+        statrs::distribution::Beta::new(a, b).unwrap().ln_pdf(x)
+    }
+
+    fn natural_entropy(a: f64, b: f64) -> f64 {
+        scalar_of(&entropy_x(&t(a - 1.0), &t(b - 1.0)).unwrap())
+    }
+
+    #[test]
+    fn log_pdf_matches_statrs_on_the_grid() {
+        for &a in GRID {
+            for &b in GRID {
+                for &x in &[1e-9f64, 0.01, 0.3, 0.7, 0.99, 1.0 - 1e-9] {
+                    let logit = x.ln() - (-x).ln_1p();
+                    let got = scalar_of(&log_pdf_x(&t(a - 1.0), &t(b - 1.0), &t(logit)).unwrap());
+                    // statrs's Lanczos lnΓ is good to ~1e-13 relative, i.e. ~1e-9 at lnΓ(2000).
+                    assert_close(
+                        got,
+                        reference_ln_pdf(a, b, x),
+                        1e-11,
+                        &format!("ln f({a}, {b}; {x})"),
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn entropy_and_normalisation_against_quadrature() {
+        for &a in GRID {
+            for &b in GRID {
+                let lnf = |x: f64| reference_ln_pdf(a, b, x);
+                let m = mode_x(a, b);
+                let (mass, h) = mass_and_entropy(lnf, if m.is_nan() { 0.5 } else { m });
+                assert_rel(mass, 1.0, 1e-8);
+                assert_close(natural_entropy(a, b), h, 1e-8, &format!("H({a}, {b})"));
+            }
+        }
+    }
+
+    #[test]
+    fn samples_follow_the_cdf() {
+        for &(a, b) in &[
+            (1.0, 1.0),
+            (2.0, 5.0),
+            (50.0, 1.5),
+            (1.2, 300.0),
+            (1000.0, 1000.0),
+        ] {
+            let (za, zb) = raw(a, b);
+            let xs = draw_x(&Beta, za, zb, 20_000, 12);
+            let reference = statrs::distribution::Beta::new(a, b).unwrap();
+            ks_test(&xs, |x| reference.cdf(x), &format!("Beta({a}, {b})"));
+        }
+    }
+
+    #[test]
+    fn finite_everywhere_on_the_grid_and_deterministic() {
+        no_non_finite(&Beta);
+        seeded_sampling_is_deterministic(&Beta);
+    }
+
+    #[test]
+    fn mean_and_mode() {
+        for &(a, b) in &[(2.0, 5.0), (1.5, 1.5), (50.0, 1.5)] {
+            let m = integrate_x(|x| x * reference_ln_pdf(a, b, x).exp(), mode_x(a, b));
+            assert_rel(mean_x(a, b), m, 1e-9);
+        }
+        assert_eq!(mode_x(2.0, 2.0), 0.5);
+        assert!(mode_x(1.0, 1.0).is_nan());
+    }
+}

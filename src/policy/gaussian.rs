@@ -1,0 +1,250 @@
+//! The squashed (tanh) Gaussian policy: `u ~ N(μ, σ²)`, `act = tanh(u)`; heads μ and ln σ
+//! (the network decides whether ln σ is state-independent or a head). The latent is u, because
+//! in f32 tanh saturates to exactly ±1 and atanh gives inf.
+//!
+//! `ln π(act) = -(u-μ)²/(2σ²) - ln σ - ½ ln 2π - 2(ln 2 - u - softplus(-2u))`: the last term is
+//! the exact `ln(1 - tanh² u)`; the common `ln(1 - act² + ε)` is biased.
+//!
+//! The action-space entropy has no closed form. [`ActionDistribution::entropy`] returns the
+//! Gaussian entropy of u, `½ + ½ ln 2π + ln σ` (what SB3's and CleanRL's entropy bonus use);
+//! [`action_entropy`] integrates the true one for display.
+//!
+//! ```
+//! use candle_core::{Device, Tensor};
+//! use crane_rl::policy::{ActionDistribution, SquashedGaussian};
+//! let s = |v: f64| Tensor::new(&[[v]], &Device::Cpu).unwrap();
+//! let lp = SquashedGaussian.log_prob(&s(0.0), &s(0.0), &s(0.5)).unwrap();
+//! assert!((lp.to_vec1::<f64>().unwrap()[0] - -0.80370951928811769).abs() < 1e-12);
+//! ```
+
+use candle_core::{Result, Tensor};
+
+use super::ops::{self, scalar, HALF_LN_2PI, LN_2};
+use super::quadrature::integrate;
+use super::{sum_dims, ActionDistribution, Deterministic};
+use crate::rng::Rng;
+
+/// `ln(1 - tanh² u) = 2 (ln 2 - u - softplus(-2u))`, exact for every u.
+fn ln_tanh_jacobian(u: f64) -> f64 {
+    2.0 * (LN_2 - u - scalar::softplus(-2.0 * u))
+}
+
+/// ln of the action density at `tanh(u)`, scalar.
+pub fn log_density_u(mu: f64, sigma: f64, u: f64) -> f64 {
+    let z = (u - mu) / sigma;
+    -0.5 * z * z - sigma.ln() - HALF_LN_2PI - ln_tanh_jacobian(u)
+}
+
+/// Range of u that carries all but a negligible part of N(μ, σ²).
+fn u_range(mu: f64, sigma: f64) -> (f64, f64) {
+    (mu - 40.0 * sigma, mu + 40.0 * sigma)
+}
+
+/// E[g(u)] for u ~ N(μ, σ²), by quadrature.
+fn expect(mu: f64, sigma: f64, mut g: impl FnMut(f64) -> f64) -> f64 {
+    let (lo, hi) = u_range(mu, sigma);
+    let breaks: Vec<f64> = (-8..=8).map(|k| mu + k as f64 * sigma).collect();
+    let mut f = |u: f64| {
+        let z = (u - mu) / sigma;
+        let w = (-0.5 * z * z - HALF_LN_2PI).exp() / sigma;
+        if w == 0.0 {
+            0.0
+        } else {
+            w * g(u)
+        }
+    };
+    integrate(&mut f, lo, hi, &breaks, 1e-13)
+}
+
+/// The action-space entropy `-E[ln π(tanh u)]`, by quadrature.
+pub fn action_entropy(mu: f64, sigma: f64) -> f64 {
+    -expect(mu, sigma, |u| log_density_u(mu, sigma, u))
+}
+
+/// The mean action `E[tanh u]`, by quadrature.
+pub fn action_mean(mu: f64, sigma: f64) -> f64 {
+    expect(mu, sigma, f64::tanh)
+}
+
+/// The mode of the action density, as u (the density can be bimodal for large σ: this is the
+/// global maximum, found on a grid and refined by golden-section search).
+pub fn action_mode_u(mu: f64, sigma: f64) -> f64 {
+    let f = |u: f64| log_density_u(mu, sigma, u);
+    let (lo, hi) = (mu - 12.0 * sigma - 1.0, mu + 12.0 * sigma + 1.0);
+    let n = 4000;
+    let step = (hi - lo) / n as f64;
+    let best = (0..=n)
+        .map(|i| lo + step * i as f64)
+        .max_by(|a, b| f(*a).total_cmp(&f(*b)))
+        .unwrap_or(mu);
+    let (mut a, mut b) = (best - step, best + step);
+    let phi = 0.5 * (5f64.sqrt() - 1.0);
+    for _ in 0..200 {
+        let c = b - phi * (b - a);
+        let d = a + phi * (b - a);
+        if f(c) > f(d) {
+            b = d;
+        } else {
+            a = c;
+        }
+    }
+    0.5 * (a + b)
+}
+
+/// The registered `gaussian` family.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SquashedGaussian;
+
+impl ActionDistribution for SquashedGaussian {
+    fn name(&self) -> &'static str {
+        "gaussian"
+    }
+
+    fn head_names(&self) -> [&'static str; 2] {
+        ["mu", "log_std"]
+    }
+
+    fn sample(
+        &self,
+        mu: &[f64],
+        log_std: &[f64],
+        rng: &mut Rng,
+        action: &mut [f64],
+        latent: &mut [f64],
+    ) {
+        for i in 0..action.len() {
+            let u = mu[i] + log_std[i].exp() * rng.normal();
+            latent[i] = u;
+            action[i] = u.tanh();
+        }
+    }
+
+    fn action_of_latent(&self, u: f64) -> f64 {
+        u.tanh()
+    }
+
+    fn latent_of_action(&self, action: f64) -> f64 {
+        action.atanh()
+    }
+
+    fn log_prob_per_dim(&self, mu: &Tensor, log_std: &Tensor, u: &Tensor) -> Result<Tensor> {
+        let inv_var = (log_std * -2.0)?.exp()?;
+        let quad = ((u - mu)?.sqr()? * inv_var)? * -0.5;
+        // ln(1 - tanh² u) = 2 (ln 2 - u - softplus(-2u))
+        let jac = ((ops::softplus(&(u * -2.0)?)? + u)?.neg()? + LN_2)? * 2.0;
+        ((quad? - log_std)? - HALF_LN_2PI)? - jac?
+    }
+
+    fn log_prob(&self, mu: &Tensor, log_std: &Tensor, u: &Tensor) -> Result<Tensor> {
+        sum_dims(self.log_prob_per_dim(mu, log_std, u)?)
+    }
+
+    fn entropy(&self, _mu: &Tensor, log_std: &Tensor) -> Result<Tensor> {
+        sum_dims((log_std + (0.5 + HALF_LN_2PI))?)
+    }
+
+    fn deterministic(
+        &self,
+        mu: &[f64],
+        _log_std: &[f64],
+        _kind: Deterministic,
+        action: &mut [f64],
+    ) {
+        for (a, m) in action.iter_mut().zip(mu) {
+            *a = m.tanh();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::testutil::*;
+    use statrs::distribution::{ContinuousCDF, Normal};
+
+    fn log_prob_scalar(mu: f64, sigma: f64, u: f64) -> f64 {
+        SquashedGaussian
+            .log_prob(&t(mu), &t(sigma.ln()), &t(u))
+            .unwrap()
+            .to_vec1::<f64>()
+            .unwrap()[0]
+    }
+
+    #[test]
+    fn spec_reference_values() {
+        assert_rel(
+            log_prob_scalar(0.0, 1.0, 0.5),
+            -0.803_709_519_288_117_69,
+            1e-10,
+        );
+        assert_rel(
+            log_prob_scalar(0.3, 0.2, 2.0),
+            -32.784_495_126_054_844,
+            1e-10,
+        );
+        // The tensor and scalar forms agree, including deep in the saturated tail.
+        for &u in &[-30.0, -9.1, 0.0, 9.1, 30.0] {
+            assert_rel(
+                log_prob_scalar(0.5, 2.0, u),
+                log_density_u(0.5, 2.0, u),
+                1e-12,
+            );
+        }
+    }
+
+    #[test]
+    fn gradients_match_finite_differences() {
+        check_gradients(
+            &SquashedGaussian,
+            &[(-1.0, 0.5), (0.3, -2.0), (4.0, 1.0)],
+            &[-9.5, 0.2, 3.0],
+        );
+    }
+
+    #[test]
+    fn action_density_integrates_to_one_and_entropy_is_consistent() {
+        for &(mu, sigma) in &[(0.0, 1.0), (0.3, 0.2), (2.0, 0.05), (-1.0, 3.0)] {
+            // In action space: ∫ π(act) d act over (-1, 1) via act = tanh(u).
+            let mass = expect(mu, sigma, |_| 1.0);
+            assert_rel(mass, 1.0, 1e-10);
+            // The u-entropy the loss uses exceeds the action entropy by E[-ln(1 - tanh² u)] ≥ 0.
+            let h_u = SquashedGaussian
+                .entropy(&t(mu), &t(sigma.ln()))
+                .unwrap()
+                .to_vec1::<f64>()
+                .unwrap()[0];
+            let gap = expect(mu, sigma, |u| -ln_tanh_jacobian(u));
+            assert_close(h_u - gap, action_entropy(mu, sigma), 1e-10, "H(act)");
+            assert!(gap >= 0.0);
+        }
+    }
+
+    #[test]
+    fn samples_follow_the_cdf() {
+        for &(mu, sigma) in &[(0.0, 1.0), (0.3, 0.2), (-2.0, 3.0)] {
+            let n = Normal::new(mu, sigma).unwrap();
+            let xs = draw_x(&SquashedGaussian, mu, sigma.ln(), 20_000, 13);
+            // x = (act + 1)/2 ⇒ act = 2x - 1 ⇒ u = atanh(2x - 1)
+            ks_test(
+                &xs,
+                |x| n.cdf((2.0 * x - 1.0).atanh()),
+                &format!("N({mu}, {sigma})"),
+            );
+        }
+    }
+
+    #[test]
+    fn finite_everywhere_on_the_grid_and_deterministic() {
+        no_non_finite(&SquashedGaussian);
+        seeded_sampling_is_deterministic(&SquashedGaussian);
+    }
+
+    #[test]
+    fn mode_and_mean() {
+        // Unimodal case: the mode solves (u - μ)/σ² = 2 tanh u.
+        let u = action_mode_u(0.3, 0.2);
+        assert!(((u - 0.3) / 0.04 - 2.0 * u.tanh()).abs() < 1e-6);
+        assert!(action_mean(0.0, 1.0).abs() < 1e-12);
+        assert!(action_mean(0.3, 0.2) > 0.0 && action_mean(0.3, 0.2) < 0.3f64.tanh());
+    }
+}

@@ -1,0 +1,300 @@
+//! The Kumaraswamy(a, b) policy: `a = 1 + softplus(z_a)`, `b = 1 + softplus(z_b)`, so the
+//! density on x = (act + 1)/2 is unimodal; the latent is ln x.
+//!
+//! Its CDF `1 - (1 - x^a)^b` inverts in closed form, so sampling needs one uniform draw and
+//! no special function, and its entropy needs one digamma: the paper's case for it as a cheap
+//! replacement of the Beta. The tensor functions take `s = a - 1` (the softplus output) so that
+//! nothing cancels as a, b → 1.
+//!
+//! ```
+//! use candle_core::{Device, Tensor};
+//! use crane_rl::policy::kumaraswamy;
+//! let s = |v: f64| Tensor::new(&[[v]], &Device::Cpu).unwrap();
+//! let h = kumaraswamy::entropy_x(&s(1.0), &s(4.0)).unwrap(); // a = 2, b = 5
+//! let h = h.to_vec2::<f64>().unwrap()[0][0];
+//! assert!((h - -0.36091842632737902).abs() < 1e-12);
+//! ```
+
+use candle_core::{Result, Tensor};
+
+use super::ops::{self, scalar, EULER_GAMMA, LN_2};
+use super::{action_of_x, sum_dims, ActionDistribution, Deterministic};
+use crate::rng::Rng;
+
+/// ln f(x) on (0, 1) with `sa = a - 1`, `sb = b - 1`, `lx = ln x` (all `[batch, d]`):
+/// `ln a + ln b + (a-1) ln x + (b-1) ln(1 - x^a)`.
+pub fn log_pdf_x(sa: &Tensor, sb: &Tensor, lx: &Tensor) -> Result<Tensor> {
+    let ln_a = ops::log1p(sa)?;
+    let ln_b = ops::log1p(sb)?;
+    let a_lx = ((sa + 1.0)? * lx)?;
+    let tail = ops::log1mexp(&a_lx)?;
+    ln_a + ln_b + (sa * lx)? + (sb * tail)?
+}
+
+/// Entropy of x (not of the action): `(b-1)/b + ((a-1)/a)(ψ(b+1) + γ) - ln a - ln b`.
+pub fn entropy_x(sa: &Tensor, sb: &Tensor) -> Result<Tensor> {
+    let a = (sa + 1.0)?;
+    let b = (sb + 1.0)?;
+    let psi = (ops::digamma(&(&b + 1.0)?)? + EULER_GAMMA)?;
+    (sb / &b)? + ((sa / &a)? * psi)? - ops::log1p(sa)? - ops::log1p(sb)?
+}
+
+/// ln x of a draw by the inverse CDF in log space: `ln x = (1/a) ln(1 - e^{(1/b) ln u})`.
+#[inline]
+pub fn sample_ln_x(a: f64, b: f64, u: f64) -> f64 {
+    scalar::log1mexp(u.ln() / b) / a
+}
+
+/// CDF on x: `1 - (1 - x^a)^b`.
+pub fn cdf_x(a: f64, b: f64, x: f64) -> f64 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    if x >= 1.0 {
+        return 1.0;
+    }
+    // 1 - exp(b ln(1 - x^a)), kept accurate when the power is tiny.
+    -(b * scalar::log1mexp(a * x.ln())).exp_m1()
+}
+
+/// Mean on x: `b B(1 + 1/a, b)`.
+pub fn mean_x(a: f64, b: f64) -> f64 {
+    let ln_beta =
+        scalar::ln_gamma(1.0 + 1.0 / a) + scalar::ln_gamma(b) - scalar::ln_gamma(1.0 + 1.0 / a + b);
+    (b.ln() + ln_beta).exp()
+}
+
+/// Mode on x: `((a-1)/(ab-1))^{1/a}` for a, b > 1; at the boundary when a or b is 1; NaN for
+/// the uniform a = b = 1, which has none.
+pub fn mode_x(a: f64, b: f64) -> f64 {
+    match (a > 1.0, b > 1.0) {
+        (true, true) => ((a - 1.0) / (a * b - 1.0)).powf(1.0 / a),
+        (false, true) => 0.0,
+        (true, false) => 1.0,
+        (false, false) => f64::NAN,
+    }
+}
+
+/// Median on x: `(1 - 2^{-1/b})^{1/a}`.
+pub fn median_x(a: f64, b: f64) -> f64 {
+    (-(-LN_2 / b).exp_m1()).powf(1.0 / a)
+}
+
+/// The registered `kumaraswamy` family.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Kumaraswamy;
+
+impl ActionDistribution for Kumaraswamy {
+    fn name(&self) -> &'static str {
+        "kumaraswamy"
+    }
+
+    fn head_names(&self) -> [&'static str; 2] {
+        ["alpha", "beta"]
+    }
+
+    fn sample(
+        &self,
+        za: &[f64],
+        zb: &[f64],
+        rng: &mut Rng,
+        action: &mut [f64],
+        latent: &mut [f64],
+    ) {
+        for i in 0..action.len() {
+            let a = 1.0 + scalar::softplus(za[i]);
+            let b = 1.0 + scalar::softplus(zb[i]);
+            let lx = sample_ln_x(a, b, rng.uniform_open());
+            latent[i] = lx;
+            action[i] = self.action_of_latent(lx);
+        }
+    }
+
+    fn action_of_latent(&self, lx: f64) -> f64 {
+        // 2x - 1 written as 1 + 2(x - 1) keeps precision near x = 1.
+        1.0 + 2.0 * lx.exp_m1()
+    }
+
+    fn latent_of_action(&self, action: f64) -> f64 {
+        ((action + 1.0) / 2.0).ln()
+    }
+
+    fn log_prob_per_dim(&self, za: &Tensor, zb: &Tensor, lx: &Tensor) -> Result<Tensor> {
+        log_pdf_x(&ops::softplus(za)?, &ops::softplus(zb)?, lx)? - LN_2
+    }
+
+    fn log_prob(&self, za: &Tensor, zb: &Tensor, lx: &Tensor) -> Result<Tensor> {
+        sum_dims(self.log_prob_per_dim(za, zb, lx)?)
+    }
+
+    fn entropy(&self, za: &Tensor, zb: &Tensor) -> Result<Tensor> {
+        sum_dims((entropy_x(&ops::softplus(za)?, &ops::softplus(zb)?)? + LN_2)?)
+    }
+
+    fn deterministic(&self, za: &[f64], zb: &[f64], kind: Deterministic, action: &mut [f64]) {
+        for i in 0..action.len() {
+            let a = 1.0 + scalar::softplus(za[i]);
+            let b = 1.0 + scalar::softplus(zb[i]);
+            let x = match kind {
+                Deterministic::Mean => mean_x(a, b),
+                Deterministic::Mode => {
+                    let m = mode_x(a, b);
+                    if m.is_nan() {
+                        0.5
+                    } else {
+                        m
+                    }
+                }
+            };
+            action[i] = action_of_x(x);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::testutil::*;
+
+    /// Natural parameters (a, b) as the raw heads that produce them.
+    fn raw(a: f64, b: f64) -> (f64, f64) {
+        (scalar::softplus_inv(a - 1.0), scalar::softplus_inv(b - 1.0))
+    }
+
+    fn log_pdf_scalar(a: f64, b: f64, x: f64) -> f64 {
+        let (za, zb) = raw(a, b);
+        let lp = Kumaraswamy
+            .log_prob(&t(za), &t(zb), &t(x.ln()))
+            .unwrap()
+            .to_vec1::<f64>()
+            .unwrap()[0];
+        lp + LN_2
+    }
+
+    fn entropy_scalar(a: f64, b: f64) -> f64 {
+        let (za, zb) = raw(a, b);
+        Kumaraswamy
+            .entropy(&t(za), &t(zb))
+            .unwrap()
+            .to_vec1::<f64>()
+            .unwrap()[0]
+            - LN_2
+    }
+
+    #[test]
+    fn spec_reference_values() {
+        assert_rel(
+            log_pdf_scalar(2.0, 5.0, 0.3),
+            0.721_369_570_783_144_38,
+            1e-10,
+        );
+        assert_rel(
+            log_pdf_scalar(50.0, 1.5, 0.999_999),
+            -0.634_316_912_710_316_05,
+            1e-10,
+        );
+        assert_rel(entropy_scalar(2.0, 5.0), -0.360_918_426_327_379_02, 1e-10);
+        assert_rel(entropy_scalar(50.0, 1.5), -2.729_389_920_767_136_6, 1e-10);
+        // The paper's printed entropy gives -6.59 for (2, 5): make sure we are not that.
+        assert!((entropy_scalar(2.0, 5.0) - -6.59).abs() > 1.0);
+    }
+
+    #[test]
+    fn entropy_gradient_matches_spec() {
+        let (sa, sb) = (var(1.0), var(4.0));
+        let h = entropy_x(sa.as_tensor(), sb.as_tensor())
+            .unwrap()
+            .sum_all()
+            .unwrap();
+        let g = h.backward().unwrap();
+        let da = scalar_of(g.get(sa.as_tensor()).unwrap());
+        let db = scalar_of(g.get(sb.as_tensor()).unwrap());
+        assert_rel(da, 0.070_833_333_333_333_333, 1e-10);
+        assert_rel(db, -0.069_338_522_131_442_337, 1e-10);
+    }
+
+    #[test]
+    fn gradients_match_finite_differences() {
+        check_gradients(
+            &Kumaraswamy,
+            &[(-1.0, 0.5), (0.3, 2.0), (4.0, -2.0)],
+            &[-1e-6, -0.7, -9.0],
+        );
+    }
+
+    /// The textbook density, written independently of [`log_pdf_x`].
+    fn reference_ln_pdf(a: f64, b: f64, x: f64) -> f64 {
+        a.ln() + b.ln() + (a - 1.0) * x.ln() + (b - 1.0) * (-x.powf(a)).ln_1p()
+    }
+
+    fn natural_entropy(a: f64, b: f64) -> f64 {
+        scalar_of(&entropy_x(&t(a - 1.0), &t(b - 1.0)).unwrap())
+    }
+
+    #[test]
+    fn log_pdf_matches_textbook_formula_on_the_grid() {
+        for &a in GRID {
+            for &b in GRID {
+                for &x in &[1e-9f64, 0.01, 0.3, 0.7, 0.99] {
+                    let got = scalar_of(&log_pdf_x(&t(a - 1.0), &t(b - 1.0), &t(x.ln())).unwrap());
+                    assert_close(
+                        got,
+                        reference_ln_pdf(a, b, x),
+                        1e-12,
+                        &format!("ln f({a}, {b}; {x})"),
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn entropy_and_normalisation_against_quadrature() {
+        for &a in GRID {
+            for &b in GRID {
+                let lnf = |x: f64| reference_ln_pdf(a, b, x);
+                let m = mode_x(a, b);
+                let (mass, h) = mass_and_entropy(lnf, if m.is_nan() { 0.5 } else { m });
+                assert_rel(mass, 1.0, 1e-9);
+                assert_close(natural_entropy(a, b), h, 1e-8, &format!("H({a}, {b})"));
+            }
+        }
+    }
+
+    #[test]
+    fn samples_follow_the_cdf() {
+        for &(a, b) in &[
+            (1.0, 1.0),
+            (2.0, 5.0),
+            (50.0, 1.5),
+            (1.2, 300.0),
+            (1000.0, 1000.0),
+        ] {
+            let (za, zb) = raw(a, b);
+            let xs = draw_x(&Kumaraswamy, za, zb, 20_000, 11);
+            ks_test(&xs, |x| cdf_x(a, b, x), &format!("Kumaraswamy({a}, {b})"));
+        }
+    }
+
+    #[test]
+    fn finite_everywhere_on_the_grid_and_deterministic() {
+        no_non_finite(&Kumaraswamy);
+        seeded_sampling_is_deterministic(&Kumaraswamy);
+    }
+
+    #[test]
+    fn moments() {
+        // Mean against quadrature of x f(x); median through the CDF; mode is the density's max.
+        for &(a, b) in &[(2.0, 5.0), (1.5, 1.5), (50.0, 1.5), (3.0, 300.0)] {
+            let m = integrate_x(|x| x * reference_ln_pdf(a, b, x).exp(), mode_x(a, b));
+            assert_rel(mean_x(a, b), m, 1e-9);
+            assert_rel(cdf_x(a, b, median_x(a, b)), 0.5, 1e-12);
+            let mo = mode_x(a, b);
+            let f = |x: f64| log_pdf_scalar(a, b, x);
+            assert!(f(mo) > f(mo * (1.0 - 1e-4)) && f(mo) > f(mo + (1.0 - mo) * 1e-4));
+        }
+        assert_eq!(mode_x(1.0, 3.0), 0.0);
+        assert_eq!(mode_x(3.0, 1.0), 1.0);
+        assert!(mode_x(1.0, 1.0).is_nan());
+    }
+}
