@@ -1,12 +1,260 @@
-//! `crane-rl dist`: look at one action distribution's shape.
+//! `crane-rl dist`: the shape of one action distribution, in action space: the log-density at
+//! chosen actions, the entropy, the mean and the mode.
 
 use std::io::Write;
 
-use crate::error::Result;
+use candle_core::{Device, Tensor};
+
+use super::emit;
+use crate::error::{Error, Result};
+use crate::policy::ops::LN_2;
+use crate::policy::{beta, gaussian, kumaraswamy, ActionDistribution, SquashedGaussian};
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DistFormat {
+    Csv,
+    Json,
+}
 
 #[derive(clap::Args, Debug)]
-pub struct DistArgs {}
+pub struct DistArgs {
+    /// Family: gaussian, kumaraswamy or beta.
+    #[arg(long)]
+    pub family: String,
+    /// α ≥ 1 (kumaraswamy, beta).
+    #[arg(long, allow_hyphen_values = true)]
+    pub alpha: Option<f64>,
+    /// β ≥ 1 (kumaraswamy, beta).
+    #[arg(long, allow_hyphen_values = true)]
+    pub beta: Option<f64>,
+    /// μ of u before the tanh (gaussian).
+    #[arg(long, allow_hyphen_values = true)]
+    pub mu: Option<f64>,
+    /// σ > 0 of u before the tanh (gaussian).
+    #[arg(long, allow_hyphen_values = true)]
+    pub sigma: Option<f64>,
+    /// Actions in [-1, 1] at which to print the log-density, comma-separated.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub at: Vec<f64>,
+    #[arg(long, value_enum, default_value_t = DistFormat::Csv)]
+    pub format: DistFormat,
+}
 
-pub fn run(_args: &DistArgs, _out: &mut dyn Write) -> Result<()> {
-    Ok(())
+/// A distribution with its natural parameters, checked.
+enum Family {
+    Kumaraswamy { a: f64, b: f64 },
+    Beta { a: f64, b: f64 },
+    Gaussian { mu: f64, sigma: f64 },
+}
+
+/// What `dist` prints.
+struct Shape {
+    log_prob: Vec<(f64, f64)>,
+    entropy: f64,
+    mean: f64,
+    mode: f64,
+}
+
+fn require(v: Option<f64>, flag: &str, family: &str) -> Result<f64> {
+    let v = v.ok_or_else(|| Error::usage(format!("--family {family} needs {flag}")))?;
+    if !v.is_finite() {
+        return Err(Error::usage(format!("{flag} {v} is not a finite number")));
+    }
+    Ok(v)
+}
+
+fn refuse(v: Option<f64>, flag: &str, family: &str) -> Result<()> {
+    match v {
+        Some(_) => Err(Error::usage(format!(
+            "{flag} does not apply to --family {family}"
+        ))),
+        None => Ok(()),
+    }
+}
+
+fn parse_family(args: &DistArgs) -> Result<Family> {
+    let name = args.family.as_str();
+    match name {
+        "kumaraswamy" | "beta" => {
+            refuse(args.mu, "--mu", name)?;
+            refuse(args.sigma, "--sigma", name)?;
+            let a = require(args.alpha, "--alpha", name)?;
+            let b = require(args.beta, "--beta", name)?;
+            for (flag, v) in [("--alpha", a), ("--beta", b)] {
+                if v < 1.0 {
+                    return Err(Error::usage(format!(
+                        "{flag} {v} is below 1: the policies use α, β = 1 + softplus(head) ≥ 1"
+                    )));
+                }
+            }
+            Ok(if name == "beta" {
+                Family::Beta { a, b }
+            } else {
+                Family::Kumaraswamy { a, b }
+            })
+        }
+        "gaussian" => {
+            refuse(args.alpha, "--alpha", name)?;
+            refuse(args.beta, "--beta", name)?;
+            let mu = require(args.mu, "--mu", name)?;
+            let sigma = require(args.sigma, "--sigma", name)?;
+            if sigma <= 0.0 {
+                return Err(Error::usage(format!("--sigma {sigma} must be positive")));
+            }
+            Ok(Family::Gaussian { mu, sigma })
+        }
+        other => Err(Error::usage(format!(
+            "--family: unknown family `{other}` (known: {})",
+            crate::policy::FAMILIES.join(", ")
+        ))),
+    }
+}
+
+fn column(v: &[f64]) -> Result<Tensor> {
+    Ok(Tensor::from_slice(v, (v.len(), 1), &Device::Cpu)?)
+}
+
+/// Log-densities at actions strictly inside (-1, 1), through the same tensor code the learner
+/// uses.
+fn interior_log_probs(f: &Family, actions: &[f64]) -> Result<Vec<f64>> {
+    if actions.is_empty() {
+        return Ok(Vec::new());
+    }
+    let per_dim = match *f {
+        Family::Kumaraswamy { a, b } => {
+            let lx: Vec<f64> = actions.iter().map(|x| ((x + 1.0) / 2.0).ln()).collect();
+            let sa = column(&vec![a - 1.0; actions.len()])?;
+            let sb = column(&vec![b - 1.0; actions.len()])?;
+            (kumaraswamy::log_pdf_x(&sa, &sb, &column(&lx)?)? - LN_2)?
+        }
+        Family::Beta { a, b } => {
+            let t: Vec<f64> = actions.iter().map(|x| 2.0 * x.atanh()).collect();
+            let sa = column(&vec![a - 1.0; actions.len()])?;
+            let sb = column(&vec![b - 1.0; actions.len()])?;
+            (beta::log_pdf_x(&sa, &sb, &column(&t)?)? - LN_2)?
+        }
+        Family::Gaussian { mu, sigma } => {
+            let u: Vec<f64> = actions.iter().map(|x| x.atanh()).collect();
+            let m = column(&vec![mu; actions.len()])?;
+            let ls = column(&vec![sigma.ln(); actions.len()])?;
+            SquashedGaussian.log_prob_per_dim(&m, &ls, &column(&u)?)?
+        }
+    };
+    Ok(per_dim.flatten_all()?.to_vec1::<f64>()?)
+}
+
+/// The log-density at act = ±1: the limit of the formula. Kumaraswamy and Beta are finite at
+/// -1 only when α = 1 (then ln β - ln 2) and at +1 only when β = 1 (then ln α - ln 2).
+fn boundary_log_prob(f: &Family, action: f64) -> f64 {
+    match *f {
+        Family::Kumaraswamy { a, b } | Family::Beta { a, b } => {
+            let (edge_param, other) = if action < 0.0 { (a, b) } else { (b, a) };
+            if edge_param == 1.0 {
+                other.ln() - LN_2
+            } else {
+                f64::NEG_INFINITY
+            }
+        }
+        Family::Gaussian { .. } => f64::NEG_INFINITY,
+    }
+}
+
+fn shape(f: &Family, at: &[f64]) -> Result<Shape> {
+    for (i, &x) in at.iter().enumerate() {
+        if !(-1.0..=1.0).contains(&x) {
+            return Err(Error::usage(format!(
+                "--at: action {} ({x}) is outside [-1, 1]",
+                i + 1
+            )));
+        }
+    }
+    let interior: Vec<f64> = at.iter().copied().filter(|x| x.abs() < 1.0).collect();
+    let mut inner = interior_log_probs(f, &interior)?.into_iter();
+    let log_prob = at
+        .iter()
+        .map(|&x| {
+            let lp = if x.abs() < 1.0 {
+                inner.next().unwrap_or(f64::NAN)
+            } else {
+                boundary_log_prob(f, x)
+            };
+            (x, lp)
+        })
+        .collect();
+    let to_action = |x: f64| 2.0 * x - 1.0;
+    let (entropy, mean, mode) = match *f {
+        Family::Kumaraswamy { a, b } => {
+            let h = kumaraswamy::entropy_x(&column(&[a - 1.0])?, &column(&[b - 1.0])?)?;
+            (
+                h.flatten_all()?.to_vec1::<f64>()?[0] + LN_2,
+                to_action(kumaraswamy::mean_x(a, b)),
+                to_action(kumaraswamy::mode_x(a, b)),
+            )
+        }
+        Family::Beta { a, b } => {
+            let h = beta::entropy_x(&column(&[a - 1.0])?, &column(&[b - 1.0])?)?;
+            (
+                h.flatten_all()?.to_vec1::<f64>()?[0] + LN_2,
+                to_action(beta::mean_x(a, b)),
+                to_action(beta::mode_x(a, b)),
+            )
+        }
+        Family::Gaussian { mu, sigma } => (
+            gaussian::action_entropy(mu, sigma),
+            gaussian::action_mean(mu, sigma),
+            gaussian::action_mode_u(mu, sigma).tanh(),
+        ),
+    };
+    Ok(Shape {
+        log_prob,
+        entropy,
+        mean,
+        mode,
+    })
+}
+
+fn json_number(v: f64) -> serde_json::Value {
+    serde_json::Number::from_f64(v).map_or(serde_json::Value::Null, serde_json::Value::Number)
+}
+
+pub fn run(args: &DistArgs, out: &mut dyn Write) -> Result<()> {
+    let family = parse_family(args)?;
+    let s = shape(&family, &args.at)?;
+    let text = match args.format {
+        DistFormat::Csv => {
+            let mut t = String::from("quantity,action,value\n");
+            for (x, lp) in &s.log_prob {
+                t += &format!("log_prob,{x},{lp}\n");
+            }
+            t += &format!(
+                "entropy,,{}\nmean,,{}\nmode,,{}\n",
+                s.entropy, s.mean, s.mode
+            );
+            t
+        }
+        DistFormat::Json => {
+            let params = match family {
+                Family::Kumaraswamy { a, b } | Family::Beta { a, b } => {
+                    serde_json::json!({"alpha": a, "beta": b})
+                }
+                Family::Gaussian { mu, sigma } => serde_json::json!({"mu": mu, "sigma": sigma}),
+            };
+            let lp: Vec<_> = s
+                .log_prob
+                .iter()
+                .map(|(x, v)| serde_json::json!({"action": x, "log_prob": json_number(*v)}))
+                .collect();
+            let doc = serde_json::json!({
+                "family": args.family,
+                "params": params,
+                "space": "action",
+                "log_prob": lp,
+                "entropy": json_number(s.entropy),
+                "mean": json_number(s.mean),
+                "mode": json_number(s.mode),
+            });
+            format!("{doc:#}\n")
+        }
+    };
+    emit(out, &text)
 }

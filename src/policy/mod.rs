@@ -68,6 +68,16 @@ pub trait ActionDistribution: Send + Sync {
     /// For the squashed Gaussian this is the entropy of u (see [`gaussian`]).
     fn entropy(&self, p0: &Tensor, p1: &Tensor) -> Result<Tensor>;
 
+    /// Both at once, as the PPO loss needs them; families override it to share work.
+    fn log_prob_and_entropy(
+        &self,
+        p0: &Tensor,
+        p1: &Tensor,
+        latent: &Tensor,
+    ) -> Result<(Tensor, Tensor)> {
+        Ok((self.log_prob(p0, p1, latent)?, self.entropy(p0, p1)?))
+    }
+
     /// The deterministic action for evaluation.
     fn deterministic(&self, p0: &[f64], p1: &[f64], kind: Deterministic, action: &mut [f64]);
 }

@@ -1,0 +1,51 @@
+//! Log-prob + entropy of each family, forward and forward+backward, at PPO batch sizes.
+//! Run: `RAYON_NUM_THREADS=1 cargo bench --bench distributions`.
+
+use std::time::Duration;
+
+use candle_core::{Device, Tensor, Var};
+use crane_rl::policy::{by_name, FAMILIES};
+use crane_rl::rng::Rng;
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+
+/// Action dimensions per sample: the crane's 4.
+const DIM: usize = 4;
+
+fn bench(c: &mut Criterion) {
+    let dev = Device::Cpu;
+    for &batch in &[64usize, 2048, 16384] {
+        let mut group = c.benchmark_group(format!("logprob_entropy/batch{batch}"));
+        group
+            .sample_size(20)
+            .warm_up_time(Duration::from_millis(500))
+            .measurement_time(Duration::from_secs(2));
+        for name in FAMILIES {
+            let d = by_name(name).expect("registered family");
+            let mut rng = Rng::seed_from(1);
+            let n = batch * DIM;
+            let p0: Vec<f64> = (0..n).map(|_| rng.uniform_range(-2.0, 2.0)).collect();
+            let p1: Vec<f64> = (0..n).map(|_| rng.uniform_range(-2.0, 1.0)).collect();
+            let (mut act, mut lat) = (vec![0.0; n], vec![0.0; n]);
+            d.sample(&p0, &p1, &mut rng, &mut act, &mut lat);
+            let v0 =
+                Var::from_tensor(&Tensor::from_slice(&p0, (batch, DIM), &dev).unwrap()).unwrap();
+            let v1 =
+                Var::from_tensor(&Tensor::from_slice(&p1, (batch, DIM), &dev).unwrap()).unwrap();
+            let latent = Tensor::from_slice(&lat, (batch, DIM), &dev).unwrap();
+            let loss = || {
+                let (lp, h) = d
+                    .log_prob_and_entropy(v0.as_tensor(), v1.as_tensor(), &latent)
+                    .unwrap();
+                (lp.sum_all().unwrap() + h.sum_all().unwrap()).unwrap()
+            };
+            group.bench_function(BenchmarkId::new("forward", name), |b| b.iter(loss));
+            group.bench_function(BenchmarkId::new("forward_backward", name), |b| {
+                b.iter(|| loss().backward().unwrap())
+            });
+        }
+        group.finish();
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
