@@ -47,5 +47,36 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench);
+/// The per-element kernels alone, without candle: what a fused op costs per element.
+fn kernels(c: &mut Criterion) {
+    use crane_rl::policy::fused::{BetaKernel, GaussianKernel, Kernel, KumaraswamyKernel};
+    let n = 2048 * DIM;
+    let mut rng = Rng::seed_from(2);
+    let p0: Vec<f64> = (0..n).map(|_| rng.uniform_range(-2.0, 2.0)).collect();
+    let p1: Vec<f64> = (0..n).map(|_| rng.uniform_range(-2.0, 1.0)).collect();
+    let lat: Vec<f64> = (0..n).map(|_| -rng.uniform_open()).collect();
+    let mut group = c.benchmark_group("kernel/elements8192");
+    group
+        .sample_size(20)
+        .warm_up_time(Duration::from_millis(300))
+        .measurement_time(Duration::from_secs(1));
+    fn run<K: Kernel>(p0: &[f64], p1: &[f64], lat: &[f64]) -> f64 {
+        let mut acc = 0.0;
+        for i in 0..p0.len() {
+            let e = K::eval(p0[i], p1[i], lat[i]);
+            acc += e.log_prob + e.entropy + e.d_log_prob[0] + e.d_entropy[1];
+        }
+        acc
+    }
+    group.bench_function("gaussian", |b| {
+        b.iter(|| run::<GaussianKernel>(&p0, &p1, &lat))
+    });
+    group.bench_function("kumaraswamy", |b| {
+        b.iter(|| run::<KumaraswamyKernel>(&p0, &p1, &lat))
+    });
+    group.bench_function("beta", |b| b.iter(|| run::<BetaKernel>(&p0, &p1, &lat)));
+    group.finish();
+}
+
+criterion_group!(benches, bench, kernels);
 criterion_main!(benches);

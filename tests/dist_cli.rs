@@ -1,4 +1,6 @@
 //! `crane-rl dist` as a user runs it.
+// The reference values are the spec's, digit for digit.
+#![allow(clippy::excessive_precision)]
 
 use std::process::Command;
 

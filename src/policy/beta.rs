@@ -106,6 +106,15 @@ impl ActionDistribution for Beta {
         sum_dims((entropy_x(&ops::softplus(za)?, &ops::softplus(zb)?)? + LN_2)?)
     }
 
+    fn log_prob_and_entropy(
+        &self,
+        p0: &Tensor,
+        p1: &Tensor,
+        latent: &Tensor,
+    ) -> Result<(Tensor, Tensor)> {
+        super::fused::log_prob_and_entropy(super::fused::BetaKernel, p0, p1, latent)
+    }
+
     fn deterministic(&self, za: &[f64], zb: &[f64], kind: Deterministic, action: &mut [f64]) {
         for i in 0..action.len() {
             let a = 1.0 + scalar::softplus(za[i]);
@@ -126,7 +135,9 @@ impl ActionDistribution for Beta {
     }
 }
 
+// The reference values are the spec's, digit for digit, past what f64 holds.
 #[cfg(test)]
+#[allow(clippy::excessive_precision)]
 mod tests {
     use super::*;
     use crate::policy::testutil::*;

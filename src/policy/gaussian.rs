@@ -156,7 +156,9 @@ impl ActionDistribution for SquashedGaussian {
     }
 }
 
+// The reference values are the spec's, digit for digit, past what f64 holds.
 #[cfg(test)]
+#[allow(clippy::excessive_precision)]
 mod tests {
     use super::*;
     use crate::policy::testutil::*;

@@ -28,24 +28,29 @@ pub mod scalar {
     /// first omitted term of each series is below 1e-16 relative.
     const ASYMPTOTIC_FROM: f64 = 10.0;
 
-    /// lnΓ(x) for x > 0 (NaN otherwise): recurrence up to x ≥ 10, then Stirling's series.
-    pub fn ln_gamma(x: f64) -> f64 {
+    /// (lnΓ(x), ψ(x), ψ'(x)) for x > 0 (NaN otherwise), sharing one recurrence: the argument
+    /// is shifted up to z ≥ 10, where the asymptotic series take over.
+    pub fn ln_gamma_digamma_trigamma(x: f64) -> (f64, f64, f64) {
         if x.is_nan() || x <= 0.0 {
-            return f64::NAN;
+            return (f64::NAN, f64::NAN, f64::NAN);
         }
         if x.is_infinite() {
-            return f64::INFINITY;
+            return (f64::INFINITY, f64::INFINITY, 0.0);
         }
         let mut z = x;
-        let mut prod = 1.0;
+        let (mut prod, mut inv_sum, mut inv2_sum) = (1.0, 0.0, 0.0);
         while z < ASYMPTOTIC_FROM {
+            let inv = 1.0 / z;
             prod *= z;
+            inv_sum += inv;
+            inv2_sum += inv * inv;
             z += 1.0;
         }
         let zi = 1.0 / z;
         let zi2 = zi * zi;
+        let ln_z = z.ln();
         // Bernoulli terms B_2k / (2k (2k-1) z^(2k-1)).
-        let series = zi
+        let lg_series = zi
             * (1.0 / 12.0
                 + zi2
                     * (-1.0 / 360.0
@@ -54,25 +59,8 @@ pub mod scalar {
                                 + zi2
                                     * (-1.0 / 1680.0
                                         + zi2 * (1.0 / 1188.0 + zi2 * (-691.0 / 360_360.0))))));
-        (z - 0.5) * z.ln() - z + HALF_LN_2PI + series - prod.ln()
-    }
-
-    /// ψ(x) = d lnΓ(x)/dx for x > 0.
-    pub fn digamma(x: f64) -> f64 {
-        if x.is_nan() || x <= 0.0 {
-            return f64::NAN;
-        }
-        if x.is_infinite() {
-            return f64::INFINITY;
-        }
-        let mut z = x;
-        let mut acc = 0.0;
-        while z < ASYMPTOTIC_FROM {
-            acc -= 1.0 / z;
-            z += 1.0;
-        }
-        let zi2 = 1.0 / (z * z);
-        let series = zi2
+        let lg = (z - 0.5) * ln_z - z + HALF_LN_2PI + lg_series - prod.ln();
+        let psi_series = zi2
             * (-1.0 / 12.0
                 + zi2
                     * (1.0 / 120.0
@@ -81,26 +69,8 @@ pub mod scalar {
                                 + zi2
                                     * (1.0 / 240.0
                                         + zi2 * (-1.0 / 132.0 + zi2 * (691.0 / 32_760.0))))));
-        acc + z.ln() - 0.5 / z + series
-    }
-
-    /// ψ'(x) = d ψ(x)/dx for x > 0.
-    pub fn trigamma(x: f64) -> f64 {
-        if x.is_nan() || x <= 0.0 {
-            return f64::NAN;
-        }
-        if x.is_infinite() {
-            return 0.0;
-        }
-        let mut z = x;
-        let mut acc = 0.0;
-        while z < ASYMPTOTIC_FROM {
-            acc += 1.0 / (z * z);
-            z += 1.0;
-        }
-        let zi = 1.0 / z;
-        let zi2 = zi * zi;
-        let series = zi
+        let psi = ln_z - 0.5 * zi + psi_series - inv_sum;
+        let psi1_series = zi
             + 0.5 * zi2
             + zi * zi2
                 * (1.0 / 6.0
@@ -111,31 +81,107 @@ pub mod scalar {
                                     + zi2
                                         * (-1.0 / 30.0
                                             + zi2 * (5.0 / 66.0 + zi2 * (-691.0 / 2730.0))))));
-        acc + series
+        (lg, psi, psi1_series + inv2_sum)
+    }
+
+    /// (ψ(x), ψ'(x)) for x > 0: the recurrence of [`ln_gamma_digamma_trigamma`] without lnΓ,
+    /// its reciprocal sums kept as fractions so that the shift costs two divisions in all.
+    #[inline]
+    pub fn digamma_trigamma(x: f64) -> (f64, f64) {
+        if x.is_nan() || x <= 0.0 {
+            return (f64::NAN, f64::NAN);
+        }
+        if x.is_infinite() {
+            return (f64::INFINITY, 0.0);
+        }
+        let mut z = x;
+        // Σ 1/z_k = n1/d and Σ 1/z_k² = n2/d², updated without dividing; d ≤ 10^10 here.
+        let (mut n1, mut n2, mut d) = (0.0, 0.0, 1.0);
+        while z < ASYMPTOTIC_FROM {
+            n1 = n1 * z + d;
+            n2 = n2 * z * z + d * d;
+            d *= z;
+            z += 1.0;
+        }
+        let zi = 1.0 / z;
+        let zi2 = zi * zi;
+        let psi_series = zi2
+            * (-1.0 / 12.0
+                + zi2
+                    * (1.0 / 120.0
+                        + zi2
+                            * (-1.0 / 252.0
+                                + zi2
+                                    * (1.0 / 240.0
+                                        + zi2 * (-1.0 / 132.0 + zi2 * (691.0 / 32_760.0))))));
+        let psi1_series = zi
+            + 0.5 * zi2
+            + zi * zi2
+                * (1.0 / 6.0
+                    + zi2
+                        * (-1.0 / 30.0
+                            + zi2
+                                * (1.0 / 42.0
+                                    + zi2
+                                        * (-1.0 / 30.0
+                                            + zi2 * (5.0 / 66.0 + zi2 * (-691.0 / 2730.0))))));
+        let inv_d = 1.0 / d;
+        (
+            z.ln() - 0.5 * zi + psi_series - n1 * inv_d,
+            psi1_series + n2 * inv_d * inv_d,
+        )
+    }
+
+    /// lnΓ(x) for x > 0.
+    pub fn ln_gamma(x: f64) -> f64 {
+        ln_gamma_digamma_trigamma(x).0
+    }
+
+    /// ψ(x) = d lnΓ(x)/dx for x > 0.
+    pub fn digamma(x: f64) -> f64 {
+        ln_gamma_digamma_trigamma(x).1
+    }
+
+    /// ψ'(x) = d ψ(x)/dx for x > 0.
+    pub fn trigamma(x: f64) -> f64 {
+        ln_gamma_digamma_trigamma(x).2
+    }
+
+    /// (ln(1 - e^y), its derivative -e^y/(1 - e^y)) for y ≤ 0.
+    #[inline]
+    pub fn log1mexp_with_slope(y: f64) -> (f64, f64) {
+        if y > -LN_2 {
+            let em = y.exp_m1(); // e^y - 1, in (-1/2, 0]
+            ((-em).ln(), (em + 1.0) / em)
+        } else {
+            let ey = y.exp();
+            ((-ey).ln_1p(), -ey / (1.0 - ey))
+        }
+    }
+
+    /// (softplus(x), sigmoid(x)) sharing one exponential.
+    #[inline]
+    pub fn softplus_sigmoid(x: f64) -> (f64, f64) {
+        let e = (-x.abs()).exp();
+        let sp = x.max(0.0) + e.ln_1p();
+        let sig = if x >= 0.0 {
+            1.0 / (1.0 + e)
+        } else {
+            e / (1.0 + e)
+        };
+        (sp, sig)
     }
 
     /// ln(1 - e^y) for y ≤ 0, without cancellation at either end (Mächler 2012).
+    #[inline]
     pub fn log1mexp(y: f64) -> f64 {
-        if y > -LN_2 {
-            (-y.exp_m1()).ln()
-        } else {
-            (-y.exp()).ln_1p()
-        }
+        log1mexp_with_slope(y).0
     }
 
     /// ln(1 + e^x), exact for large |x|.
+    #[inline]
     pub fn softplus(x: f64) -> f64 {
-        x.max(0.0) + (-x.abs()).exp().ln_1p()
-    }
-
-    /// 1 / (1 + e^-x).
-    pub fn sigmoid(x: f64) -> f64 {
-        if x >= 0.0 {
-            1.0 / (1.0 + (-x).exp())
-        } else {
-            let e = x.exp();
-            e / (1.0 + e)
-        }
+        softplus_sigmoid(x).0
     }
 
     /// Inverse of softplus: the raw head output that gives `softplus(z) = s` (s > 0).
@@ -332,7 +378,7 @@ mod tests {
         assert!(rel(ln_gamma(0.5), 0.5 * pi.ln()) < 1e-14);
         assert!(ln_gamma(1.0).abs() < 1e-14 && ln_gamma(2.0).abs() < 1e-14);
         assert!(rel(ln_gamma(10.0), 362_880f64.ln()) < 1e-15);
-        assert!(rel(ln_gamma(1000.0), 5905.220_423_209_181) < 1e-15);
+        assert!(rel(ln_gamma(1000.0), 5_905.220_423_209_181) < 1e-15);
         assert!(rel(digamma(1.0), -EULER_GAMMA) < 1e-14);
         assert!(rel(digamma(0.5), -EULER_GAMMA - 2.0 * LN_2) < 1e-14);
         assert!(rel(trigamma(1.0), pi * pi / 6.0) < 1e-14);
@@ -355,6 +401,20 @@ mod tests {
                 "ψ({x})"
             );
             x *= 1.37;
+        }
+    }
+
+    #[test]
+    fn division_free_recurrence_agrees() {
+        let mut x = 0.05;
+        while x < 3000.0 {
+            let (p, p1) = digamma_trigamma(x);
+            assert!(
+                (p - digamma(x)).abs() < 1e-13 * digamma(x).abs().max(1.0),
+                "ψ({x})"
+            );
+            assert!(rel(p1, trigamma(x)) < 1e-13, "ψ'({x})");
+            x *= 1.21;
         }
     }
 
