@@ -1,0 +1,448 @@
+//! The 4-DOF mini crawler crane (`crane`): move the hook from a start in the start zone to a
+//! goal inside a walled pen without touching walls or ground. The spec is
+//! `/work/shared/specs/crane.md`; every number in it is a [`CraneConfig`] field.
+//!
+//! `kinematics` (actuators, forward kinematics) and `geometry` (the rapier3d collision world)
+//! know nothing of episodes; this module turns them into an [`Env`]; `scripted` is the
+//! reference controller. Depends only on [`crate::env`] and [`crate::rng`].
+//!
+//! ```
+//! use crane_rl::env::crane::{Crane, CraneConfig, Scripted};
+//! use crane_rl::env::{Env, ResetOptions};
+//! let cfg = CraneConfig::default();
+//! let mut env = Crane::new(cfg.clone()).unwrap();
+//! let mut ctl = Scripted::new(&cfg);
+//! let mut obs = env.reset(Some(1), &ResetOptions::default()).unwrap();
+//! loop {
+//!     let step = env.step(&ctl.act(&obs)).unwrap();
+//!     if step.done() {
+//!         assert_eq!(step.info.metric("success"), Some(1.0));
+//!         break;
+//!     }
+//!     obs = step.obs;
+//! }
+//! ```
+
+mod config;
+mod geometry;
+mod kinematics;
+mod scripted;
+#[cfg(test)]
+mod tests;
+
+pub use config::{
+    CraneConfig, DividerConfig, GoalBox, JointLimits, ObstacleConfig, PenConfig, RewardConfig,
+    StartZone, OBS_XY_HALF_WIDTH, OBS_Z_HEIGHT,
+};
+pub use geometry::{Contact, Part, World};
+pub use kinematics::{forward, ChainPose, JointMotion, Joints, Point};
+pub use scripted::Scripted;
+
+use crate::env::{check_action, BoxSpace, Env, EnvError, Info, ResetOptions, Step};
+use crate::rng::Rng;
+
+/// Start draws (hook position, then luff, then collision check) before giving up; the default
+/// zone needs about one.
+const MAX_START_DRAWS: usize = 10_000;
+/// Cap on collision checks per control step (see [`Crane::substeps`]).
+const MAX_SUBSTEPS: usize = 64;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    NotReset,
+    Running,
+    Done,
+}
+
+/// The crane environment. See the module docs.
+#[derive(Clone)]
+pub struct Crane {
+    cfg: CraneConfig,
+    world: World,
+    obs_space: BoxSpace,
+    act_space: BoxSpace,
+    rng: Rng,
+    phase: Phase,
+    q: Joints,
+    v: Joints,
+    goal: Point,
+    pose: ChainPose,
+    distance: f64,
+    steps: u32,
+    limit_hits: u32,
+    /// Collision-free separation that substeps must not exceed (m).
+    substep_travel: f64,
+    contacts: Vec<Contact>,
+}
+
+impl Crane {
+    /// Builds the environment; refuses an invalid config.
+    pub fn new(cfg: CraneConfig) -> Result<Self, EnvError> {
+        cfg.validate()?;
+        let world = World::new(&cfg)?;
+        let thinnest_part = cfg.rope_radius.min(cfg.boom_radius).min(cfg.hook_radius) * 2.0;
+        let substep_travel = world.thinnest_obstacle() + thinnest_part;
+        let q = [
+            0.0,
+            cfg.luff.min,
+            cfg.telescope.min,
+            cfg.hoist.min.max(cfg.hoist.max.min(1.0)),
+        ];
+        let pose = forward(&cfg, &q);
+        Ok(Crane {
+            obs_space: BoxSpace::uniform(cfg.obs_dim(), -1.0, 1.0),
+            act_space: BoxSpace::uniform(4, -1.0, 1.0),
+            world,
+            rng: Rng::seed_from(0),
+            phase: Phase::NotReset,
+            q,
+            v: [0.0; 4],
+            goal: [0.0; 3],
+            pose,
+            distance: 0.0,
+            steps: 0,
+            limit_hits: 0,
+            substep_travel,
+            contacts: Vec::new(),
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &CraneConfig {
+        &self.cfg
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// Joint positions q0..q3 (rad, rad, m, m).
+    pub fn joints(&self) -> Joints {
+        self.q
+    }
+
+    /// Joint velocities (rad/s, rad/s, m/s, m/s): hidden state of the default observation.
+    pub fn joint_velocities(&self) -> Joints {
+        self.v
+    }
+
+    pub fn goal(&self) -> Point {
+        self.goal
+    }
+
+    pub fn tip(&self) -> Point {
+        self.pose.tip
+    }
+
+    pub fn hook(&self) -> Point {
+        self.pose.hook
+    }
+
+    /// Hook-to-goal distance (m).
+    pub fn distance(&self) -> f64 {
+        self.distance
+    }
+
+    /// Steps taken in this episode.
+    pub fn steps(&self) -> u32 {
+        self.steps
+    }
+
+    /// Collision checks for one step: enough that no point of boom, rope or hook moves more
+    /// than the thinnest obstacle plus the thinnest part's diameter between two checks, so no
+    /// part can pass through an obstacle unseen. At the default maximum speeds a point moves at
+    /// most (4.5·(0.5 + 0.25) + 0.5 + 0.8)·0.05 = 0.234 m per step against 0.1 + 0.02 m,
+    /// i.e. 2 checks; a resting crane needs 1.
+    pub fn substeps(&self, motions: &[JointMotion; 4]) -> usize {
+        let speed = motions.map(|m| m.max_speed());
+        let boom_max = self.cfg.boom_base_length + motions[2].q_old.max(motions[2].q_new);
+        let travel = kinematics::max_point_travel(&speed, boom_max, self.cfg.dt_s);
+        ((travel / self.substep_travel).ceil() as usize).clamp(1, MAX_SUBSTEPS)
+    }
+
+    fn contacts_at(&mut self, q: &Joints) -> bool {
+        self.pose = forward(&self.cfg, q);
+        self.world.set_pose(&self.pose);
+        self.world.contacts(&mut self.contacts);
+        !self.contacts.is_empty()
+    }
+
+    fn contact_names(&self) -> Vec<String> {
+        self.contacts
+            .iter()
+            .map(|c| format!("{}-{}", c.part.name(), self.world.obstacle_name(c.obstacle)))
+            .collect()
+    }
+
+    /// The observation of the spec: q by joint range, goal by [-5, 5]² × [0, 5], then the
+    /// optional velocities and hook position; every value clipped into [-1, 1].
+    pub fn observation(&self) -> Vec<f32> {
+        let mut obs = Vec::with_capacity(self.cfg.obs_dim());
+        for (q, j) in self.q.iter().zip(self.cfg.joints()) {
+            obs.push(2.0 * (q - j.min) / j.range() - 1.0);
+        }
+        let point = |p: &Point, obs: &mut Vec<f64>| {
+            obs.push(p[0] / OBS_XY_HALF_WIDTH);
+            obs.push(p[1] / OBS_XY_HALF_WIDTH);
+            obs.push(2.0 * p[2] / OBS_Z_HEIGHT - 1.0);
+        };
+        point(&self.goal, &mut obs);
+        if self.cfg.include_velocities {
+            for (v, j) in self.v.iter().zip(self.cfg.joints()) {
+                obs.push(v / j.max_speed);
+            }
+        }
+        if self.cfg.include_hook {
+            point(&self.pose.hook, &mut obs);
+        }
+        obs.iter().map(|x| x.clamp(-1.0, 1.0) as f32).collect()
+    }
+
+    fn info(&self, success: bool, collision: bool, events: Vec<String>) -> Info {
+        let mut info = Info {
+            events,
+            ..Info::default()
+        };
+        let m = &mut info.metrics;
+        m.insert("success", f64::from(u8::from(success)));
+        m.insert("collision", f64::from(u8::from(collision)));
+        m.insert("limit_hits", f64::from(self.limit_hits));
+        m.insert("distance", self.distance);
+        m.insert("steps", f64::from(self.steps));
+        m.insert("time_s", f64::from(self.steps) * self.cfg.dt_s);
+        info
+    }
+
+    fn draw_goal(&mut self) -> Point {
+        let g = &self.cfg.goal;
+        [
+            self.rng.uniform_range(g.x_min, g.x_max),
+            self.rng.uniform_range(g.y_min, g.y_max),
+            self.rng.uniform_range(g.z_min, g.z_max),
+        ]
+    }
+
+    /// The spec's start: hook centre uniform in the zone, then the luff angle uniform over the
+    /// angles that reach it within the telescope and hoist limits, redrawn until the pose is
+    /// collision-free. The feasible luff angles form one interval (radius `R = L cos q1` and
+    /// rope `q3 = h0 + R tan q1 - z` are monotone in q1 on [0, π/2)), so drawing uniformly on it
+    /// is what rejection from the whole luff range gives, without its unbounded loop.
+    fn draw_start(&mut self) -> Result<Joints, EnvError> {
+        let c = self.cfg.clone();
+        let s = &c.start;
+        let boom_min = c.boom_base_length + c.telescope.min;
+        let boom_max = c.boom_base_length + c.telescope.max;
+        for _ in 0..MAX_START_DRAWS {
+            let azimuth = self.rng.uniform_range(s.azimuth_min, s.azimuth_max);
+            let radius = self.rng.uniform_range(s.radius_min, s.radius_max);
+            let z = self.rng.uniform_range(s.z_min, s.z_max);
+            let mut lo = c.luff.min;
+            let mut hi = c.luff.max;
+            // L = R / cos q1 within the telescope range.
+            lo = lo.max((radius / boom_min).min(1.0).acos());
+            if radius > boom_max {
+                continue;
+            }
+            hi = hi.min((radius / boom_max).acos());
+            // q3 = h0 + R tan q1 - z within the hoist range.
+            lo = lo.max(((z + c.hoist.min - c.pivot_height) / radius).atan());
+            hi = hi.min(((z + c.hoist.max - c.pivot_height) / radius).atan());
+            if lo > hi {
+                continue;
+            }
+            let luff = self.rng.uniform_range(lo, hi);
+            let q = [
+                azimuth,
+                luff,
+                (radius / luff.cos() - c.boom_base_length).clamp(c.telescope.min, c.telescope.max),
+                (c.pivot_height + radius * luff.tan() - z).clamp(c.hoist.min, c.hoist.max),
+            ];
+            if !self.contacts_at(&q) {
+                return Ok(q);
+            }
+        }
+        Err(EnvError::Config(format!(
+            "crane: no collision-free start found in {MAX_START_DRAWS} draws; check [start]"
+        )))
+    }
+
+    fn pinned_start(&mut self, q: &[f64]) -> Result<Joints, EnvError> {
+        let bad = |reason: String| EnvError::BadOption {
+            name: "start".into(),
+            reason,
+        };
+        let q: Joints = q
+            .try_into()
+            .map_err(|_| bad(format!("needs 4 values q0,q1,q2,q3, got {}", q.len())))?;
+        for (i, (x, j)) in q.iter().zip(self.cfg.joints()).enumerate() {
+            if !x.is_finite() || *x < j.min || *x > j.max {
+                return Err(bad(format!(
+                    "q{i} = {x} is outside its limits [{}, {}]",
+                    j.min, j.max
+                )));
+            }
+        }
+        if self.contacts_at(&q) {
+            return Err(bad(format!(
+                "the start pose is in collision ({})",
+                self.contact_names().join(", ")
+            )));
+        }
+        Ok(q)
+    }
+
+    fn pinned_goal(g: &[f64]) -> Result<Point, EnvError> {
+        let bad = |reason: String| EnvError::BadOption {
+            name: "goal".into(),
+            reason,
+        };
+        let g: Point = g
+            .try_into()
+            .map_err(|_| bad(format!("needs 3 values x,y,z, got {}", g.len())))?;
+        let h = OBS_XY_HALF_WIDTH;
+        if !g.iter().all(|x| x.is_finite())
+            || g[0].abs() > h
+            || g[1].abs() > h
+            || g[2] < 0.0
+            || g[2] > OBS_Z_HEIGHT
+        {
+            return Err(bad(format!(
+                "({}, {}, {}) must be finite and inside [-{h}, {h}]² × [0, {OBS_Z_HEIGHT}]",
+                g[0], g[1], g[2]
+            )));
+        }
+        Ok(g)
+    }
+}
+
+impl Env for Crane {
+    fn id(&self) -> &'static str {
+        "crane"
+    }
+
+    fn observation_space(&self) -> &BoxSpace {
+        &self.obs_space
+    }
+
+    fn action_space(&self) -> &BoxSpace {
+        &self.act_space
+    }
+
+    /// Goal first, then start, and both are always drawn, so pinning one through `options`
+    /// leaves the other as the seed would have drawn it.
+    fn reset(&mut self, seed: Option<u64>, options: &ResetOptions) -> Result<Vec<f32>, EnvError> {
+        if let Some(name) = options
+            .values
+            .keys()
+            .find(|k| *k != "start" && *k != "goal")
+        {
+            return Err(EnvError::BadOption {
+                name: name.clone(),
+                reason: "unknown option (known: start, goal)".into(),
+            });
+        }
+        let goal = match options.values.get("goal") {
+            Some(g) => Some(Self::pinned_goal(g)?),
+            None => None,
+        };
+        if let Some(seed) = seed {
+            self.rng = Rng::seed_from(seed);
+        }
+        // Validate a pinned start before touching the episode, so a refused reset leaves
+        // nothing half set.
+        self.phase = Phase::NotReset;
+        let drawn_goal = self.draw_goal();
+        let q = match options.values.get("start") {
+            Some(q) => self.pinned_start(q)?,
+            None => self.draw_start()?,
+        };
+        self.goal = goal.unwrap_or(drawn_goal);
+        self.q = q;
+        self.v = [0.0; 4];
+        self.pose = forward(&self.cfg, &q);
+        self.world.set_pose(&self.pose);
+        self.distance = kinematics::distance(&self.pose.hook, &self.goal);
+        self.steps = 0;
+        self.limit_hits = 0;
+        self.phase = Phase::Running;
+        Ok(self.observation())
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
+        check_action(&self.act_space, action)?;
+        match self.phase {
+            Phase::NotReset => return Err(EnvError::NotReset),
+            Phase::Done => return Err(EnvError::StepAfterDone),
+            Phase::Running => {}
+        }
+        let dt = self.cfg.dt_s;
+        let joints = self.cfg.joints();
+        let motions: [JointMotion; 4] = std::array::from_fn(|i| {
+            JointMotion::step(joints[i], self.q[i], self.v[i], f64::from(action[i]), dt)
+        });
+        let n = self.substeps(&motions);
+        let mut collided = false;
+        for k in 1..=n {
+            let q: Joints = if k == n {
+                motions.map(|m| m.q_new)
+            } else {
+                let t = dt * k as f64 / n as f64;
+                let joints = self.cfg.joints();
+                std::array::from_fn(|i| motions[i].at(joints[i], t))
+            };
+            if self.contacts_at(&q) {
+                // The crane stops where it first touched.
+                self.q = q;
+                self.v = [0.0; 4];
+                collided = true;
+                break;
+            }
+        }
+        if !collided {
+            self.q = motions.map(|m| m.q_new);
+            self.v = motions.map(|m| m.v_new);
+        }
+
+        let previous = self.distance;
+        self.distance = kinematics::distance(&self.pose.hook, &self.goal);
+        self.steps += 1;
+        let r = &self.cfg.reward;
+        let mut reward = r.c3 * (previous - self.distance);
+        let mut events = Vec::new();
+        let clamped = motions.iter().any(|m| m.clamped);
+        if clamped {
+            reward += r.c6;
+            self.limit_hits += 1;
+            for (i, m) in motions.iter().enumerate() {
+                if m.clamped {
+                    events.push(format!("limit:q{i}"));
+                }
+            }
+        }
+        // A collision wins over reaching the goal in the same step.
+        let success = !collided && self.distance <= r.success_distance;
+        if collided {
+            reward += r.c5;
+            events.extend(
+                self.contact_names()
+                    .into_iter()
+                    .map(|c| format!("collision:{c}")),
+            );
+        } else if success {
+            reward += r.c4;
+            events.push("success".into());
+        }
+        let terminated = collided || success;
+        let truncated = !terminated && self.steps >= self.cfg.max_steps;
+        if terminated || truncated {
+            self.phase = Phase::Done;
+        }
+        Ok(Step {
+            obs: self.observation(),
+            reward,
+            terminated,
+            truncated,
+            info: self.info(success, collided, events),
+        })
+    }
+}
