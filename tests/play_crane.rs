@@ -1,0 +1,213 @@
+//! `crane-rl play --env crane` end to end: CSV output, pinned episodes, action replay, traces
+//! and the errors for bad action files.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn crane_rl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_crane-rl"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir =
+        std::env::temp_dir().join(format!("crane-rl-play-crane-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn crane_csv_has_header_and_one_row_per_episode() {
+    let o = crane_rl(&[
+        "play",
+        "--env",
+        "crane",
+        "--policy",
+        "scripted",
+        "--episodes",
+        "3",
+        "--seed",
+        "5",
+        "--format",
+        "csv",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "seed,success,collision,steps,return");
+    assert_eq!(lines.len(), 4);
+    for (i, line) in lines[1..].iter().enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), 5, "{line}");
+        assert_eq!(f[0], (5 + i).to_string());
+        assert_eq!((f[1], f[2]), ("1", "0"), "scripted episode {line}");
+        let steps: u32 = f[3].parse().unwrap();
+        assert!(steps > 50 && steps < 2048);
+        let ret: f64 = f[4].parse().unwrap();
+        assert!(ret > 100.0, "{line}");
+    }
+    // Same command, same bytes.
+    let again = crane_rl(&[
+        "play",
+        "--env",
+        "crane",
+        "--policy",
+        "scripted",
+        "--episodes",
+        "3",
+        "--seed",
+        "5",
+        "--format",
+        "csv",
+    ]);
+    assert_eq!(stdout(&again), text);
+}
+
+#[test]
+fn crane_table_has_summary_and_pinned_start_and_goal() {
+    let o = crane_rl(&[
+        "play",
+        "--env",
+        "crane",
+        "--policy",
+        "scripted",
+        "--episodes",
+        "2",
+        "--start",
+        "-0.5,0.5,1.0,1.0",
+        "--goal",
+        "0.2,3.0,0.4",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(text.contains("success_rate 1.000 (2/2)"), "{text}");
+    assert!(text.contains("collision_rate 0.000 (0/2)"), "{text}");
+    // Both start and goal are pinned, so the seed no longer matters.
+    let rows: Vec<&str> = text.lines().skip(1).take(2).collect();
+    let fields = |r: &str| r.split_whitespace().skip(1).collect::<Vec<_>>().join(" ");
+    assert_eq!(fields(rows[0]), fields(rows[1]));
+
+    let o = crane_rl(&["play", "--env", "crane", "--start", "0,2,1,1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("start"), "{}", stderr(&o));
+    let o = crane_rl(&["play", "--env", "crane", "--policy", "heuristic"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn crane_replay_writes_trace() {
+    let dir = scratch("replay");
+    let actions = dir.join("actions.csv");
+    let mut text = String::from("slew,luff,telescope,hoist\n");
+    for _ in 0..10 {
+        text.push_str("0.5, 0, 0, -0.25\n");
+    }
+    std::fs::write(&actions, text).unwrap();
+    let trace = dir.join("trace.csv");
+    let o = crane_rl(&[
+        "play",
+        "--env",
+        "crane",
+        "--episodes",
+        "1",
+        "--format",
+        "csv",
+        "--start",
+        "-0.5,0.5,1.0,1.0",
+        "--actions",
+        actions.to_str().unwrap(),
+        "--trace",
+        trace.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).lines().nth(1).unwrap().starts_with("0,0,0,10,"));
+    let t = std::fs::read_to_string(&trace).unwrap();
+    let lines: Vec<&str> = t.lines().collect();
+    assert_eq!(
+        lines[0],
+        "step,q0,q1,q2,q3,v0,v1,v2,v3,tip_x,tip_y,tip_z,hook_x,hook_y,hook_z,distance,reward,events"
+    );
+    assert_eq!(lines.len(), 12, "header, the start, 10 steps");
+    let last: Vec<f64> = lines[11]
+        .split(',')
+        .take(17)
+        .map(|x| x.parse().unwrap())
+        .collect();
+    assert_eq!(last[0], 10.0);
+    // Slew at half command: v = 0.25 rad/s reached in step 1, 0.05 + 9 × 0.0125 rad in all.
+    assert!(
+        (last[1] - (-0.5 + 0.00625 + 9.0 * 0.0125)).abs() < 1e-5,
+        "q0 {}",
+        last[1]
+    );
+    assert!((last[5] - 0.25).abs() < 1e-6);
+    assert!((last[8] + 0.2).abs() < 1e-6, "v3 {}", last[8]);
+    let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+    assert_eq!(leftovers.len(), 2, "no temporary file left behind");
+}
+
+#[test]
+fn crane_bad_action_files_exit_2_naming_the_row() {
+    let dir = scratch("bad");
+    for (name, body, expect) in [
+        (
+            "columns.csv",
+            "0,0,0,0\n0,0,0\n",
+            "row 2: expected 4 values",
+        ),
+        (
+            "word.csv",
+            "q0,q1,q2,q3\n0,0,0,0\n0,up,0,0\n",
+            "row 3, column 2: `up` is not a number",
+        ),
+        (
+            "nan.csv",
+            "0,0,0,NaN\n",
+            "row 1, column 4: NaN is not a finite number",
+        ),
+        (
+            "range.csv",
+            "0,0,0,0\n0,0,0,0\n1.5,0,0,0\n",
+            "row 3, column 1: 1.5 is outside [-1, 1]",
+        ),
+        ("empty.csv", "a,b,c,d\n", "no action rows"),
+    ] {
+        let path = dir.join(name);
+        std::fs::write(&path, body).unwrap();
+        let trace = dir.join(format!("{name}.trace"));
+        let o = crane_rl(&[
+            "play",
+            "--env",
+            "crane",
+            "--actions",
+            path.to_str().unwrap(),
+            "--trace",
+            trace.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{name}: {}", stderr(&o));
+        let err = stderr(&o);
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(name) && err.contains(expect), "{name}: {err}");
+        assert!(!trace.exists(), "{name}: trace written despite the error");
+    }
+    let o = crane_rl(&[
+        "play",
+        "--env",
+        "crane",
+        "--actions",
+        dir.join("missing.csv").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("missing.csv"));
+}
