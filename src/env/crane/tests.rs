@@ -407,7 +407,7 @@ fn crane_scripted_controller_meets_the_bar() {
     let mut env = Crane::new(cfg.clone()).unwrap();
     let mut ctl = Scripted::new(&cfg);
     let none = ResetOptions::default();
-    let (mut successes, mut collisions) = (0, 0);
+    let (mut successes, mut collisions, mut limit_hits) = (0, 0, 0.0);
     for seed in 0..100 {
         ctl.reset();
         let mut obs = env.reset(Some(seed), &none).unwrap();
@@ -416,6 +416,7 @@ fn crane_scripted_controller_meets_the_bar() {
             if s.done() {
                 successes += u32::from(s.info.metric("success") == Some(1.0));
                 collisions += u32::from(s.info.metric("collision") == Some(1.0));
+                limit_hits += s.info.metric("limit_hits").unwrap_or(f64::NAN);
                 break;
             }
             obs = s.obs;
@@ -423,4 +424,5 @@ fn crane_scripted_controller_meets_the_bar() {
     }
     assert!(successes >= 95, "scripted successes {successes}/100");
     assert_eq!(collisions, 0);
+    assert_eq!(limit_hits, 0.0, "the controller keeps clear of the hard limits");
 }
