@@ -13,11 +13,11 @@ use crate::error::{Error, Result};
 use crate::rng::{derive_seed, Rng};
 
 /// Who chooses the actions.
-enum Controller {
+enum Controller<'a> {
     Scripted(Box<Scripted>),
     Random(Rng),
     Zero,
-    Replay(Vec<[f32; 4]>),
+    Replay(&'a [[f32; 4]]),
 }
 
 /// One finished (or replay-exhausted) episode.
@@ -59,7 +59,7 @@ pub fn run(args: &PlayArgs, out: &mut dyn Write) -> Result<()> {
     for i in 0..args.episodes {
         let seed = args.seed.wrapping_add(i);
         let controller = match (&replay, args.policy.as_str()) {
-            (Some(rows), _) => Controller::Replay(rows.clone()),
+            (Some(rows), _) => Controller::Replay(rows),
             (None, "scripted") => Controller::Scripted(Box::new(Scripted::new(&cfg))),
             (None, "random") => {
                 Controller::Random(Rng::seed_from(derive_seed(seed, RANDOM_POLICY_STREAM)))
@@ -98,7 +98,7 @@ fn episode(
     env: &mut Crane,
     seed: u64,
     options: &ResetOptions,
-    mut controller: Controller,
+    mut controller: Controller<'_>,
     mut trace: Option<&mut String>,
 ) -> Result<Outcome> {
     let mut obs = env.reset(Some(seed), options)?;

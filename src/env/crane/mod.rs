@@ -82,12 +82,8 @@ impl Crane {
         let world = World::new(&cfg)?;
         let thinnest_part = cfg.rope_radius.min(cfg.boom_radius).min(cfg.hook_radius) * 2.0;
         let substep_travel = world.thinnest_obstacle() + thinnest_part;
-        let q = [
-            0.0,
-            cfg.luff.min,
-            cfg.telescope.min,
-            cfg.hoist.min.max(cfg.hoist.max.min(1.0)),
-        ];
+        // A placeholder until the first reset.
+        let q = [0.0, cfg.luff.min, cfg.telescope.min, cfg.hoist.min];
         let pose = forward(&cfg, &q);
         Ok(Crane {
             obs_space: BoxSpace::uniform(cfg.obs_dim(), -1.0, 1.0),
@@ -348,8 +344,8 @@ impl Env for Crane {
         if let Some(seed) = seed {
             self.rng = Rng::seed_from(seed);
         }
-        // Validate a pinned start before touching the episode, so a refused reset leaves
-        // nothing half set.
+        // A refused start leaves the environment needing a reset, never half way into an
+        // episode.
         self.phase = Phase::NotReset;
         let drawn_goal = self.draw_goal();
         let q = match options.values.get("start") {

@@ -424,5 +424,8 @@ fn crane_scripted_controller_meets_the_bar() {
     }
     assert!(successes >= 95, "scripted successes {successes}/100");
     assert_eq!(collisions, 0);
-    assert_eq!(limit_hits, 0.0, "the controller keeps clear of the hard limits");
+    assert_eq!(
+        limit_hits, 0.0,
+        "the controller keeps clear of the hard limits"
+    );
 }
