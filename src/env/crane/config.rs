@@ -177,7 +177,7 @@ pub struct CraneConfig {
     pub include_velocities: bool,
     /// Append the hook position (by the goal's bounds) to the observation.
     pub include_hook: bool,
-    /// Hook as a dynamic body on a rope joint (not built yet; refused by validation).
+    /// Hook as a dynamic rapier body on a rope joint of length q3, so it swings.
     pub sway: bool,
     /// q0: turret about z. Default ±170°, 0.5 rad/s, 5 rad/s².
     pub slew: JointLimits,
@@ -306,12 +306,6 @@ impl CraneConfig {
         positive("dt_s", self.dt_s)?;
         if self.max_steps == 0 {
             return Err(bad("max_steps must be at least 1".into()));
-        }
-        if self.sway {
-            return Err(bad(
-                "sway = true (hook on a rope joint) is not built yet; use the default vertical rope"
-                    .into(),
-            ));
         }
         for (name, j) in ["slew", "luff", "telescope", "hoist"]
             .iter()

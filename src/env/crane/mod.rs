@@ -27,6 +27,7 @@ mod config;
 mod geometry;
 mod kinematics;
 mod scripted;
+mod sway;
 #[cfg(test)]
 mod tests;
 
@@ -37,6 +38,7 @@ pub use config::{
 pub use geometry::{Contact, Part, World};
 pub use kinematics::{forward, ChainPose, JointMotion, Joints, Point};
 pub use scripted::Scripted;
+pub use sway::Sway;
 
 use crate::env::{check_action, BoxSpace, Env, EnvError, Info, ResetOptions, Step};
 use crate::rng::Rng;
@@ -46,6 +48,9 @@ use crate::rng::Rng;
 const MAX_START_DRAWS: usize = 10_000;
 /// Cap on collision checks per control step (see [`Crane::substeps`]).
 const MAX_SUBSTEPS: usize = 64;
+/// Physics steps per control step in sway mode: 12.5 ms at the default 20 Hz, short against
+/// the pendulum's ≥ 0.9 s period.
+const SWAY_SUBSTEPS: usize = 4;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Phase {
@@ -73,6 +78,8 @@ pub struct Crane {
     /// Collision-free separation that substeps must not exceed (m).
     substep_travel: f64,
     contacts: Vec<Contact>,
+    /// The swinging hook, in sway mode only.
+    sway: Option<Sway>,
 }
 
 impl Crane {
@@ -100,6 +107,7 @@ impl Crane {
             limit_hits: 0,
             substep_travel,
             contacts: Vec::new(),
+            sway: None,
             cfg,
         })
     }
@@ -158,6 +166,10 @@ impl Crane {
 
     fn contacts_at(&mut self, q: &Joints) -> bool {
         self.pose = forward(&self.cfg, q);
+        self.contacts_at_pose()
+    }
+
+    fn contacts_at_pose(&mut self) -> bool {
         self.world.set_pose(&self.pose);
         self.world.contacts(&mut self.contacts);
         !self.contacts.is_empty()
@@ -357,6 +369,11 @@ impl Env for Crane {
         self.v = [0.0; 4];
         self.pose = forward(&self.cfg, &q);
         self.world.set_pose(&self.pose);
+        // A fresh rapier world per episode, so that reset(seed) does not depend on history.
+        self.sway = self
+            .cfg
+            .sway
+            .then(|| Sway::new(&self.pose.tip, &self.pose.hook, q[3], self.cfg.hook_radius));
         self.distance = kinematics::distance(&self.pose.hook, &self.goal);
         self.steps = 0;
         self.limit_hits = 0;
@@ -376,7 +393,10 @@ impl Env for Crane {
         let motions: [JointMotion; 4] = std::array::from_fn(|i| {
             JointMotion::step(joints[i], self.q[i], self.v[i], f64::from(action[i]), dt)
         });
-        let n = self.substeps(&motions);
+        let mut n = self.substeps(&motions);
+        if self.sway.is_some() {
+            n = n.max(SWAY_SUBSTEPS);
+        }
         let mut collided = false;
         for k in 1..=n {
             let q: Joints = if k == n {
@@ -386,7 +406,11 @@ impl Env for Crane {
                 let joints = self.cfg.joints();
                 std::array::from_fn(|i| motions[i].at(joints[i], t))
             };
-            if self.contacts_at(&q) {
+            self.pose = forward(&self.cfg, &q);
+            if let Some(sway) = &mut self.sway {
+                self.pose.hook = sway.advance(&self.pose.tip, q[3], dt / n as f64);
+            }
+            if self.contacts_at_pose() {
                 // The crane stops where it first touched.
                 self.q = q;
                 self.v = [0.0; 4];

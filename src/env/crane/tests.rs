@@ -429,3 +429,73 @@ fn crane_scripted_controller_meets_the_bar() {
         "the controller keeps clear of the hard limits"
     );
 }
+
+fn sway_env() -> Crane {
+    Crane::new(CraneConfig {
+        sway: true,
+        include_hook: true,
+        ..CraneConfig::default()
+    })
+    .unwrap()
+}
+
+/// Hook offset from straight below the tip, and the tip-to-hook distance.
+fn hang(env: &Crane) -> ([f64; 2], f64) {
+    let (t, h) = (env.tip(), env.hook());
+    ([h[0] - t[0], h[1] - t[1]], kinematics::distance(&t, &h))
+}
+
+#[test]
+fn crane_sway_hook_hangs_still_at_rest_and_follows_the_hoist() {
+    let mut env = sway_env();
+    env.reset(Some(0), &opts(Some([-0.5, 0.6, 1.0, 1.5]), Some(GOAL)))
+        .unwrap();
+    for _ in 0..100 {
+        assert!(!env.step(&[0.0; 4]).unwrap().done());
+    }
+    let (off, len) = hang(&env);
+    assert!(off[0].hypot(off[1]) < 1e-3, "offset {off:?}");
+    assert!((len - 1.5).abs() < 0.01, "rope {len}");
+    drive(&mut env, [0.0, 0.0, 0.0, 1.0], 20);
+    drive(&mut env, [0.0; 4], 20);
+    let (_, len) = hang(&env);
+    assert!(
+        (len - env.joints()[3]).abs() < 0.01,
+        "rope {len} vs q3 {}",
+        env.joints()[3]
+    );
+}
+
+#[test]
+fn crane_sway_slewing_makes_the_hook_swing() {
+    let mut env = sway_env();
+    env.reset(Some(0), &opts(Some([-1.0, 0.6, 1.0, 1.5]), Some(GOAL)))
+        .unwrap();
+    drive(&mut env, [1.0, 0.0, 0.0, 0.0], 20);
+    // Stop the slew; the load keeps swinging about the vertical under the tip.
+    let mut offsets = Vec::new();
+    for _ in 0..60 {
+        assert!(!env.step(&[0.0; 4]).unwrap().done());
+        let (off, _) = hang(&env);
+        // Tangential component: along the slew direction at the tip's azimuth.
+        let az = env.joints()[0];
+        offsets.push(-off[0] * az.sin() + off[1] * az.cos());
+    }
+    let max = offsets.iter().cloned().fold(f64::MIN, f64::max);
+    let min = offsets.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(max > 0.02 && min < -0.02, "swing {min}..{max}");
+    // The observation carries the swinging hook.
+    let obs = env.step(&[0.0; 4]).unwrap().obs;
+    assert!((f64::from(obs[7]) * 5.0 - env.hook()[0]).abs() < 1e-5);
+}
+
+#[test]
+fn crane_sway_is_deterministic_across_histories() {
+    let none = ResetOptions::default();
+    let (mut a, mut b) = (sway_env(), sway_env());
+    rollout(&mut b, 3, &none, 200);
+    assert_eq!(
+        rollout(&mut a, 7, &none, 300),
+        rollout(&mut b, 7, &none, 300)
+    );
+}
