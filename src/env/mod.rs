@@ -10,6 +10,8 @@
 
 use std::collections::BTreeMap;
 
+pub mod lunar;
+
 /// A box-shaped space: one `[low, high]` interval per dimension (Gymnasium's `Box`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct BoxSpace {

@@ -1,0 +1,361 @@
+//! The [`Env`] itself: reset draws the terrain and the initial push, step fires the engines,
+//! advances the world one 1/50 s step and scores it, all in Gymnasium's order.
+
+use rapier2d::prelude::Vec2;
+
+use super::consts::*;
+use super::world::LunarWorld;
+use super::{Draws, LunarConfig};
+use crate::env::{check_action, BoxSpace, Env, EnvError, Info, ResetOptions, Step};
+use crate::rng::Rng;
+
+/// How an episode ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// The lander came to rest (Box2D put it to sleep): +100.
+    Landed,
+    /// The hull touched the moon: -100.
+    Crashed,
+    /// |x| ≥ 1 in observation units: -100.
+    OutOfBounds,
+    /// Cut by the time limit.
+    Truncated,
+}
+
+impl Outcome {
+    pub fn name(self) -> &'static str {
+        match self {
+            Outcome::Landed => "landed",
+            Outcome::Crashed => "crashed",
+            Outcome::OutOfBounds => "out_of_bounds",
+            Outcome::Truncated => "truncated",
+        }
+    }
+}
+
+/// What one episode carries between steps.
+struct Episode {
+    world: LunarWorld,
+    /// The previous step's shaping term (None before the reset step).
+    prev_shaping: Option<f64>,
+    /// Latched at the hull's first touch, as Gymnasium's `game_over`.
+    game_over: bool,
+    leg_contact: [bool; 2],
+    /// Box2D's angle is unwrapped; rapier's rotation is not, so the turns are counted here.
+    angle_rad: f64,
+    wrapped_angle_rad: f32,
+    wind_idx: i64,
+    torque_idx: i64,
+    steps: u32,
+    outcome: Option<Outcome>,
+}
+
+/// Gymnasium's `LunarLanderContinuous-v3` on rapier2d.
+pub struct LunarLander {
+    config: LunarConfig,
+    draws: Draws,
+    observation_space: BoxSpace,
+    action_space: BoxSpace,
+    episode: Option<Episode>,
+}
+
+/// Observation scaling, Gymnasium's `state` formula.
+const OBS_X_SCALE: f64 = W / 2.0;
+const OBS_Y_OFFSET: f64 = HELIPAD_Y + LEG_DOWN_PX / SCALE;
+const OBS_Y_SCALE: f64 = H / 2.0;
+
+impl LunarLander {
+    /// A lander drawing from a seeded [`Rng`] (seed 0 until the first `reset(Some(seed))`).
+    pub fn new(config: LunarConfig) -> Result<Self, EnvError> {
+        Self::with_draws(config, Draws::Seeded(Rng::seed_from(0)))
+    }
+
+    /// A lander with its random numbers from `draws` (e.g. recorded from Gymnasium).
+    pub fn with_draws(config: LunarConfig, draws: Draws) -> Result<Self, EnvError> {
+        config.validate()?;
+        let tau = 2.0 * std::f32::consts::PI;
+        Ok(LunarLander {
+            config,
+            draws,
+            observation_space: BoxSpace {
+                low: vec![-2.5, -2.5, -10.0, -10.0, -tau, -10.0, -0.0, -0.0],
+                high: vec![2.5, 2.5, 10.0, 10.0, tau, 10.0, 1.0, 1.0],
+            },
+            action_space: BoxSpace::uniform(2, -1.0, 1.0),
+            episode: None,
+        })
+    }
+
+    /// Replaces the draw source; takes effect at the next reset.
+    pub fn set_draws(&mut self, draws: Draws) {
+        self.draws = draws;
+    }
+
+    pub fn config(&self) -> &LunarConfig {
+        &self.config
+    }
+
+    /// How the current episode ended, once it has.
+    pub fn outcome(&self) -> Option<Outcome> {
+        self.episode.as_ref().and_then(|e| e.outcome)
+    }
+
+    /// Steps taken in the current episode (the reset step not counted).
+    pub fn elapsed_steps(&self) -> u32 {
+        self.episode.as_ref().map_or(0, |e| e.steps)
+    }
+
+    /// The hull's and legs' masses (kg) and the hull's centre of mass in its own frame (m):
+    /// what the tests compare with Box2D's.
+    pub fn mass_properties(&self) -> Option<(f32, f32, Vec2)> {
+        let e = self.episode.as_ref()?;
+        Some(e.world.part_masses())
+    }
+
+    fn terrain(&mut self) -> Result<[f64; CHUNKS], EnvError> {
+        let mut height = [0.0; CHUNKS + 1];
+        for h in height.iter_mut() {
+            *h = self.draws.uniform(0.0, H / 2.0)?;
+        }
+        for h in &mut height[CHUNKS / 2 - 2..=CHUNKS / 2 + 2] {
+            *h = HELIPAD_Y;
+        }
+        let mut smooth = [0.0; CHUNKS];
+        for (i, s) in smooth.iter_mut().enumerate() {
+            // Python's height[-1] is the last element; 0.33 (not 1/3) is Gymnasium's.
+            let before = if i == 0 {
+                height[CHUNKS]
+            } else {
+                height[i - 1]
+            };
+            *s = 0.33 * (before + height[i] + height[i + 1]);
+        }
+        Ok(smooth)
+    }
+
+    /// One control step on the current episode; `action` already checked. Returns the step
+    /// (truncation not yet decided) and the terminal outcome, if any.
+    fn advance(&mut self, action: [f64; 2]) -> Result<(Step, Option<Outcome>), EnvError> {
+        let config = &self.config;
+        let draws = &mut self.draws;
+        let Some(e) = self.episode.as_mut() else {
+            return Err(EnvError::NotReset);
+        };
+        if config.enable_wind && !(e.leg_contact[0] || e.leg_contact[1]) {
+            // tanh(sin(2kx) + sin(πkx)) with k = 0.01 never repeats.
+            let wave = |k: i64| {
+                let k = k as f64;
+                ((0.02 * k).sin() + (std::f64::consts::PI * 0.01 * k).sin()).tanh()
+            };
+            let wind = wave(e.wind_idx) * config.wind_power;
+            e.wind_idx += 1;
+            e.world.hull_force_for_one_step(Vec2::new(wind as f32, 0.0));
+            let torque = wave(e.torque_idx) * config.turbulence_power;
+            e.torque_idx += 1;
+            e.world.hull_torque_for_one_step(torque as f32);
+        }
+
+        let a = action.map(|v| v.clamp(-1.0, 1.0));
+        let pos = e.world.hull_state().position;
+        let angle = e.angle_rad;
+        let (x, y) = (pos.x as f64, pos.y as f64);
+        let tip = (angle.sin(), angle.cos());
+        let side = (-tip.1, tip.0);
+        let d0 = draws.uniform(-1.0, 1.0)? / SCALE;
+        let d1 = draws.uniform(-1.0, 1.0)? / SCALE;
+
+        let mut m_power = 0.0;
+        if a[0] > 0.0 {
+            m_power = (a[0].clamp(0.0, 1.0) + 1.0) * 0.5;
+            let reach = MAIN_ENGINE_Y_LOCATION_PX / SCALE + 2.0 * d0;
+            let ox = tip.0 * reach + side.0 * d1;
+            let oy = -tip.1 * reach - side.1 * d1;
+            let k = MAIN_ENGINE_POWER * m_power;
+            e.world.hull_impulse_at(
+                Vec2::new((-ox * k) as f32, (-oy * k) as f32),
+                Vec2::new((x + ox) as f32, (y + oy) as f32),
+            );
+        }
+        let mut s_power = 0.0;
+        if a[1].abs() > 0.5 {
+            let direction = a[1].signum();
+            s_power = a[1].abs().clamp(0.5, 1.0);
+            let lever = 3.0 * d1 + direction * SIDE_ENGINE_AWAY_PX / SCALE;
+            let ox = tip.0 * d0 + side.0 * lever;
+            let oy = -tip.1 * d0 - side.1 * lever;
+            let k = SIDE_ENGINE_POWER * s_power;
+            e.world.hull_impulse_at(
+                Vec2::new((-ox * k) as f32, (-oy * k) as f32),
+                Vec2::new(
+                    (x + ox - tip.0 * SIDE_ENGINE_X_PX / SCALE) as f32,
+                    (y + oy + tip.1 * SIDE_ENGINE_HEIGHT_PX / SCALE) as f32,
+                ),
+            );
+        }
+
+        e.world.step();
+        if e.world.hull_touching() {
+            e.game_over = true;
+        }
+        for (i, c) in e.leg_contact.iter_mut().enumerate() {
+            *c = e.world.leg_touching(i);
+        }
+        let asleep = e.world.asleep();
+
+        let hull = e.world.hull_state();
+        let wrapped = hull.wrapped_angle_rad;
+        let mut turn = wrapped - e.wrapped_angle_rad;
+        if turn > std::f32::consts::PI {
+            turn -= 2.0 * std::f32::consts::PI;
+        } else if turn < -std::f32::consts::PI {
+            turn += 2.0 * std::f32::consts::PI;
+        }
+        e.wrapped_angle_rad = wrapped;
+        e.angle_rad += turn as f64;
+        // Box2D zeroes the velocities of bodies it puts to sleep.
+        let (vel, angvel) = if asleep {
+            (Vec2::ZERO, 0.0)
+        } else {
+            (hull.velocity, hull.angular_velocity_rad_s)
+        };
+        let pos = hull.position;
+        let state = [
+            (pos.x as f64 - W / 2.0) / OBS_X_SCALE,
+            (pos.y as f64 - OBS_Y_OFFSET) / OBS_Y_SCALE,
+            vel.x as f64 * (W / 2.0) / FPS,
+            vel.y as f64 * (H / 2.0) / FPS,
+            e.angle_rad,
+            20.0 * angvel as f64 / FPS,
+            if e.leg_contact[0] { 1.0 } else { 0.0 },
+            if e.leg_contact[1] { 1.0 } else { 0.0 },
+        ];
+
+        let shaping = -100.0 * (state[0] * state[0] + state[1] * state[1]).sqrt()
+            - 100.0 * (state[2] * state[2] + state[3] * state[3]).sqrt()
+            - 100.0 * state[4].abs()
+            + 10.0 * state[6]
+            + 10.0 * state[7];
+        let mut reward = match e.prev_shaping {
+            Some(prev) => shaping - prev,
+            None => 0.0,
+        };
+        e.prev_shaping = Some(shaping);
+        reward -= m_power * 0.30;
+        reward -= s_power * 0.03;
+
+        // Gymnasium's order: a crash or leaving the screen pays -100, then coming to rest
+        // pays +100 and wins.
+        let mut outcome = None;
+        if e.game_over || state[0].abs() >= 1.0 {
+            reward = -100.0;
+            outcome = Some(if e.game_over {
+                Outcome::Crashed
+            } else {
+                Outcome::OutOfBounds
+            });
+        }
+        if asleep {
+            reward = 100.0;
+            outcome = Some(Outcome::Landed);
+        }
+        let step = Step {
+            obs: state.iter().map(|&v| v as f32).collect(),
+            reward,
+            terminated: outcome.is_some(),
+            truncated: false,
+            info: Info::default(),
+        };
+        Ok((step, outcome))
+    }
+}
+
+impl Env for LunarLander {
+    fn id(&self) -> &'static str {
+        "lunar"
+    }
+
+    fn observation_space(&self) -> &BoxSpace {
+        &self.observation_space
+    }
+
+    fn action_space(&self) -> &BoxSpace {
+        &self.action_space
+    }
+
+    fn reset(&mut self, seed: Option<u64>, options: &ResetOptions) -> Result<Vec<f32>, EnvError> {
+        if let Some(name) = options.values.keys().next() {
+            return Err(EnvError::BadOption {
+                name: name.clone(),
+                reason: "lunar takes no reset options".into(),
+            });
+        }
+        if let Some(seed) = seed {
+            self.draws.reseed(seed);
+        }
+        self.episode = None;
+        let smooth_y = self.terrain()?;
+        let mut world = LunarWorld::new(self.config.gravity as f32, &smooth_y);
+        let fx = self.draws.uniform(-INITIAL_RANDOM, INITIAL_RANDOM)?;
+        let fy = self.draws.uniform(-INITIAL_RANDOM, INITIAL_RANDOM)?;
+        world.hull_force_for_one_step(Vec2::new(fx as f32, fy as f32));
+        let (wind_idx, torque_idx) = if self.config.enable_wind {
+            (
+                self.draws.integer(-9999, 9999)?,
+                self.draws.integer(-9999, 9999)?,
+            )
+        } else {
+            (0, 0)
+        };
+        self.episode = Some(Episode {
+            world,
+            prev_shaping: None,
+            game_over: false,
+            leg_contact: [false; 2],
+            angle_rad: 0.0,
+            wrapped_angle_rad: 0.0,
+            wind_idx,
+            torque_idx,
+            steps: 0,
+            outcome: None,
+        });
+        // Gymnasium returns the observation of one zero-action step taken inside reset.
+        let (step, _) = self.advance([0.0, 0.0])?;
+        Ok(step.obs)
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
+        check_action(&self.action_space, action)?;
+        match &self.episode {
+            None => return Err(EnvError::NotReset),
+            Some(e) if e.outcome.is_some() => return Err(EnvError::StepAfterDone),
+            Some(_) => {}
+        }
+        let (mut step, terminal) = self.advance([action[0] as f64, action[1] as f64])?;
+        let max_steps = self.config.max_episode_steps;
+        let Some(e) = self.episode.as_mut() else {
+            return Err(EnvError::NotReset);
+        };
+        e.steps += 1;
+        let outcome = match terminal {
+            Some(o) => Some(o),
+            None if e.steps >= max_steps => Some(Outcome::Truncated),
+            None => None,
+        };
+        // Gymnasium's TimeLimit flags truncation at the limit even on a terminal step.
+        step.truncated = e.steps >= max_steps;
+        if let Some(o) = outcome {
+            e.outcome = Some(o);
+            step.info
+                .metrics
+                .insert("landed", (o == Outcome::Landed) as u8 as f64);
+            step.info
+                .metrics
+                .insert("crashed", (o == Outcome::Crashed) as u8 as f64);
+            step.info
+                .metrics
+                .insert("out_of_bounds", (o == Outcome::OutOfBounds) as u8 as f64);
+            step.info.events.push(o.name().to_string());
+        }
+        Ok(step)
+    }
+}
