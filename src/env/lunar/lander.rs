@@ -297,7 +297,7 @@ impl Env for LunarLander {
         let mut world = LunarWorld::new(self.config.gravity as f32, &smooth_y);
         let fx = self.draws.uniform(-INITIAL_RANDOM, INITIAL_RANDOM)?;
         let fy = self.draws.uniform(-INITIAL_RANDOM, INITIAL_RANDOM)?;
-        world.hull_force_for_one_step(Vec2::new(fx as f32, fy as f32));
+        world.initial_push(Vec2::new(fx as f32, fy as f32));
         let (wind_idx, torque_idx) = if self.config.enable_wind {
             (
                 self.draws.integer(-9999, 9999)?,
@@ -357,5 +357,336 @@ impl Env for LunarLander {
             step.info.events.push(o.name().to_string());
         }
         Ok(step)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::lunar::heuristic;
+
+    fn lander() -> LunarLander {
+        LunarLander::new(LunarConfig::default()).unwrap()
+    }
+
+    fn reset(env: &mut LunarLander, seed: u64) -> Vec<f32> {
+        env.reset(Some(seed), &ResetOptions::default()).unwrap()
+    }
+
+    /// Gymnasium's recorded episodes: `(policy, draws, actions, observations)`.
+    type GoldenEpisode = (String, Vec<f64>, Vec<[f32; 2]>, Vec<[f32; 8]>);
+
+    fn golden() -> Vec<GoldenEpisode> {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../shared/data/lunar_golden.json"
+        );
+        let text = std::fs::read_to_string(path).expect("shared/data/lunar_golden.json");
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let nums = |x: &serde_json::Value| -> Vec<f64> {
+            x.as_array()
+                .unwrap()
+                .iter()
+                .map(|n| n.as_f64().unwrap())
+                .collect()
+        };
+        v["episodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| {
+                let mut draws = nums(&e["terrain_heights"]);
+                draws.extend(nums(&e["initial_force"]));
+                draws.extend(nums(&e["reset_dispersion"]));
+                let mut actions = Vec::new();
+                let mut obs = vec![std::array::from_fn(|i| nums(&e["reset_obs"])[i] as f32)];
+                for s in e["steps"].as_array().unwrap() {
+                    draws.extend(nums(&s["dispersion"]));
+                    let a = nums(&s["action"]);
+                    actions.push([a[0] as f32, a[1] as f32]);
+                    let o = nums(&s["obs"]);
+                    obs.push(std::array::from_fn(|i| o[i] as f32));
+                }
+                (
+                    e["policy"].as_str().unwrap().to_string(),
+                    draws,
+                    actions,
+                    obs,
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn lunar_golden_free_flight_tracks_box2d() {
+        // Worst |ours - Box2D| per observation dimension over the first 10 free-flight steps
+        // and over the whole free flight.
+        let mut early = [0.0f32; 6];
+        let mut worst = [0.0f32; 6];
+        let mut flight_steps = 0;
+        let mut policy = String::new();
+        for (p, draws, actions, obs) in golden() {
+            policy = p;
+            let mut env =
+                LunarLander::with_draws(LunarConfig::default(), Draws::recorded(draws)).unwrap();
+            let mut ours = vec![env.reset(None, &ResetOptions::default()).unwrap()];
+            for a in &actions {
+                let s = env.step(a).unwrap();
+                let done = s.done();
+                ours.push(s.obs);
+                if done {
+                    break;
+                }
+            }
+            // Free flight: up to (not including) the first step either side reports a contact.
+            for (k, (g, o)) in obs.iter().zip(&ours).enumerate() {
+                if g[6] + g[7] + o[6] + o[7] > 0.0 {
+                    break;
+                }
+                for d in 0..6 {
+                    let err = (g[d] - o[d]).abs();
+                    worst[d] = worst[d].max(err);
+                    if k < 10 {
+                        early[d] = early[d].max(err);
+                    }
+                }
+                flight_steps += 1;
+            }
+        }
+        eprintln!("{policy}: first 10 steps {early:?}, all {flight_steps} steps {worst:?}");
+        assert!(
+            flight_steps > 2000,
+            "only {flight_steps} free-flight steps compared"
+        );
+        // Measured on 30 episodes (3005 steps): first 10 steps <= 0.0024, whole flights
+        // [0.0088, 0.0057, 0.020, 0.0059, 0.016, 0.0077] (x, y, vx, vy, angle, angular
+        // velocity, observation units). What is left comes from Box2D's first-step leg snap
+        // (its lift and turn are modelled, not replayed) and f32 rounding, amplified by the
+        // open-loop replay of actions over up to 200 steps. The bounds are about twice that.
+        assert!(early.iter().all(|&e| e < 0.005), "first 10 steps {early:?}");
+        let bound = [0.02, 0.012, 0.04, 0.012, 0.032, 0.016];
+        for d in 0..6 {
+            assert!(worst[d] < bound[d], "dim {d}: {} >= {}", worst[d], bound[d]);
+        }
+    }
+
+    fn shaping(s: &[f32]) -> f64 {
+        let s: Vec<f64> = s.iter().map(|&v| v as f64).collect();
+        -100.0 * (s[0] * s[0] + s[1] * s[1]).sqrt()
+            - 100.0 * (s[2] * s[2] + s[3] * s[3]).sqrt()
+            - 100.0 * s[4].abs()
+            + 10.0 * s[6]
+            + 10.0 * s[7]
+    }
+
+    #[test]
+    fn lunar_action_mapping_thresholds_and_clipping() {
+        let first = |a: [f32; 2]| {
+            let mut env = lander();
+            reset(&mut env, 3);
+            env.step(&a).unwrap()
+        };
+        let off = first([0.0, 0.0]);
+        // a0 = 0 keeps the main engine off, |a1| = 0.5 the side engines.
+        assert_eq!(first([0.0, 0.5]).obs, off.obs);
+        assert_eq!(first([-1.0, -0.5]).obs, off.obs);
+        assert_ne!(first([0.01, 0.0]).obs, off.obs);
+        assert_ne!(first([0.0, 0.51]).obs, off.obs);
+        // Clipping: beyond 1 is full power.
+        assert_eq!(first([5.0, -3.0]).obs, first([1.0, -1.0]).obs);
+        assert_eq!(first([5.0, -3.0]).reward, first([1.0, -1.0]).reward);
+        let mut env = lander();
+        reset(&mut env, 3);
+        assert!(matches!(
+            env.step(&[f32::NAN, 0.0]),
+            Err(EnvError::NonFiniteAction { index: 0, .. })
+        ));
+        assert!(matches!(
+            env.step(&[0.0]),
+            Err(EnvError::ActionShape {
+                expected: 2,
+                got: 1
+            })
+        ));
+    }
+
+    #[test]
+    fn lunar_reward_is_shaping_difference_minus_fuel() {
+        let mut env = lander();
+        let mut obs = reset(&mut env, 11);
+        let mut rng = Rng::seed_from(5);
+        for _ in 0..60 {
+            let a = [
+                rng.uniform_range(-1.0, 1.0) as f32,
+                rng.uniform_range(-1.0, 1.0) as f32,
+            ];
+            let s = env.step(&a).unwrap();
+            if s.done() {
+                break;
+            }
+            let m = if a[0] > 0.0 {
+                (a[0] as f64 + 1.0) / 2.0
+            } else {
+                0.0
+            };
+            let side = if a[1].abs() > 0.5 {
+                (a[1].abs() as f64).clamp(0.5, 1.0)
+            } else {
+                0.0
+            };
+            let expected = shaping(&s.obs) - shaping(&obs) - 0.3 * m - 0.03 * side;
+            // The observation is f32; the reward comes from the f64 state.
+            assert!(
+                (s.reward - expected).abs() < 1e-3,
+                "{} vs {expected}",
+                s.reward
+            );
+            obs = s.obs;
+        }
+    }
+
+    #[test]
+    fn lunar_terminal_rewards_latch_and_step_after_done_is_an_error() {
+        // Zero actions from seed 0: a free fall that ends on the hull.
+        let mut env = lander();
+        reset(&mut env, 0);
+        let mut last = None;
+        for _ in 0..1000 {
+            let s = env.step(&[0.0, 0.0]).unwrap();
+            if s.done() {
+                last = Some(s);
+                break;
+            }
+        }
+        let last = last.expect("a free fall ends");
+        assert!(last.terminated && last.reward == -100.0);
+        assert_eq!(env.outcome(), Some(Outcome::Crashed));
+        assert_eq!(last.info.metric("crashed"), Some(1.0));
+        assert_eq!(env.step(&[0.0, 0.0]), Err(EnvError::StepAfterDone));
+        assert_eq!(env.step(&[1.0, 0.0]), Err(EnvError::StepAfterDone));
+        // The heuristic comes to rest with both legs down: +100 wins over the shaping.
+        let mut obs = reset(&mut env, 0);
+        loop {
+            let s = env.step(&heuristic(&obs)).unwrap();
+            if s.done() {
+                assert_eq!(env.outcome(), Some(Outcome::Landed));
+                assert!(s.terminated && s.reward == 100.0);
+                break;
+            }
+            obs = s.obs;
+        }
+        let mut fresh = lander();
+        assert_eq!(fresh.step(&[0.0, 0.0]), Err(EnvError::NotReset));
+    }
+
+    #[test]
+    fn lunar_truncates_at_the_step_limit() {
+        let config = LunarConfig {
+            max_episode_steps: 5,
+            ..Default::default()
+        };
+        let mut env = LunarLander::new(config).unwrap();
+        let mut obs = reset(&mut env, 1);
+        for k in 1..=5 {
+            let s = env.step(&heuristic(&obs)).unwrap();
+            assert_eq!(s.truncated, k == 5);
+            assert!(!s.terminated);
+            obs = s.obs;
+        }
+        assert_eq!(env.outcome(), Some(Outcome::Truncated));
+        assert_eq!(env.step(&[0.0, 0.0]), Err(EnvError::StepAfterDone));
+    }
+
+    #[test]
+    fn lunar_seeded_episodes_repeat_and_differ_across_seeds() {
+        let run = |seed| {
+            let mut env = lander();
+            let mut obs = reset(&mut env, seed);
+            let mut all = obs.clone();
+            for _ in 0..100 {
+                let s = env.step(&heuristic(&obs)).unwrap();
+                all.extend(&s.obs);
+                if s.done() {
+                    break;
+                }
+                obs = s.obs;
+            }
+            all
+        };
+        assert_eq!(run(7), run(7));
+        assert_ne!(run(7), run(8));
+        let mut env = lander();
+        let opts = ResetOptions {
+            values: [("goal".to_string(), vec![1.0])].into(),
+        };
+        assert!(matches!(
+            env.reset(Some(1), &opts),
+            Err(EnvError::BadOption { .. })
+        ));
+    }
+
+    #[test]
+    fn lunar_observations_stay_inside_the_declared_bounds() {
+        let mut env = lander();
+        let space = env.observation_space().clone();
+        let mut rng = Rng::seed_from(9);
+        let mut steps = 0;
+        for seed in 0..200 {
+            let mut obs = reset(&mut env, seed);
+            assert!(space.contains(&obs), "{obs:?}");
+            loop {
+                let a = if seed % 2 == 0 {
+                    [
+                        rng.uniform_range(-1.0, 1.0) as f32,
+                        rng.uniform_range(-1.0, 1.0) as f32,
+                    ]
+                } else {
+                    heuristic(&obs)
+                };
+                let s = env.step(&a).unwrap();
+                steps += 1;
+                assert!(space.contains(&s.obs), "seed {seed}: {:?}", s.obs);
+                if s.done() {
+                    break;
+                }
+                obs = s.obs;
+            }
+        }
+        assert!(steps > 20_000, "{steps}");
+    }
+
+    #[test]
+    fn lunar_mass_properties_match_box2d() {
+        let mut env = lander();
+        reset(&mut env, 0);
+        let (hull, leg, com) = env.mass_properties().unwrap();
+        assert!((hull - 4.8167).abs() < 1e-3 && (leg - 0.0711).abs() < 1e-3);
+        assert!((com.y - 0.1013).abs() < 1e-3);
+    }
+
+    /// The spec's fidelity bar (Gymnasium on Box2D: mean 280.3, 99 of 100 above 200).
+    #[test]
+    fn lunar_heuristic_scores_like_gymnasium() {
+        let mut env = lander();
+        let mut returns = Vec::new();
+        for seed in 0..100 {
+            let mut obs = reset(&mut env, seed);
+            let mut ret = 0.0;
+            loop {
+                let s = env.step(&heuristic(&obs)).unwrap();
+                ret += s.reward;
+                if s.done() {
+                    break;
+                }
+                obs = s.obs;
+            }
+            returns.push(ret);
+        }
+        let mean = returns.iter().sum::<f64>() / 100.0;
+        let above = returns.iter().filter(|&&r| r > 200.0).count();
+        assert!(
+            mean >= 250.0 && above >= 95,
+            "mean {mean}, {above} above 200"
+        );
     }
 }

@@ -201,6 +201,21 @@ impl LunarWorld {
         self.hull_impulse_at(force * DT_S, at);
     }
 
+    /// Reset's random push: a force on the hull's centre for the first step. Box2D applies
+    /// it while snapping the legs into their joints, which turns the lander 1.844 times as
+    /// much as the same force on the assembled lander does (the replay of Gymnasium's
+    /// episodes gives angular velocity / Fx = -1.8315e-4 obs units per N on Box2D against
+    /// -0.9930e-4 here, linear in Fx). The push is therefore applied that much further from
+    /// the lander's centre of mass, which keeps its linear effect exact.
+    pub fn initial_push(&mut self, force: Vec2) {
+        const SNAP_TURN_GAIN: f32 = 1.8444;
+        let b = self.body();
+        let com = b.center_of_mass();
+        let hull_com = b.position().transform_point(self.hull_com);
+        let at = com + SNAP_TURN_GAIN * (hull_com - com);
+        self.hull_impulse_at(force * DT_S, at);
+    }
+
     /// A torque on the hull for one step, as an angular impulse.
     pub fn hull_torque_for_one_step(&mut self, torque: f32) {
         self.w.bodies[self.lander].apply_torque_impulse(torque * DT_S, true);
