@@ -11,6 +11,9 @@
 use std::collections::BTreeMap;
 
 pub mod lunar;
+pub mod vec_env;
+
+pub use vec_env::{EpisodeEnd, VecEnv};
 
 /// A box-shaped space: one `[low, high]` interval per dimension (Gymnasium's `Box`).
 #[derive(Clone, Debug, PartialEq)]

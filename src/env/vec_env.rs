@@ -1,0 +1,291 @@
+//! N environments stepped together for a PPO rollout, with automatic reset.
+//!
+//! Observations, rewards and done flags go into the caller's flat buffers (no per-step
+//! allocation there). When env i's episode ends, its slot in `obs` holds the first
+//! observation of the next episode and the [`EpisodeEnd`] keeps the final one, so the learner
+//! can bootstrap truncated episodes from it. Env i is seeded with `derive_seed(run_seed, i)`
+//! at the first reset; later episodes continue each env's own stream.
+
+use rayon::prelude::*;
+
+use super::{Env, EnvError, Info, ResetOptions};
+use crate::rng::derive_seed;
+
+/// One finished episode, reported by the step that ended it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeEnd {
+    /// Index of the environment in the VecEnv.
+    pub env: usize,
+    /// Undiscounted return.
+    pub episode_return: f64,
+    pub length: u32,
+    pub terminated: bool,
+    pub truncated: bool,
+    /// The observation the episode ended on (bootstrap from it when truncated).
+    pub final_obs: Vec<f32>,
+    /// The last step's info (its metrics: `landed`, `crashed`, ...).
+    pub info: Info,
+}
+
+struct Slot {
+    env: Box<dyn Env>,
+    episode_return: f64,
+    length: u32,
+}
+
+/// N boxed environments with the same spaces.
+pub struct VecEnv {
+    slots: Vec<Slot>,
+    obs_dim: usize,
+    act_dim: usize,
+    run_seed: u64,
+    /// `None` steps inline (threads = 1).
+    pool: Option<rayon::ThreadPool>,
+}
+
+impl VecEnv {
+    /// `threads` = 1 steps inline; more steps the envs across a pool of that size.
+    pub fn new(envs: Vec<Box<dyn Env>>, run_seed: u64, threads: usize) -> Result<Self, EnvError> {
+        let first = envs
+            .first()
+            .ok_or_else(|| EnvError::Config("a VecEnv needs at least one env".into()))?;
+        let obs_dim = first.observation_space().dim();
+        let act_dim = first.action_space().dim();
+        if envs
+            .iter()
+            .any(|e| e.observation_space().dim() != obs_dim || e.action_space().dim() != act_dim)
+        {
+            return Err(EnvError::Config(
+                "all envs of a VecEnv need the same spaces".into(),
+            ));
+        }
+        let pool = match threads {
+            0 => return Err(EnvError::Config("threads must be at least 1".into())),
+            1 => None,
+            n => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .map_err(|e| EnvError::Config(format!("thread pool: {e}")))?,
+            ),
+        };
+        Ok(VecEnv {
+            slots: envs
+                .into_iter()
+                .map(|env| Slot {
+                    env,
+                    episode_return: 0.0,
+                    length: 0,
+                })
+                .collect(),
+            obs_dim,
+            act_dim,
+            run_seed,
+            pool,
+        })
+    }
+
+    pub fn num_envs(&self) -> usize {
+        self.slots.len()
+    }
+
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    fn check_len(name: &str, got: usize, expected: usize) -> Result<(), EnvError> {
+        if got == expected {
+            Ok(())
+        } else {
+            Err(EnvError::Config(format!(
+                "{name} buffer has {got} values, expected {expected}"
+            )))
+        }
+    }
+
+    /// Resets every env with its derived seed; writes `n_envs × obs_dim` observations.
+    pub fn reset(&mut self, obs: &mut [f32]) -> Result<(), EnvError> {
+        Self::check_len("obs", obs.len(), self.slots.len() * self.obs_dim)?;
+        let options = ResetOptions::default();
+        for (i, (slot, out)) in self
+            .slots
+            .iter_mut()
+            .zip(obs.chunks_mut(self.obs_dim))
+            .enumerate()
+        {
+            let o = slot
+                .env
+                .reset(Some(derive_seed(self.run_seed, i as u64)), &options)?;
+            out.copy_from_slice(&o);
+            slot.episode_return = 0.0;
+            slot.length = 0;
+        }
+        Ok(())
+    }
+
+    /// Steps every env with its row of `actions` (`n_envs × act_dim`). Writes observations,
+    /// rewards and flags; an env whose episode ended is reset (continuing its stream) and its
+    /// end is appended to `ends` (which is not cleared).
+    pub fn step(
+        &mut self,
+        actions: &[f32],
+        obs: &mut [f32],
+        rewards: &mut [f32],
+        terminated: &mut [bool],
+        truncated: &mut [bool],
+        ends: &mut Vec<EpisodeEnd>,
+    ) -> Result<(), EnvError> {
+        let n = self.slots.len();
+        Self::check_len("actions", actions.len(), n * self.act_dim)?;
+        Self::check_len("obs", obs.len(), n * self.obs_dim)?;
+        Self::check_len("rewards", rewards.len(), n)?;
+        Self::check_len("terminated", terminated.len(), n)?;
+        Self::check_len("truncated", truncated.len(), n)?;
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        match &self.pool {
+            None => {
+                for (i, ((((slot, a), o), r), (te, tr))) in self
+                    .slots
+                    .iter_mut()
+                    .zip(actions.chunks(ad))
+                    .zip(obs.chunks_mut(od))
+                    .zip(rewards.iter_mut())
+                    .zip(terminated.iter_mut().zip(truncated.iter_mut()))
+                    .enumerate()
+                {
+                    if let Some(end) = step_slot(i, slot, a, o, r, te, tr)? {
+                        ends.push(end);
+                    }
+                }
+            }
+            Some(pool) => {
+                let slots = &mut self.slots;
+                let results: Vec<Result<Option<EpisodeEnd>, EnvError>> = pool.install(|| {
+                    slots
+                        .par_iter_mut()
+                        .zip(actions.par_chunks(ad))
+                        .zip(obs.par_chunks_mut(od))
+                        .zip(rewards.par_iter_mut())
+                        .zip(terminated.par_iter_mut().zip(truncated.par_iter_mut()))
+                        .enumerate()
+                        .map(|(i, ((((slot, a), o), r), (te, tr)))| {
+                            step_slot(i, slot, a, o, r, te, tr)
+                        })
+                        .collect()
+                });
+                for r in results {
+                    if let Some(end) = r? {
+                        ends.push(end);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn step_slot(
+    i: usize,
+    slot: &mut Slot,
+    action: &[f32],
+    obs: &mut [f32],
+    reward: &mut f32,
+    terminated: &mut bool,
+    truncated: &mut bool,
+) -> Result<Option<EpisodeEnd>, EnvError> {
+    let step = slot.env.step(action)?;
+    slot.episode_return += step.reward;
+    slot.length += 1;
+    *reward = step.reward as f32;
+    *terminated = step.terminated;
+    *truncated = step.truncated;
+    if !step.done() {
+        obs.copy_from_slice(&step.obs);
+        return Ok(None);
+    }
+    let end = EpisodeEnd {
+        env: i,
+        episode_return: slot.episode_return,
+        length: slot.length,
+        terminated: step.terminated,
+        truncated: step.truncated,
+        final_obs: step.obs,
+        info: step.info,
+    };
+    let next = slot.env.reset(None, &ResetOptions::default())?;
+    obs.copy_from_slice(&next);
+    slot.episode_return = 0.0;
+    slot.length = 0;
+    Ok(Some(end))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::lunar::{LunarConfig, LunarLander};
+    use crate::rng::Rng;
+
+    fn lunar_vec(n: usize, threads: usize) -> VecEnv {
+        let envs: Vec<Box<dyn Env>> = (0..n)
+            .map(|_| Box::new(LunarLander::new(LunarConfig::default()).unwrap()) as Box<dyn Env>)
+            .collect();
+        VecEnv::new(envs, 42, threads).unwrap()
+    }
+
+    fn rollout(threads: usize) -> (Vec<f32>, Vec<EpisodeEnd>) {
+        let mut v = lunar_vec(4, threads);
+        let mut obs = vec![0.0; 4 * 8];
+        v.reset(&mut obs).unwrap();
+        let (mut r, mut te, mut tr) = (vec![0.0; 4], vec![false; 4], vec![false; 4]);
+        let mut ends = Vec::new();
+        let mut rng = Rng::seed_from(1);
+        let mut trace = Vec::new();
+        for _ in 0..600 {
+            let a: Vec<f32> = (0..8)
+                .map(|_| rng.uniform_range(-1.0, 1.0) as f32)
+                .collect();
+            v.step(&a, &mut obs, &mut r, &mut te, &mut tr, &mut ends)
+                .unwrap();
+            trace.extend(&obs);
+            trace.extend(&r);
+        }
+        (trace, ends)
+    }
+
+    #[test]
+    fn lunar_vec_env_resets_on_done_and_threads_do_not_change_results() {
+        let (inline, ends) = rollout(1);
+        let (threaded, ends2) = rollout(2);
+        assert_eq!(inline, threaded);
+        assert_eq!(ends, ends2);
+        // Random actions end lunar episodes in a few hundred steps: 600 steps × 4 envs end
+        // several.
+        assert!(ends.len() >= 5, "{} episodes ended", ends.len());
+        for e in &ends {
+            assert!(e.terminated && e.length > 0 && e.final_obs.len() == 8);
+            assert_eq!(e.info.metrics.len(), 3);
+        }
+        // Envs are seeded differently.
+        let first: Vec<u32> = ends.iter().take(4).map(|e| e.length).collect();
+        assert!(first.windows(2).any(|w| w[0] != w[1]), "{first:?}");
+    }
+
+    #[test]
+    fn lunar_vec_env_refuses_wrong_buffer_sizes() {
+        let mut v = lunar_vec(2, 1);
+        let mut obs = vec![0.0; 15];
+        assert!(v.reset(&mut obs).is_err());
+        let mut obs = vec![0.0; 16];
+        v.reset(&mut obs).unwrap();
+        let (mut r, mut te, mut tr) = (vec![0.0; 2], vec![false; 2], vec![false; 2]);
+        let mut ends = Vec::new();
+        assert!(v
+            .step(&[0.0; 3], &mut obs, &mut r, &mut te, &mut tr, &mut ends)
+            .is_err());
+        assert!(VecEnv::new(Vec::new(), 0, 1).is_err());
+    }
+}
