@@ -689,4 +689,20 @@ mod tests {
             "mean {mean}, {above} above 200"
         );
     }
+
+    /// Box2D: all 10 recorded zero-action episodes end at -100 (the legs' 40 N·m motors
+    /// yield on a free-fall impact and the hull hits). The rigid legs here survive most free
+    /// falls (89 of seeds 0..99 "land"): a known gap, kept visible until the legs yield.
+    #[test]
+    #[ignore = "known gap: rigid legs do not yield on hard impacts"]
+    fn lunar_zero_policy_crashes_like_box2d() {
+        let mut env = lander();
+        let mut crashed = 0;
+        for seed in 0..20 {
+            reset(&mut env, seed);
+            while !env.step(&[0.0, 0.0]).unwrap().done() {}
+            crashed += (env.outcome() == Some(Outcome::Crashed)) as u32;
+        }
+        assert!(crashed >= 19, "{crashed} of 20 crashed");
+    }
 }
