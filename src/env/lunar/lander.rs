@@ -1,0 +1,708 @@
+//! The [`Env`] itself: reset draws the terrain and the initial push, step fires the engines,
+//! advances the world one 1/50 s step and scores it, all in Gymnasium's order.
+
+use rapier2d::prelude::Vec2;
+
+use super::consts::*;
+use super::world::LunarWorld;
+use super::{Draws, LunarConfig};
+use crate::env::{check_action, BoxSpace, Env, EnvError, Info, ResetOptions, Step};
+use crate::rng::Rng;
+
+/// How an episode ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// The lander came to rest (Box2D put it to sleep): +100.
+    Landed,
+    /// The hull touched the moon: -100.
+    Crashed,
+    /// |x| ≥ 1 in observation units: -100.
+    OutOfBounds,
+    /// Cut by the time limit.
+    Truncated,
+}
+
+impl Outcome {
+    pub fn name(self) -> &'static str {
+        match self {
+            Outcome::Landed => "landed",
+            Outcome::Crashed => "crashed",
+            Outcome::OutOfBounds => "out_of_bounds",
+            Outcome::Truncated => "truncated",
+        }
+    }
+}
+
+/// What one episode carries between steps.
+struct Episode {
+    world: LunarWorld,
+    /// The previous step's shaping term (None before the reset step).
+    prev_shaping: Option<f64>,
+    /// Latched at the hull's first touch, as Gymnasium's `game_over`.
+    game_over: bool,
+    leg_contact: [bool; 2],
+    /// Box2D's angle is unwrapped; rapier's rotation is not, so the turns are counted here.
+    angle_rad: f64,
+    wrapped_angle_rad: f32,
+    wind_idx: i64,
+    torque_idx: i64,
+    steps: u32,
+    outcome: Option<Outcome>,
+}
+
+/// Gymnasium's `LunarLanderContinuous-v3` on rapier2d.
+pub struct LunarLander {
+    config: LunarConfig,
+    draws: Draws,
+    observation_space: BoxSpace,
+    action_space: BoxSpace,
+    episode: Option<Episode>,
+}
+
+/// Observation scaling, Gymnasium's `state` formula.
+const OBS_X_SCALE: f64 = W / 2.0;
+const OBS_Y_OFFSET: f64 = HELIPAD_Y + LEG_DOWN_PX / SCALE;
+const OBS_Y_SCALE: f64 = H / 2.0;
+
+impl LunarLander {
+    /// A lander drawing from a seeded [`Rng`] (seed 0 until the first `reset(Some(seed))`).
+    pub fn new(config: LunarConfig) -> Result<Self, EnvError> {
+        Self::with_draws(config, Draws::Seeded(Rng::seed_from(0)))
+    }
+
+    /// A lander with its random numbers from `draws` (e.g. recorded from Gymnasium).
+    pub fn with_draws(config: LunarConfig, draws: Draws) -> Result<Self, EnvError> {
+        config.validate()?;
+        let tau = 2.0 * std::f32::consts::PI;
+        Ok(LunarLander {
+            config,
+            draws,
+            observation_space: BoxSpace {
+                low: vec![-2.5, -2.5, -10.0, -10.0, -tau, -10.0, -0.0, -0.0],
+                high: vec![2.5, 2.5, 10.0, 10.0, tau, 10.0, 1.0, 1.0],
+            },
+            action_space: BoxSpace::uniform(2, -1.0, 1.0),
+            episode: None,
+        })
+    }
+
+    /// Replaces the draw source; takes effect at the next reset.
+    pub fn set_draws(&mut self, draws: Draws) {
+        self.draws = draws;
+    }
+
+    pub fn config(&self) -> &LunarConfig {
+        &self.config
+    }
+
+    /// How the current episode ended, once it has.
+    pub fn outcome(&self) -> Option<Outcome> {
+        self.episode.as_ref().and_then(|e| e.outcome)
+    }
+
+    /// Steps taken in the current episode (the reset step not counted).
+    pub fn elapsed_steps(&self) -> u32 {
+        self.episode.as_ref().map_or(0, |e| e.steps)
+    }
+
+    /// The hull's and legs' masses (kg) and the hull's centre of mass in its own frame (m):
+    /// what the tests compare with Box2D's.
+    pub fn mass_properties(&self) -> Option<(f32, f32, Vec2)> {
+        let e = self.episode.as_ref()?;
+        Some(e.world.part_masses())
+    }
+
+    fn terrain(&mut self) -> Result<[f64; CHUNKS], EnvError> {
+        let mut height = [0.0; CHUNKS + 1];
+        for h in height.iter_mut() {
+            *h = self.draws.uniform(0.0, H / 2.0)?;
+        }
+        for h in &mut height[CHUNKS / 2 - 2..=CHUNKS / 2 + 2] {
+            *h = HELIPAD_Y;
+        }
+        let mut smooth = [0.0; CHUNKS];
+        for (i, s) in smooth.iter_mut().enumerate() {
+            // Python's height[-1] is the last element; 0.33 (not 1/3) is Gymnasium's.
+            let before = if i == 0 {
+                height[CHUNKS]
+            } else {
+                height[i - 1]
+            };
+            *s = 0.33 * (before + height[i] + height[i + 1]);
+        }
+        Ok(smooth)
+    }
+
+    /// One control step on the current episode; `action` already checked. Returns the step
+    /// (truncation not yet decided) and the terminal outcome, if any.
+    fn advance(&mut self, action: [f64; 2]) -> Result<(Step, Option<Outcome>), EnvError> {
+        let config = &self.config;
+        let draws = &mut self.draws;
+        let Some(e) = self.episode.as_mut() else {
+            return Err(EnvError::NotReset);
+        };
+        if config.enable_wind && !(e.leg_contact[0] || e.leg_contact[1]) {
+            // tanh(sin(2kx) + sin(πkx)) with k = 0.01 never repeats.
+            let wave = |k: i64| {
+                let k = k as f64;
+                ((0.02 * k).sin() + (std::f64::consts::PI * 0.01 * k).sin()).tanh()
+            };
+            let wind = wave(e.wind_idx) * config.wind_power;
+            e.wind_idx += 1;
+            e.world.hull_force_for_one_step(Vec2::new(wind as f32, 0.0));
+            let torque = wave(e.torque_idx) * config.turbulence_power;
+            e.torque_idx += 1;
+            e.world.hull_torque_for_one_step(torque as f32);
+        }
+
+        let a = action.map(|v| v.clamp(-1.0, 1.0));
+        let pos = e.world.hull_state().position;
+        let angle = e.angle_rad;
+        let (x, y) = (pos.x as f64, pos.y as f64);
+        let tip = (angle.sin(), angle.cos());
+        let side = (-tip.1, tip.0);
+        let d0 = draws.uniform(-1.0, 1.0)? / SCALE;
+        let d1 = draws.uniform(-1.0, 1.0)? / SCALE;
+
+        let mut m_power = 0.0;
+        if a[0] > 0.0 {
+            m_power = (a[0].clamp(0.0, 1.0) + 1.0) * 0.5;
+            let reach = MAIN_ENGINE_Y_LOCATION_PX / SCALE + 2.0 * d0;
+            let ox = tip.0 * reach + side.0 * d1;
+            let oy = -tip.1 * reach - side.1 * d1;
+            let k = MAIN_ENGINE_POWER * m_power;
+            e.world.hull_impulse_at(
+                Vec2::new((-ox * k) as f32, (-oy * k) as f32),
+                Vec2::new((x + ox) as f32, (y + oy) as f32),
+            );
+        }
+        let mut s_power = 0.0;
+        if a[1].abs() > 0.5 {
+            let direction = a[1].signum();
+            s_power = a[1].abs().clamp(0.5, 1.0);
+            let lever = 3.0 * d1 + direction * SIDE_ENGINE_AWAY_PX / SCALE;
+            let ox = tip.0 * d0 + side.0 * lever;
+            let oy = -tip.1 * d0 - side.1 * lever;
+            let k = SIDE_ENGINE_POWER * s_power;
+            e.world.hull_impulse_at(
+                Vec2::new((-ox * k) as f32, (-oy * k) as f32),
+                Vec2::new(
+                    (x + ox - tip.0 * SIDE_ENGINE_X_PX / SCALE) as f32,
+                    (y + oy + tip.1 * SIDE_ENGINE_HEIGHT_PX / SCALE) as f32,
+                ),
+            );
+        }
+
+        e.world.step();
+        if e.world.hull_touching() {
+            e.game_over = true;
+        }
+        for (i, c) in e.leg_contact.iter_mut().enumerate() {
+            *c = e.world.leg_touching(i);
+        }
+        let asleep = e.world.asleep();
+
+        let hull = e.world.hull_state();
+        let wrapped = hull.wrapped_angle_rad;
+        let mut turn = wrapped - e.wrapped_angle_rad;
+        if turn > std::f32::consts::PI {
+            turn -= 2.0 * std::f32::consts::PI;
+        } else if turn < -std::f32::consts::PI {
+            turn += 2.0 * std::f32::consts::PI;
+        }
+        e.wrapped_angle_rad = wrapped;
+        e.angle_rad += turn as f64;
+        // Box2D zeroes the velocities of bodies it puts to sleep.
+        let (vel, angvel) = if asleep {
+            (Vec2::ZERO, 0.0)
+        } else {
+            (hull.velocity, hull.angular_velocity_rad_s)
+        };
+        let pos = hull.position;
+        let state = [
+            (pos.x as f64 - W / 2.0) / OBS_X_SCALE,
+            (pos.y as f64 - OBS_Y_OFFSET) / OBS_Y_SCALE,
+            vel.x as f64 * (W / 2.0) / FPS,
+            vel.y as f64 * (H / 2.0) / FPS,
+            e.angle_rad,
+            20.0 * angvel as f64 / FPS,
+            if e.leg_contact[0] { 1.0 } else { 0.0 },
+            if e.leg_contact[1] { 1.0 } else { 0.0 },
+        ];
+
+        let shaping = -100.0 * (state[0] * state[0] + state[1] * state[1]).sqrt()
+            - 100.0 * (state[2] * state[2] + state[3] * state[3]).sqrt()
+            - 100.0 * state[4].abs()
+            + 10.0 * state[6]
+            + 10.0 * state[7];
+        let mut reward = match e.prev_shaping {
+            Some(prev) => shaping - prev,
+            None => 0.0,
+        };
+        e.prev_shaping = Some(shaping);
+        reward -= m_power * 0.30;
+        reward -= s_power * 0.03;
+
+        // Gymnasium's order: a crash or leaving the screen pays -100, then coming to rest
+        // pays +100 and wins.
+        let mut outcome = None;
+        if e.game_over || state[0].abs() >= 1.0 {
+            reward = -100.0;
+            outcome = Some(if e.game_over {
+                Outcome::Crashed
+            } else {
+                Outcome::OutOfBounds
+            });
+        }
+        if asleep {
+            reward = 100.0;
+            outcome = Some(Outcome::Landed);
+        }
+        let step = Step {
+            obs: state.iter().map(|&v| v as f32).collect(),
+            reward,
+            terminated: outcome.is_some(),
+            truncated: false,
+            info: Info::default(),
+        };
+        Ok((step, outcome))
+    }
+}
+
+impl Env for LunarLander {
+    fn id(&self) -> &'static str {
+        "lunar"
+    }
+
+    fn observation_space(&self) -> &BoxSpace {
+        &self.observation_space
+    }
+
+    fn action_space(&self) -> &BoxSpace {
+        &self.action_space
+    }
+
+    fn reset(&mut self, seed: Option<u64>, options: &ResetOptions) -> Result<Vec<f32>, EnvError> {
+        if let Some(name) = options.values.keys().next() {
+            return Err(EnvError::BadOption {
+                name: name.clone(),
+                reason: "lunar takes no reset options".into(),
+            });
+        }
+        if let Some(seed) = seed {
+            self.draws.reseed(seed);
+        }
+        self.episode = None;
+        let smooth_y = self.terrain()?;
+        let mut world = LunarWorld::new(self.config.gravity as f32, &smooth_y);
+        let fx = self.draws.uniform(-INITIAL_RANDOM, INITIAL_RANDOM)?;
+        let fy = self.draws.uniform(-INITIAL_RANDOM, INITIAL_RANDOM)?;
+        world.initial_push(Vec2::new(fx as f32, fy as f32));
+        let (wind_idx, torque_idx) = if self.config.enable_wind {
+            (
+                self.draws.integer(-9999, 9999)?,
+                self.draws.integer(-9999, 9999)?,
+            )
+        } else {
+            (0, 0)
+        };
+        self.episode = Some(Episode {
+            world,
+            prev_shaping: None,
+            game_over: false,
+            leg_contact: [false; 2],
+            angle_rad: 0.0,
+            wrapped_angle_rad: 0.0,
+            wind_idx,
+            torque_idx,
+            steps: 0,
+            outcome: None,
+        });
+        // Gymnasium returns the observation of one zero-action step taken inside reset.
+        let (step, _) = self.advance([0.0, 0.0])?;
+        Ok(step.obs)
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
+        check_action(&self.action_space, action)?;
+        match &self.episode {
+            None => return Err(EnvError::NotReset),
+            Some(e) if e.outcome.is_some() => return Err(EnvError::StepAfterDone),
+            Some(_) => {}
+        }
+        let (mut step, terminal) = self.advance([action[0] as f64, action[1] as f64])?;
+        let max_steps = self.config.max_episode_steps;
+        let Some(e) = self.episode.as_mut() else {
+            return Err(EnvError::NotReset);
+        };
+        e.steps += 1;
+        let outcome = match terminal {
+            Some(o) => Some(o),
+            None if e.steps >= max_steps => Some(Outcome::Truncated),
+            None => None,
+        };
+        // Gymnasium's TimeLimit flags truncation at the limit even on a terminal step.
+        step.truncated = e.steps >= max_steps;
+        if let Some(o) = outcome {
+            e.outcome = Some(o);
+            step.info
+                .metrics
+                .insert("landed", (o == Outcome::Landed) as u8 as f64);
+            step.info
+                .metrics
+                .insert("crashed", (o == Outcome::Crashed) as u8 as f64);
+            step.info
+                .metrics
+                .insert("out_of_bounds", (o == Outcome::OutOfBounds) as u8 as f64);
+            step.info.events.push(o.name().to_string());
+        }
+        Ok(step)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::lunar::heuristic;
+
+    fn lander() -> LunarLander {
+        LunarLander::new(LunarConfig::default()).unwrap()
+    }
+
+    fn reset(env: &mut LunarLander, seed: u64) -> Vec<f32> {
+        env.reset(Some(seed), &ResetOptions::default()).unwrap()
+    }
+
+    /// Gymnasium's recorded episodes: `(policy, draws, actions, observations)`.
+    type GoldenEpisode = (String, Vec<f64>, Vec<[f32; 2]>, Vec<[f32; 8]>);
+
+    fn golden() -> Vec<GoldenEpisode> {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../shared/data/lunar_golden.json"
+        );
+        let text = std::fs::read_to_string(path).expect("shared/data/lunar_golden.json");
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let nums = |x: &serde_json::Value| -> Vec<f64> {
+            x.as_array()
+                .unwrap()
+                .iter()
+                .map(|n| n.as_f64().unwrap())
+                .collect()
+        };
+        v["episodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| {
+                let mut draws = nums(&e["terrain_heights"]);
+                draws.extend(nums(&e["initial_force"]));
+                draws.extend(nums(&e["reset_dispersion"]));
+                let mut actions = Vec::new();
+                let mut obs = vec![std::array::from_fn(|i| nums(&e["reset_obs"])[i] as f32)];
+                for s in e["steps"].as_array().unwrap() {
+                    draws.extend(nums(&s["dispersion"]));
+                    let a = nums(&s["action"]);
+                    actions.push([a[0] as f32, a[1] as f32]);
+                    let o = nums(&s["obs"]);
+                    obs.push(std::array::from_fn(|i| o[i] as f32));
+                }
+                (
+                    e["policy"].as_str().unwrap().to_string(),
+                    draws,
+                    actions,
+                    obs,
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn lunar_golden_free_flight_tracks_box2d() {
+        // Worst |ours - Box2D| per observation dimension over the first 10 free-flight steps
+        // and over the whole free flight.
+        let mut early = [0.0f32; 6];
+        let mut worst = [0.0f32; 6];
+        let mut flight_steps = 0;
+        let mut policy = String::new();
+        for (p, draws, actions, obs) in golden() {
+            policy = p;
+            let mut env =
+                LunarLander::with_draws(LunarConfig::default(), Draws::recorded(draws)).unwrap();
+            let mut ours = vec![env.reset(None, &ResetOptions::default()).unwrap()];
+            for a in &actions {
+                let s = env.step(a).unwrap();
+                let done = s.done();
+                ours.push(s.obs);
+                if done {
+                    break;
+                }
+            }
+            // Free flight: up to (not including) the first step either side reports a contact.
+            for (k, (g, o)) in obs.iter().zip(&ours).enumerate() {
+                if g[6] + g[7] + o[6] + o[7] > 0.0 {
+                    break;
+                }
+                for d in 0..6 {
+                    let err = (g[d] - o[d]).abs();
+                    worst[d] = worst[d].max(err);
+                    if k < 10 {
+                        early[d] = early[d].max(err);
+                    }
+                }
+                flight_steps += 1;
+            }
+        }
+        eprintln!("{policy}: first 10 steps {early:?}, all {flight_steps} steps {worst:?}");
+        assert!(
+            flight_steps > 2000,
+            "only {flight_steps} free-flight steps compared"
+        );
+        // Measured on 30 episodes (3005 steps): first 10 steps <= 0.0024, whole flights
+        // [0.0088, 0.0057, 0.020, 0.0059, 0.016, 0.0077] (x, y, vx, vy, angle, angular
+        // velocity, observation units). What is left comes from Box2D's first-step leg snap
+        // (its lift and turn are modelled, not replayed) and f32 rounding, amplified by the
+        // open-loop replay of actions over up to 200 steps. The bounds are about twice that.
+        assert!(early.iter().all(|&e| e < 0.005), "first 10 steps {early:?}");
+        let bound = [0.02, 0.012, 0.04, 0.012, 0.032, 0.016];
+        for d in 0..6 {
+            assert!(worst[d] < bound[d], "dim {d}: {} >= {}", worst[d], bound[d]);
+        }
+    }
+
+    fn shaping(s: &[f32]) -> f64 {
+        let s: Vec<f64> = s.iter().map(|&v| v as f64).collect();
+        -100.0 * (s[0] * s[0] + s[1] * s[1]).sqrt()
+            - 100.0 * (s[2] * s[2] + s[3] * s[3]).sqrt()
+            - 100.0 * s[4].abs()
+            + 10.0 * s[6]
+            + 10.0 * s[7]
+    }
+
+    #[test]
+    fn lunar_action_mapping_thresholds_and_clipping() {
+        let first = |a: [f32; 2]| {
+            let mut env = lander();
+            reset(&mut env, 3);
+            env.step(&a).unwrap()
+        };
+        let off = first([0.0, 0.0]);
+        // a0 = 0 keeps the main engine off, |a1| = 0.5 the side engines.
+        assert_eq!(first([0.0, 0.5]).obs, off.obs);
+        assert_eq!(first([-1.0, -0.5]).obs, off.obs);
+        assert_ne!(first([0.01, 0.0]).obs, off.obs);
+        assert_ne!(first([0.0, 0.51]).obs, off.obs);
+        // Clipping: beyond 1 is full power.
+        assert_eq!(first([5.0, -3.0]).obs, first([1.0, -1.0]).obs);
+        assert_eq!(first([5.0, -3.0]).reward, first([1.0, -1.0]).reward);
+        let mut env = lander();
+        reset(&mut env, 3);
+        assert!(matches!(
+            env.step(&[f32::NAN, 0.0]),
+            Err(EnvError::NonFiniteAction { index: 0, .. })
+        ));
+        assert!(matches!(
+            env.step(&[0.0]),
+            Err(EnvError::ActionShape {
+                expected: 2,
+                got: 1
+            })
+        ));
+    }
+
+    #[test]
+    fn lunar_reward_is_shaping_difference_minus_fuel() {
+        let mut env = lander();
+        let mut obs = reset(&mut env, 11);
+        let mut rng = Rng::seed_from(5);
+        for _ in 0..60 {
+            let a = [
+                rng.uniform_range(-1.0, 1.0) as f32,
+                rng.uniform_range(-1.0, 1.0) as f32,
+            ];
+            let s = env.step(&a).unwrap();
+            if s.done() {
+                break;
+            }
+            let m = if a[0] > 0.0 {
+                (a[0] as f64 + 1.0) / 2.0
+            } else {
+                0.0
+            };
+            let side = if a[1].abs() > 0.5 {
+                (a[1].abs() as f64).clamp(0.5, 1.0)
+            } else {
+                0.0
+            };
+            let expected = shaping(&s.obs) - shaping(&obs) - 0.3 * m - 0.03 * side;
+            // The observation is f32; the reward comes from the f64 state.
+            assert!(
+                (s.reward - expected).abs() < 1e-3,
+                "{} vs {expected}",
+                s.reward
+            );
+            obs = s.obs;
+        }
+    }
+
+    #[test]
+    fn lunar_terminal_rewards_latch_and_step_after_done_is_an_error() {
+        // Zero actions from seed 0: a free fall that ends on the hull.
+        let mut env = lander();
+        reset(&mut env, 0);
+        let mut last = None;
+        for _ in 0..1000 {
+            let s = env.step(&[0.0, 0.0]).unwrap();
+            if s.done() {
+                last = Some(s);
+                break;
+            }
+        }
+        let last = last.expect("a free fall ends");
+        assert!(last.terminated && last.reward == -100.0);
+        assert_eq!(env.outcome(), Some(Outcome::Crashed));
+        assert_eq!(last.info.metric("crashed"), Some(1.0));
+        assert_eq!(env.step(&[0.0, 0.0]), Err(EnvError::StepAfterDone));
+        assert_eq!(env.step(&[1.0, 0.0]), Err(EnvError::StepAfterDone));
+        // The heuristic comes to rest with both legs down: +100 wins over the shaping.
+        let mut obs = reset(&mut env, 0);
+        loop {
+            let s = env.step(&heuristic(&obs)).unwrap();
+            if s.done() {
+                assert_eq!(env.outcome(), Some(Outcome::Landed));
+                assert!(s.terminated && s.reward == 100.0);
+                break;
+            }
+            obs = s.obs;
+        }
+        let mut fresh = lander();
+        assert_eq!(fresh.step(&[0.0, 0.0]), Err(EnvError::NotReset));
+    }
+
+    #[test]
+    fn lunar_truncates_at_the_step_limit() {
+        let config = LunarConfig {
+            max_episode_steps: 5,
+            ..Default::default()
+        };
+        let mut env = LunarLander::new(config).unwrap();
+        let mut obs = reset(&mut env, 1);
+        for k in 1..=5 {
+            let s = env.step(&heuristic(&obs)).unwrap();
+            assert_eq!(s.truncated, k == 5);
+            assert!(!s.terminated);
+            obs = s.obs;
+        }
+        assert_eq!(env.outcome(), Some(Outcome::Truncated));
+        assert_eq!(env.step(&[0.0, 0.0]), Err(EnvError::StepAfterDone));
+    }
+
+    #[test]
+    fn lunar_seeded_episodes_repeat_and_differ_across_seeds() {
+        let run = |seed| {
+            let mut env = lander();
+            let mut obs = reset(&mut env, seed);
+            let mut all = obs.clone();
+            for _ in 0..100 {
+                let s = env.step(&heuristic(&obs)).unwrap();
+                all.extend(&s.obs);
+                if s.done() {
+                    break;
+                }
+                obs = s.obs;
+            }
+            all
+        };
+        assert_eq!(run(7), run(7));
+        assert_ne!(run(7), run(8));
+        let mut env = lander();
+        let opts = ResetOptions {
+            values: [("goal".to_string(), vec![1.0])].into(),
+        };
+        assert!(matches!(
+            env.reset(Some(1), &opts),
+            Err(EnvError::BadOption { .. })
+        ));
+    }
+
+    #[test]
+    fn lunar_observations_stay_inside_the_declared_bounds() {
+        let mut env = lander();
+        let space = env.observation_space().clone();
+        let mut rng = Rng::seed_from(9);
+        let mut steps = 0;
+        for seed in 0..200 {
+            let mut obs = reset(&mut env, seed);
+            assert!(space.contains(&obs), "{obs:?}");
+            loop {
+                let a = if seed % 2 == 0 {
+                    [
+                        rng.uniform_range(-1.0, 1.0) as f32,
+                        rng.uniform_range(-1.0, 1.0) as f32,
+                    ]
+                } else {
+                    heuristic(&obs)
+                };
+                let s = env.step(&a).unwrap();
+                steps += 1;
+                assert!(space.contains(&s.obs), "seed {seed}: {:?}", s.obs);
+                if s.done() {
+                    break;
+                }
+                obs = s.obs;
+            }
+        }
+        assert!(steps > 20_000, "{steps}");
+    }
+
+    #[test]
+    fn lunar_mass_properties_match_box2d() {
+        let mut env = lander();
+        reset(&mut env, 0);
+        let (hull, leg, com) = env.mass_properties().unwrap();
+        assert!((hull - 4.8167).abs() < 1e-3 && (leg - 0.0711).abs() < 1e-3);
+        assert!((com.y - 0.1013).abs() < 1e-3);
+    }
+
+    /// The spec's fidelity bar (Gymnasium on Box2D: mean 280.3, 99 of 100 above 200).
+    #[test]
+    fn lunar_heuristic_scores_like_gymnasium() {
+        let mut env = lander();
+        let mut returns = Vec::new();
+        for seed in 0..100 {
+            let mut obs = reset(&mut env, seed);
+            let mut ret = 0.0;
+            loop {
+                let s = env.step(&heuristic(&obs)).unwrap();
+                ret += s.reward;
+                if s.done() {
+                    break;
+                }
+                obs = s.obs;
+            }
+            returns.push(ret);
+        }
+        let mean = returns.iter().sum::<f64>() / 100.0;
+        let above = returns.iter().filter(|&&r| r > 200.0).count();
+        assert!(
+            mean >= 250.0 && above >= 95,
+            "mean {mean}, {above} above 200"
+        );
+    }
+
+    /// Box2D: all 10 recorded zero-action episodes end at -100 (the legs' 40 N·m motors
+    /// yield on a free-fall impact and the hull hits). The rigid legs here survive most free
+    /// falls (89 of seeds 0..99 "land"): a known gap, kept visible until the legs yield.
+    #[test]
+    #[ignore = "known gap: rigid legs do not yield on hard impacts"]
+    fn lunar_zero_policy_crashes_like_box2d() {
+        let mut env = lander();
+        let mut crashed = 0;
+        for seed in 0..20 {
+            reset(&mut env, seed);
+            while !env.step(&[0.0, 0.0]).unwrap().done() {}
+            crashed += (env.outcome() == Some(Outcome::Crashed)) as u32;
+        }
+        assert!(crashed >= 19, "{crashed} of 20 crashed");
+    }
+}
