@@ -6,9 +6,11 @@
 //! [`cli::main`].
 
 pub mod cli;
+pub mod config;
 pub mod env;
 pub mod error;
 pub mod policy;
+pub mod ppo;
 pub mod rng;
 
 pub use error::Error;

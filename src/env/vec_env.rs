@@ -3,8 +3,10 @@
 //! Observations, rewards and done flags go into the caller's flat buffers (no per-step
 //! allocation there). When env i's episode ends, its slot in `obs` holds the first
 //! observation of the next episode and the [`EpisodeEnd`] keeps the final one, so the learner
-//! can bootstrap truncated episodes from it. Env i is seeded with `derive_seed(run_seed, i)`
-//! at the first reset; later episodes continue each env's own stream.
+//! can bootstrap truncated episodes from it. Episode k of env i is reset with the seed
+//! [`episode_seed`]`(run_seed, i, k)`, and each slot records the actions of its current episode,
+//! so a [`VecEnv::snapshot`] (episode index + actions so far) restores the exact state by
+//! replay: that is how a checkpointed run resumes bit for bit without serialising physics.
 
 use rayon::prelude::*;
 
@@ -31,6 +33,22 @@ struct Slot {
     env: Box<dyn Env>,
     episode_return: f64,
     length: u32,
+    /// Index of the current episode of this env (0 for the first).
+    episode: u64,
+    /// The actions of the current episode so far, flat.
+    actions: Vec<f32>,
+}
+
+/// The seed of episode `k` of env `i` in a run seeded `run_seed`.
+pub fn episode_seed(run_seed: u64, i: usize, k: u64) -> u64 {
+    derive_seed(derive_seed(run_seed, i as u64), k)
+}
+
+/// Where one env of a [`VecEnv`] is: enough to rebuild its state by replay.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvCursor {
+    pub episode: u64,
+    pub actions: Vec<f32>,
 }
 
 /// N boxed environments with the same spaces.
@@ -76,6 +94,8 @@ impl VecEnv {
                     env,
                     episode_return: 0.0,
                     length: 0,
+                    episode: 0,
+                    actions: Vec::new(),
                 })
                 .collect(),
             obs_dim,
@@ -109,27 +129,66 @@ impl VecEnv {
 
     /// Resets every env with its derived seed; writes `n_envs × obs_dim` observations.
     pub fn reset(&mut self, obs: &mut [f32]) -> Result<(), EnvError> {
+        let n = self.slots.len();
+        self.restore(&vec![EnvCursor { episode: 0, actions: Vec::new() }; n], obs)
+    }
+
+    /// Where each env is now.
+    pub fn snapshot(&self) -> Vec<EnvCursor> {
+        self.slots
+            .iter()
+            .map(|s| EnvCursor {
+                episode: s.episode,
+                actions: s.actions.clone(),
+            })
+            .collect()
+    }
+
+    /// Puts every env where a [`snapshot`](Self::snapshot) found it: resets it with its
+    /// episode's seed and replays the recorded actions. Writes the current observations.
+    pub fn restore(&mut self, cursors: &[EnvCursor], obs: &mut [f32]) -> Result<(), EnvError> {
         Self::check_len("obs", obs.len(), self.slots.len() * self.obs_dim)?;
+        Self::check_len("cursors", cursors.len(), self.slots.len())?;
         let options = ResetOptions::default();
-        for (i, (slot, out)) in self
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        for (i, ((slot, out), cur)) in self
             .slots
             .iter_mut()
-            .zip(obs.chunks_mut(self.obs_dim))
+            .zip(obs.chunks_mut(od))
+            .zip(cursors)
             .enumerate()
         {
-            let o = slot
+            if cur.actions.len() % ad != 0 {
+                return Err(EnvError::Config(format!(
+                    "env {i}: {} recorded action values is not a multiple of {ad}",
+                    cur.actions.len()
+                )));
+            }
+            let mut o = slot
                 .env
-                .reset(Some(derive_seed(self.run_seed, i as u64)), &options)?;
-            out.copy_from_slice(&o);
+                .reset(Some(episode_seed(self.run_seed, i, cur.episode)), &options)?;
             slot.episode_return = 0.0;
             slot.length = 0;
+            for a in cur.actions.chunks(ad) {
+                let step = slot.env.step(a)?;
+                if step.done() {
+                    return Err(EnvError::Config(format!(
+                        "env {i}: the replayed episode ended after {} steps; the snapshot \
+                         belongs to another configuration",
+                        slot.length + 1
+                    )));
+                }
+                slot.episode_return += step.reward;
+                slot.length += 1;
+                o = step.obs;
+            }
+            slot.episode = cur.episode;
+            slot.actions.clone_from(&cur.actions);
+            out.copy_from_slice(&o);
         }
         Ok(())
     }
 
-    /// Steps every env with its row of `actions` (`n_envs × act_dim`). Writes observations,
-    /// rewards and flags; an env whose episode ended is reset (continuing its stream) and its
-    /// end is appended to `ends` (which is not cleared).
     pub fn step(
         &mut self,
         actions: &[f32],
@@ -146,6 +205,7 @@ impl VecEnv {
         Self::check_len("terminated", terminated.len(), n)?;
         Self::check_len("truncated", truncated.len(), n)?;
         let (od, ad) = (self.obs_dim, self.act_dim);
+        let run_seed = self.run_seed;
         match &self.pool {
             None => {
                 for (i, ((((slot, a), o), r), (te, tr))) in self
@@ -157,7 +217,7 @@ impl VecEnv {
                     .zip(terminated.iter_mut().zip(truncated.iter_mut()))
                     .enumerate()
                 {
-                    if let Some(end) = step_slot(i, slot, a, o, r, te, tr)? {
+                    if let Some(end) = step_slot(run_seed, i, slot, a, o, r, te, tr)? {
                         ends.push(end);
                     }
                 }
@@ -173,7 +233,7 @@ impl VecEnv {
                         .zip(terminated.par_iter_mut().zip(truncated.par_iter_mut()))
                         .enumerate()
                         .map(|(i, ((((slot, a), o), r), (te, tr)))| {
-                            step_slot(i, slot, a, o, r, te, tr)
+                            step_slot(run_seed, i, slot, a, o, r, te, tr)
                         })
                         .collect()
                 });
@@ -188,7 +248,9 @@ impl VecEnv {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn step_slot(
+    run_seed: u64,
     i: usize,
     slot: &mut Slot,
     action: &[f32],
@@ -198,6 +260,7 @@ fn step_slot(
     truncated: &mut bool,
 ) -> Result<Option<EpisodeEnd>, EnvError> {
     let step = slot.env.step(action)?;
+    slot.actions.extend_from_slice(action);
     slot.episode_return += step.reward;
     slot.length += 1;
     *reward = step.reward as f32;
@@ -216,7 +279,11 @@ fn step_slot(
         final_obs: step.obs,
         info: step.info,
     };
-    let next = slot.env.reset(None, &ResetOptions::default())?;
+    slot.episode += 1;
+    slot.actions.clear();
+    let next = slot
+        .env
+        .reset(Some(episode_seed(run_seed, i, slot.episode)), &ResetOptions::default())?;
     obs.copy_from_slice(&next);
     slot.episode_return = 0.0;
     slot.length = 0;
@@ -272,6 +339,42 @@ mod tests {
         // Envs are seeded differently.
         let first: Vec<u32> = ends.iter().take(4).map(|e| e.length).collect();
         assert!(first.windows(2).any(|w| w[0] != w[1]), "{first:?}");
+    }
+
+    #[test]
+    fn lunar_vec_env_snapshot_restores_the_exact_state() {
+        let mut v = lunar_vec(3, 1);
+        let mut obs = vec![0.0; 3 * 8];
+        v.reset(&mut obs).unwrap();
+        let (mut r, mut te, mut tr) = (vec![0.0; 3], vec![false; 3], vec![false; 3]);
+        let mut ends = Vec::new();
+        let mut rng = Rng::seed_from(3);
+        let mut act = |rng: &mut Rng| -> Vec<f32> {
+            (0..6).map(|_| rng.uniform_range(-1.0, 1.0) as f32).collect()
+        };
+        for _ in 0..250 {
+            v.step(&act(&mut rng), &mut obs, &mut r, &mut te, &mut tr, &mut ends).unwrap();
+        }
+        assert!(!ends.is_empty(), "some episodes ended before the snapshot");
+        let snap = v.snapshot();
+        let rng_at_snap = rng.clone();
+        let mut rest = |v: &mut VecEnv, obs: &mut Vec<f32>, mut rng: Rng| {
+            let mut trace = obs.clone();
+            let mut ends = Vec::new();
+            for _ in 0..250 {
+                v.step(&act(&mut rng), obs, &mut r, &mut te, &mut tr, &mut ends).unwrap();
+                trace.extend_from_slice(obs);
+                trace.extend_from_slice(&r);
+            }
+            (trace, ends)
+        };
+        let (a, ends_a) = rest(&mut v, &mut obs, rng_at_snap.clone());
+        let mut w = lunar_vec(3, 1);
+        let mut obs_w = vec![0.0; 3 * 8];
+        w.restore(&snap, &mut obs_w).unwrap();
+        let (b, ends_b) = rest(&mut w, &mut obs_w, rng_at_snap);
+        assert_eq!(a, b);
+        assert_eq!(ends_a, ends_b, "episode returns and lengths carry over the restore");
     }
 
     #[test]

@@ -10,7 +10,7 @@ use crate::env::EnvError;
 
 /// One joint's hard limits and actuator bounds (rad and rad/s for revolute joints, m and m/s
 /// for prismatic ones). A TOML table for a joint must give all four numbers.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct JointLimits {
     pub min: f64,
@@ -27,7 +27,7 @@ impl JointLimits {
 
 /// The pen around the drop zone: four walls whose inner faces bound `x ∈ [x_min, x_max]`,
 /// `y ∈ [y_min, y_max]`.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PenConfig {
     pub x_min: f64,
@@ -53,7 +53,7 @@ impl Default for PenConfig {
 
 /// The wall between start zone and pen, radial along `azimuth` from `radius_min` to
 /// `radius_max`.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DividerConfig {
     pub enabled: bool,
@@ -78,7 +78,7 @@ impl Default for DividerConfig {
 }
 
 /// An extra box obstacle (`[[env.obstacles]]`), rotated by `yaw` about the vertical.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ObstacleConfig {
     pub centre: [f64; 3],
@@ -88,7 +88,7 @@ pub struct ObstacleConfig {
 }
 
 /// Where the hook starts: azimuth, horizontal radius and height of the hook centre.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StartZone {
     pub azimuth_min: f64,
@@ -113,7 +113,7 @@ impl Default for StartZone {
 }
 
 /// The box the goal is drawn from (uniformly).
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GoalBox {
     pub x_min: f64,
@@ -138,7 +138,7 @@ impl Default for GoalBox {
 }
 
 /// Table 4 of the paper: `r = c3 (d_{t-1} - d_t) + r_b + r_p + r_l`.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RewardConfig {
     /// Progress reward per metre of hook-to-goal distance gained.
@@ -166,7 +166,7 @@ impl Default for RewardConfig {
 }
 
 /// The whole crane environment's settings; `Default` is the spec.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CraneConfig {
     /// Control period (s).

@@ -6,7 +6,7 @@ use super::consts::MAX_EPISODE_STEPS;
 use crate::env::EnvError;
 
 /// Settings of one lunar environment; `Default` is Gymnasium's `LunarLanderContinuous-v3`.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LunarConfig {
     /// Vertical gravity, m/s²; Gymnasium asserts -12 < g < 0.

@@ -1,0 +1,279 @@
+//! The actor and critic MLPs (f32), their parameters, and orthogonal initialisation.
+//!
+//! The actor is a shared trunk with one linear head per distribution parameter (μ and ln σ, or
+//! the raw α and β), as in the paper; for the Gaussian, ln σ can instead be one state-independent
+//! parameter per action dimension (SB3's default). The critic is a separate MLP. Weights are
+//! stored `[in, out]` so a layer is one `x · W + b`.
+//!
+//! Parameters live in one ordered [`Params`] set, addressed by names like `actor.trunk.0.weight`,
+//! which is also how checkpoints store them.
+
+use candle_core::{DType, Device, Result, Tensor, Var};
+use nalgebra::DMatrix;
+
+use super::ops;
+use crate::rng::Rng;
+
+/// Hidden-layer activation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Activation {
+    Tanh,
+    Relu,
+}
+
+impl Activation {
+    fn apply(self, x: &Tensor) -> Result<Tensor> {
+        match self {
+            Activation::Tanh => ops::tanh(x),
+            Activation::Relu => x.relu(),
+        }
+    }
+}
+
+/// How the Gaussian's ln σ is produced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LogStd {
+    /// One learned parameter per action dimension (SB3's default).
+    StateIndependent,
+    /// A head of the actor's trunk, like the other parameter.
+    Head,
+}
+
+/// Named trainable tensors, in a fixed order.
+#[derive(Default)]
+pub struct Params {
+    pub vars: Vec<(String, Var)>,
+}
+
+impl Params {
+    fn push(&mut self, name: String, t: Tensor) -> Result<Var> {
+        let v = Var::from_tensor(&t)?;
+        self.vars.push((name, v.clone()));
+        Ok(v)
+    }
+
+    pub fn get(&self, name: &str) -> Option<&Var> {
+        self.vars.iter().find(|(n, _)| n == name).map(|(_, v)| v)
+    }
+
+    /// Number of scalar parameters.
+    pub fn count(&self) -> usize {
+        self.vars.iter().map(|(_, v)| v.elem_count()).sum()
+    }
+}
+
+/// An orthogonal `[rows, cols]` matrix scaled by `gain` (Saxe et al.; what
+/// `torch.nn.init.orthogonal_` does): QR of a Gaussian matrix with the signs of R's diagonal.
+pub fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut Rng) -> DMatrix<f64> {
+    let (r, c) = (rows.max(cols), rows.min(cols));
+    let a = DMatrix::from_fn(r, c, |_, _| rng.normal());
+    let qr = a.qr();
+    let mut q = qr.q();
+    let rd = qr.r();
+    for j in 0..c {
+        if rd[(j, j)] < 0.0 {
+            q.column_mut(j).neg_mut();
+        }
+    }
+    let q = if rows >= cols { q } else { q.transpose() };
+    q * gain
+}
+
+/// One dense layer.
+struct Linear {
+    w: Var,
+    b: Var,
+}
+
+impl Linear {
+    fn new(p: &mut Params, name: &str, inp: usize, out: usize, gain: f64, rng: &mut Rng) -> Result<Self> {
+        // Stored [in, out]: the orthogonal matrix of torch's [out, in] layout, transposed.
+        let m = orthogonal(out, inp, gain, rng).transpose();
+        let w: Vec<f32> = (0..inp)
+            .flat_map(|i| (0..out).map(move |o| (i, o)))
+            .map(|(i, o)| m[(i, o)] as f32)
+            .collect();
+        let w = p.push(format!("{name}.weight"), Tensor::from_vec(w, (inp, out), &Device::Cpu)?)?;
+        let b = p.push(format!("{name}.bias"), Tensor::zeros(out, DType::F32, &Device::Cpu)?)?;
+        Ok(Linear { w, b })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        x.matmul(self.w.as_tensor())?.broadcast_add(self.b.as_tensor())
+    }
+}
+
+struct Mlp {
+    layers: Vec<Linear>,
+    activation: Activation,
+}
+
+impl Mlp {
+    fn new(p: &mut Params, name: &str, inp: usize, hidden: &[usize], act: Activation, rng: &mut Rng) -> Result<Self> {
+        let mut layers = Vec::new();
+        let mut d = inp;
+        for (i, &h) in hidden.iter().enumerate() {
+            layers.push(Linear::new(p, &format!("{name}.{i}"), d, h, 2f64.sqrt(), rng)?);
+            d = h;
+        }
+        Ok(Mlp { layers, activation: act })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mut h = x.clone();
+        for l in &self.layers {
+            h = self.activation.apply(&l.forward(&h)?)?;
+        }
+        Ok(h)
+    }
+}
+
+/// Shape of the networks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetSpec {
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub actor_hidden: Vec<usize>,
+    pub critic_hidden: Vec<usize>,
+    pub activation: Activation,
+    /// `Some` for the Gaussian: how ln σ is made, and its initial value.
+    pub log_std: Option<(LogStd, f64)>,
+}
+
+/// The actor's raw heads for a batch: `[batch, act_dim]` each, f32.
+pub struct Heads {
+    pub p0: Tensor,
+    pub p1: Tensor,
+}
+
+pub struct ActorCritic {
+    pub params: Params,
+    /// Names of the actor's parameters come first in `params`; this many of them.
+    pub n_actor: usize,
+    trunk: Mlp,
+    head0: Linear,
+    head1: Option<Linear>,
+    log_std: Option<Var>,
+    critic: Mlp,
+    value: Linear,
+    pub spec: NetSpec,
+}
+
+impl ActorCritic {
+    /// Builds and initialises the networks with CleanRL's gains: √2 hidden, 0.01 policy heads,
+    /// 1 value head, zero biases.
+    pub fn new(spec: NetSpec, rng: &mut Rng) -> Result<Self> {
+        let mut p = Params::default();
+        let trunk = Mlp::new(&mut p, "actor.trunk", spec.obs_dim, &spec.actor_hidden, spec.activation, rng)?;
+        let h = *spec.actor_hidden.last().unwrap_or(&spec.obs_dim);
+        let head0 = Linear::new(&mut p, "actor.head0", h, spec.act_dim, 0.01, rng)?;
+        let (head1, log_std) = match spec.log_std {
+            Some((LogStd::StateIndependent, init)) => {
+                let t = Tensor::full(init as f32, (1, spec.act_dim), &Device::Cpu)?;
+                (None, Some(p.push("actor.log_std".into(), t)?))
+            }
+            _ => (Some(Linear::new(&mut p, "actor.head1", h, spec.act_dim, 0.01, rng)?), None),
+        };
+        let n_actor = p.vars.len();
+        let critic = Mlp::new(&mut p, "critic.trunk", spec.obs_dim, &spec.critic_hidden, spec.activation, rng)?;
+        let hc = *spec.critic_hidden.last().unwrap_or(&spec.obs_dim);
+        let value = Linear::new(&mut p, "critic.value", hc, 1, 1.0, rng)?;
+        // A head-produced ln σ starts at its configured value through the bias.
+        if let (Some((LogStd::Head, init)), Some(h1)) = (spec.log_std, head1.as_ref()) {
+            h1.b.set(&Tensor::full(init as f32, spec.act_dim, &Device::Cpu)?)?;
+        }
+        Ok(ActorCritic {
+            params: p,
+            n_actor,
+            trunk,
+            head0,
+            head1,
+            log_std,
+            critic,
+            value,
+            spec,
+        })
+    }
+
+    /// The actor's raw heads for observations `[batch, obs_dim]`.
+    pub fn actor(&self, obs: &Tensor) -> Result<Heads> {
+        let h = self.trunk.forward(obs)?;
+        let p0 = self.head0.forward(&h)?;
+        let p1 = match (&self.head1, &self.log_std) {
+            (Some(l), _) => l.forward(&h)?,
+            (None, Some(ls)) => ls.as_tensor().broadcast_as(p0.shape())?,
+            (None, None) => unreachable!("the constructor makes a head or a log_std"),
+        };
+        Ok(Heads { p0, p1 })
+    }
+
+    /// State values `[batch]`.
+    pub fn value(&self, obs: &Tensor) -> Result<Tensor> {
+        self.value.forward(&self.critic.forward(obs)?)?.squeeze(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn orthogonal_is_orthogonal_with_gain() {
+        let mut rng = Rng::seed_from(1);
+        for (r, c) in [(64, 8), (8, 64), (33, 33)] {
+            let m = orthogonal(r, c, 2.0, &mut rng);
+            let g = if r >= c { m.transpose() * &m } else { &m * m.transpose() };
+            let k = r.min(c);
+            for i in 0..k {
+                for j in 0..k {
+                    let want = if i == j { 4.0 } else { 0.0 };
+                    assert!((g[(i, j)] - want).abs() < 1e-10, "({r},{c}) G[{i},{j}] = {}", g[(i, j)]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn shapes_and_initial_heads() {
+        let spec = NetSpec {
+            obs_dim: 8,
+            act_dim: 2,
+            actor_hidden: vec![64, 64],
+            critic_hidden: vec![128, 128],
+            activation: Activation::Tanh,
+            log_std: Some((LogStd::StateIndependent, -0.5)),
+        };
+        let net = ActorCritic::new(spec, &mut Rng::seed_from(0)).unwrap();
+        let obs = Tensor::ones((5, 8), DType::F32, &Device::Cpu).unwrap();
+        let h = net.actor(&obs).unwrap();
+        assert_eq!(h.p0.dims(), &[5, 2]);
+        assert_eq!(h.p1.to_vec2::<f32>().unwrap()[4], vec![-0.5, -0.5]);
+        // The 0.01-gain head keeps initial means near zero.
+        assert!(h.p0.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap() < 0.1);
+        assert_eq!(net.value(&obs).unwrap().dims(), &[5]);
+        // 8·64+64 + 64·64+64 + 64·2+2 + 2 (log_std) + 8·128+128 + 128·128+128 + 128+1
+        assert_eq!(net.params.count(), 576 + 4160 + 130 + 2 + 1152 + 16512 + 129);
+        assert_eq!(net.n_actor, 7);
+    }
+
+    #[test]
+    fn same_seed_same_weights() {
+        let spec = NetSpec {
+            obs_dim: 3,
+            act_dim: 1,
+            actor_hidden: vec![4],
+            critic_hidden: vec![4],
+            activation: Activation::Relu,
+            log_std: None,
+        };
+        let a = ActorCritic::new(spec.clone(), &mut Rng::seed_from(9)).unwrap();
+        let b = ActorCritic::new(spec, &mut Rng::seed_from(9)).unwrap();
+        for ((na, va), (nb, vb)) in a.params.vars.iter().zip(&b.params.vars) {
+            assert_eq!(na, nb);
+            let x = va.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            assert_eq!(x, vb.flatten_all().unwrap().to_vec1::<f32>().unwrap());
+        }
+    }
+}

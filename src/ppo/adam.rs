@@ -1,0 +1,90 @@
+//! Adam (Kingma & Ba) exactly as `torch.optim.Adam` computes it, with its state exposed so a
+//! checkpoint can save and restore it (candle-nn's AdamW can do neither, and defaults to weight
+//! decay 0.01). No weight decay.
+
+use candle_core::{Result, Tensor, Var};
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Adam {
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    /// Steps taken so far.
+    pub t: u64,
+    /// First and second moments, one flat vector per parameter.
+    pub m: Vec<Vec<f32>>,
+    pub v: Vec<Vec<f32>>,
+}
+
+impl Adam {
+    /// State for parameters of the given element counts; eps 1e-5 as in CleanRL and SB3's PPO.
+    pub fn new(sizes: &[usize]) -> Self {
+        Adam {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-5,
+            t: 0,
+            m: sizes.iter().map(|&n| vec![0.0; n]).collect(),
+            v: sizes.iter().map(|&n| vec![0.0; n]).collect(),
+        }
+    }
+
+    /// One step: parameter k moves by its gradient `grads[k]` at learning rate `lrs[k]`.
+    pub fn step(&mut self, vars: &[&Var], grads: &[Vec<f32>], lrs: &[f64]) -> Result<()> {
+        self.t += 1;
+        let t = self.t as i32;
+        let bc1 = 1.0 - self.beta1.powi(t);
+        let bc2_sqrt = (1.0 - self.beta2.powi(t)).sqrt();
+        // As torch: the (1 - β) factors are formed in f64, then rounded once.
+        let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
+        let (c1, c2) = ((1.0 - self.beta1) as f32, (1.0 - self.beta2) as f32);
+        for (k, var) in vars.iter().enumerate() {
+            let step_size = (lrs[k] / bc1) as f32;
+            let inv_bc2 = (1.0 / bc2_sqrt) as f32;
+            let eps = self.eps as f32;
+            let mut w = var.flatten_all()?.to_vec1::<f32>()?;
+            let (m, v, g) = (&mut self.m[k], &mut self.v[k], &grads[k]);
+            for i in 0..w.len() {
+                m[i] = b1 * m[i] + c1 * g[i];
+                v[i] = b2 * v[i] + c2 * g[i] * g[i];
+                let denom = v[i].sqrt() * inv_bc2 + eps;
+                w[i] -= step_size * m[i] / denom;
+            }
+            var.set(&Tensor::from_vec(w, var.shape(), var.device())?)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    /// On f(w) = w² from w = 1 at lr 0.1: the first step moves by lr·g/(|g| + eps) exactly
+    /// (bias correction cancels), and 50 steps follow Kingma & Ba's Algorithm 1 written in its
+    /// own form (bias-corrected m̂ and v̂), computed in f64.
+    #[test]
+    fn matches_algorithm_1_on_a_quadratic() {
+        let w = Var::new(&[1.0f32], &Device::Cpu).unwrap();
+        let mut adam = Adam::new(&[1]);
+        let (lr, eps) = (0.1f64, 1e-5f64);
+        let (mut rw, mut m, mut v) = (1.0f64, 0.0f64, 0.0f64);
+        for t in 1..=50 {
+            let x = w.to_vec1::<f32>().unwrap()[0];
+            adam.step(&[&w], &[vec![2.0 * x]], &[lr]).unwrap();
+            let g = 2.0 * rw;
+            m = 0.9 * m + 0.1 * g;
+            v = 0.999 * v + 0.001 * g * g;
+            let m_hat = m / (1.0 - 0.9f64.powi(t));
+            let v_hat = v / (1.0 - 0.999f64.powi(t));
+            rw -= lr * m_hat / (v_hat.sqrt() + eps);
+            let got = w.to_vec1::<f32>().unwrap()[0] as f64;
+            if t == 1 {
+                assert!((got - (1.0 - 0.1 * 2.0 / (2.0 + 1e-5))).abs() < 1e-7, "{got}");
+            }
+            assert!((got - rw).abs() < 1e-5, "step {t}: {got} vs {rw}");
+        }
+        assert_eq!(adam.t, 50);
+    }
+}

@@ -1,0 +1,84 @@
+//! Collecting one rollout of `n_steps` × `n_envs` transitions from a [`VecEnv`].
+
+use super::buffer::RolloutBuffer;
+use super::learner::Ppo;
+use super::normalize::{ObsNormalizer, RewardScaler};
+use crate::env::{EpisodeEnd, VecEnv};
+use crate::error::{Error, Result};
+use crate::rng::Rng;
+
+/// The state a rollout continues from: the current (normalised) observations of every env.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RolloutState {
+    pub obs: Vec<f32>,
+}
+
+/// Episodes that ended during the rollout, and how long acting and stepping took.
+#[derive(Debug, Default)]
+pub struct RolloutStats {
+    pub ends: Vec<EpisodeEnd>,
+    pub policy_s: f64,
+    pub env_s: f64,
+}
+
+/// Fills `buf` with one rollout and computes its advantages.
+#[allow(clippy::too_many_arguments)]
+pub fn collect_rollout(
+    ppo: &Ppo,
+    venv: &mut VecEnv,
+    state: &mut RolloutState,
+    buf: &mut RolloutBuffer,
+    obs_norm: &mut ObsNormalizer,
+    rew_scale: &mut RewardScaler,
+    rng: &mut Rng,
+) -> Result<RolloutStats> {
+    let n = venv.num_envs();
+    let od = venv.obs_dim();
+    let gamma = ppo.hyper.gamma;
+    let mut stats = RolloutStats::default();
+    let mut next = vec![0.0f32; n * od];
+    let (mut rewards, mut term, mut trunc) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
+    let mut dones = vec![false; n];
+    let mut ends = Vec::new();
+    buf.clear();
+    for _ in 0..buf.n_steps {
+        let t0 = std::time::Instant::now();
+        let acted = ppo.act(&state.obs, n, rng)?;
+        let t1 = std::time::Instant::now();
+        ends.clear();
+        venv.step(&acted.actions, &mut next, &mut rewards, &mut term, &mut trunc, &mut ends)?;
+        let t2 = std::time::Instant::now();
+        for i in 0..n {
+            dones[i] = term[i] || trunc[i];
+        }
+        rew_scale.apply(&mut rewards, &dones);
+        // A time limit is not a terminal state: bootstrap from the final observation.
+        let cut: Vec<&EpisodeEnd> = ends.iter().filter(|e| e.truncated && !e.terminated).collect();
+        if !cut.is_empty() {
+            let mut fo: Vec<f32> = cut.iter().flat_map(|e| e.final_obs.iter().copied()).collect();
+            obs_norm.normalize(&mut fo);
+            let v = ppo.values(&fo, cut.len())?;
+            for (e, v) in cut.iter().zip(v) {
+                rewards[e.env] += (gamma * v as f64) as f32;
+            }
+        }
+        buf.obs.extend_from_slice(&state.obs);
+        buf.latents.extend_from_slice(&acted.latents);
+        buf.log_probs.extend_from_slice(&acted.log_probs);
+        buf.values.extend_from_slice(&acted.values);
+        buf.rewards.extend_from_slice(&rewards);
+        buf.dones.extend_from_slice(&dones);
+        obs_norm.apply(&mut next, true);
+        std::mem::swap(&mut state.obs, &mut next);
+        stats.ends.append(&mut ends);
+        let t3 = std::time::Instant::now();
+        stats.policy_s += (t1 - t0).as_secs_f64() + (t3 - t2).as_secs_f64();
+        stats.env_s += (t2 - t1).as_secs_f64();
+    }
+    let last = ppo.values(&state.obs, n)?;
+    buf.compute_gae(&last, gamma, ppo.hyper.gae_lambda);
+    if buf.values.iter().any(|v| !v.is_finite()) {
+        return Err(Error::Runtime("the critic produced a non-finite value during the rollout".into()));
+    }
+    Ok(stats)
+}
