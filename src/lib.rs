@@ -9,8 +9,10 @@ pub mod cli;
 pub mod config;
 pub mod env;
 pub mod error;
+pub mod eval;
 pub mod policy;
 pub mod ppo;
 pub mod rng;
+pub mod run;
 
 pub use error::Error;

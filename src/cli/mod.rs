@@ -10,6 +10,7 @@ use crate::error::{Error, Result};
 
 mod dist;
 mod play;
+mod train;
 
 /// PPO with squashed-Gaussian, Kumaraswamy and Beta policies on a mini-crane and
 /// LunarLanderContinuous.
@@ -26,11 +27,18 @@ enum Command {
     Dist(dist::DistArgs),
     /// Run a built-in controller on an environment and print per-episode results.
     Play(play::PlayArgs),
+    /// Train a PPO agent from a TOML config (or continue a run with --resume).
+    Train(train::TrainArgs),
 }
 
 /// Parses the process arguments, runs the command, and maps errors to one line and an exit
 /// code (2 for bad input, 1 for run-time failures, 0 on success or a closed pipe).
 pub fn main() -> ExitCode {
+    // candle's matmul is slower with two threads on PPO-sized matrices (measured here): keep
+    // the network math on one thread; environments get their own pool (train.env_threads).
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) if e.use_stderr() => {
@@ -63,6 +71,7 @@ fn run(cli: Cli, out: &mut dyn Write) -> Result<()> {
     match cli.command {
         Command::Dist(args) => dist::run(&args, out),
         Command::Play(args) => play::run(&args, out),
+        Command::Train(args) => train::run(&args, out),
     }
 }
 

@@ -162,6 +162,14 @@ impl EnvConfig {
             EnvConfig::Crane(_) => "crane",
         }
     }
+
+    /// A new environment with these settings.
+    pub fn make(&self) -> std::result::Result<Box<dyn crate::env::Env>, crate::env::EnvError> {
+        Ok(match self {
+            EnvConfig::Lunar(c) => Box::new(crate::env::lunar::LunarLander::new(c.clone())?),
+            EnvConfig::Crane(c) => Box::new(crate::env::crane::Crane::new(c.clone())?),
+        })
+    }
 }
 
 /// A whole, checked configuration.
@@ -333,12 +341,14 @@ fn resolve(raw: RawConfig, origin: &Origin) -> Result<Config> {
     let env = match id.as_str() {
         "lunar" => {
             let c: LunarConfig = toml::Value::Table(env_table).try_into().map_err(env_err)?;
-            c.validate().map_err(|e| origin.error(None, format!("[env] {e}")))?;
+            c.validate()
+                .map_err(|e| origin.error(None, format!("[env] {e}")))?;
             EnvConfig::Lunar(c)
         }
         "crane" => {
             let c: CraneConfig = toml::Value::Table(env_table).try_into().map_err(env_err)?;
-            c.validate().map_err(|e| origin.error(None, format!("[env] {e}")))?;
+            c.validate()
+                .map_err(|e| origin.error(None, format!("[env] {e}")))?;
             EnvConfig::Crane(c)
         }
         other => {
@@ -377,7 +387,10 @@ fn validate(c: &Config, origin: &Origin) -> Result<()> {
         format!("{:?}", p.distribution),
         "\"gaussian\", \"kumaraswamy\" or \"beta\"",
     )?;
-    for (key, h) in [("actor_hidden", &p.actor_hidden), ("critic_hidden", &p.critic_hidden)] {
+    for (key, h) in [
+        ("actor_hidden", &p.actor_hidden),
+        ("critic_hidden", &p.critic_hidden),
+    ] {
         check(
             !h.is_empty() && h.len() <= 8 && h.iter().all(|&n| (1..=4096).contains(&n)),
             "policy",
@@ -386,12 +399,30 @@ fn validate(c: &Config, origin: &Origin) -> Result<()> {
             "1 to 8 layers of 1 to 4096 units",
         )?;
     }
-    check(p.log_std_init.is_finite() && p.log_std_init.abs() <= 20.0, "policy", "log_std_init", p.log_std_init.to_string(), "[-20, 20]")?;
+    check(
+        p.log_std_init.is_finite() && p.log_std_init.abs() <= 20.0,
+        "policy",
+        "log_std_init",
+        p.log_std_init.to_string(),
+        "[-20, 20]",
+    )?;
     let o = &c.ppo;
     let unit = |x: f64| (0.0..=1.0).contains(&x);
     let pos = |x: f64| x.is_finite() && x > 0.0;
-    check((1..=1024).contains(&o.n_envs), "ppo", "n_envs", o.n_envs.to_string(), "1 to 1024")?;
-    check(o.n_steps >= 1, "ppo", "n_steps", o.n_steps.to_string(), "at least 1")?;
+    check(
+        (1..=1024).contains(&o.n_envs),
+        "ppo",
+        "n_envs",
+        o.n_envs.to_string(),
+        "1 to 1024",
+    )?;
+    check(
+        o.n_steps >= 1,
+        "ppo",
+        "n_steps",
+        o.n_steps.to_string(),
+        "at least 1",
+    )?;
     check(
         o.batch_size >= 1 && o.batch_size <= o.n_steps * o.n_envs,
         "ppo",
@@ -399,27 +430,117 @@ fn validate(c: &Config, origin: &Origin) -> Result<()> {
         o.batch_size.to_string(),
         &format!("1 to n_steps × n_envs = {}", o.n_steps * o.n_envs),
     )?;
-    check(o.n_epochs >= 1, "ppo", "n_epochs", o.n_epochs.to_string(), "at least 1")?;
+    check(
+        o.n_epochs >= 1,
+        "ppo",
+        "n_epochs",
+        o.n_epochs.to_string(),
+        "at least 1",
+    )?;
     check(unit(o.gamma), "ppo", "gamma", o.gamma.to_string(), "[0, 1]")?;
-    check(unit(o.gae_lambda), "ppo", "gae_lambda", o.gae_lambda.to_string(), "[0, 1]")?;
-    check(pos(o.clip_range), "ppo", "clip_range", o.clip_range.to_string(), "> 0")?;
+    check(
+        unit(o.gae_lambda),
+        "ppo",
+        "gae_lambda",
+        o.gae_lambda.to_string(),
+        "[0, 1]",
+    )?;
+    check(
+        pos(o.clip_range),
+        "ppo",
+        "clip_range",
+        o.clip_range.to_string(),
+        "> 0",
+    )?;
     if let Some(v) = o.clip_range_vf {
-        check(pos(v), "ppo", "clip_range_vf", v.to_string(), "> 0 (or leave it out)")?;
+        check(
+            pos(v),
+            "ppo",
+            "clip_range_vf",
+            v.to_string(),
+            "> 0 (or leave it out)",
+        )?;
     }
-    check(o.ent_coef.is_finite() && o.ent_coef >= 0.0, "ppo", "ent_coef", o.ent_coef.to_string(), ">= 0")?;
-    check(o.vf_coef.is_finite() && o.vf_coef >= 0.0, "ppo", "vf_coef", o.vf_coef.to_string(), ">= 0")?;
-    check(pos(o.max_grad_norm), "ppo", "max_grad_norm", o.max_grad_norm.to_string(), "> 0")?;
+    check(
+        o.ent_coef.is_finite() && o.ent_coef >= 0.0,
+        "ppo",
+        "ent_coef",
+        o.ent_coef.to_string(),
+        ">= 0",
+    )?;
+    check(
+        o.vf_coef.is_finite() && o.vf_coef >= 0.0,
+        "ppo",
+        "vf_coef",
+        o.vf_coef.to_string(),
+        ">= 0",
+    )?;
+    check(
+        pos(o.max_grad_norm),
+        "ppo",
+        "max_grad_norm",
+        o.max_grad_norm.to_string(),
+        "> 0",
+    )?;
     if let Some(v) = o.target_kl {
-        check(pos(v), "ppo", "target_kl", v.to_string(), "> 0 (or leave it out)")?;
+        check(
+            pos(v),
+            "ppo",
+            "target_kl",
+            v.to_string(),
+            "> 0 (or leave it out)",
+        )?;
     }
-    check(pos(o.actor_lr) && o.actor_lr <= 1.0, "ppo", "actor_lr", o.actor_lr.to_string(), "(0, 1]")?;
-    check(pos(o.critic_lr) && o.critic_lr <= 1.0, "ppo", "critic_lr", o.critic_lr.to_string(), "(0, 1]")?;
+    check(
+        pos(o.actor_lr) && o.actor_lr <= 1.0,
+        "ppo",
+        "actor_lr",
+        o.actor_lr.to_string(),
+        "(0, 1]",
+    )?;
+    check(
+        pos(o.critic_lr) && o.critic_lr <= 1.0,
+        "ppo",
+        "critic_lr",
+        o.critic_lr.to_string(),
+        "(0, 1]",
+    )?;
     let t = &c.train;
-    check(t.total_timesteps >= 1, "train", "total_timesteps", t.total_timesteps.to_string(), "at least 1")?;
-    check(t.eval_episodes >= 1, "train", "eval_episodes", t.eval_episodes.to_string(), "at least 1")?;
-    check(t.final_eval_episodes >= 1, "train", "final_eval_episodes", t.final_eval_episodes.to_string(), "at least 1")?;
-    check(t.checkpoint_every >= 1, "train", "checkpoint_every", t.checkpoint_every.to_string(), "at least 1")?;
-    check((1..=64).contains(&t.env_threads), "train", "env_threads", t.env_threads.to_string(), "1 to 64")?;
+    check(
+        t.total_timesteps >= 1,
+        "train",
+        "total_timesteps",
+        t.total_timesteps.to_string(),
+        "at least 1",
+    )?;
+    check(
+        t.eval_episodes >= 1,
+        "train",
+        "eval_episodes",
+        t.eval_episodes.to_string(),
+        "at least 1",
+    )?;
+    check(
+        t.final_eval_episodes >= 1,
+        "train",
+        "final_eval_episodes",
+        t.final_eval_episodes.to_string(),
+        "at least 1",
+    )?;
+    check(
+        t.checkpoint_every >= 1,
+        "train",
+        "checkpoint_every",
+        t.checkpoint_every.to_string(),
+        "at least 1",
+    )?;
+    check(
+        (1..=64).contains(&t.env_threads),
+        "train",
+        "env_threads",
+        t.env_threads.to_string(),
+        "1 to 64",
+    )?;
     Ok(())
 }
 
@@ -431,7 +552,12 @@ impl Config {
 
     /// A short name for run folders: `lunar-kumaraswamy-seed0`.
     pub fn run_name(&self) -> String {
-        format!("{}-{}-seed{}", self.env.id(), self.policy.distribution, self.train.seed)
+        format!(
+            "{}-{}-seed{}",
+            self.env.id(),
+            self.policy.distribution,
+            self.train.seed
+        )
     }
 }
 
@@ -473,21 +599,36 @@ mod tests {
     #[test]
     fn errors_name_file_line_key_and_what_is_allowed() {
         let e = err("[env]\nid = \"lunar\"\n[ppo]\nn_stepz = 3\n", &[]);
-        assert!(e.contains("test.toml") && e.contains("line 4") && e.contains("n_stepz"), "{e}");
+        assert!(
+            e.contains("test.toml") && e.contains("line 4") && e.contains("n_stepz"),
+            "{e}"
+        );
         assert!(e.contains("n_steps"), "lists the allowed keys: {e}");
         let e = err("[env]\nid = \"lunar\"\n[ppo]\ngamma = \"high\"\n", &[]);
         assert!(e.contains("line 4") && e.contains("gamma"), "{e}");
         let e = err("[env]\nid = \"lunar\"\n[ppo]\n\ngamma = 1.5\n", &[]);
-        assert!(e.contains("line 5") && e.contains("gamma = 1.5") && e.contains("[0, 1]"), "{e}");
+        assert!(
+            e.contains("line 5") && e.contains("gamma = 1.5") && e.contains("[0, 1]"),
+            "{e}"
+        );
         let e = err("[env]\nid = \"moon\"\n", &[]);
-        assert!(e.contains("line 2") && e.contains("moon") && e.contains("lunar, crane"), "{e}");
+        assert!(
+            e.contains("line 2") && e.contains("moon") && e.contains("lunar, crane"),
+            "{e}"
+        );
         let e = err("[env]\nid = \"lunar\"\ngravity = 5.0\n", &[]);
         assert!(e.contains("gravity"), "{e}");
         let e = err("[env]\nid = \"crane\"\nwobble = 1\n", &[]);
         assert!(e.contains("line 3") && e.contains("wobble"), "{e}");
-        let e = err("[env]\nid = \"lunar\"\n[policy]\ndistribution = \"weibull\"\n", &[]);
+        let e = err(
+            "[env]\nid = \"lunar\"\n[policy]\ndistribution = \"weibull\"\n",
+            &[],
+        );
         assert!(e.contains("line 4") && e.contains("kumaraswamy"), "{e}");
-        let e = err("[env]\nid = \"lunar\"\n[ppo]\nn_steps = 4\nn_envs = 2\nbatch_size = 9\n", &[]);
+        let e = err(
+            "[env]\nid = \"lunar\"\n[ppo]\nn_steps = 4\nn_envs = 2\nbatch_size = 9\n",
+            &[],
+        );
         assert!(e.contains("batch_size = 9") && e.contains("8"), "{e}");
         let e = err("[env\nid = 1", &[]);
         assert!(e.contains("line 1"), "{e}");
@@ -495,14 +636,28 @@ mod tests {
 
     #[test]
     fn overrides_apply_and_are_checked() {
-        let c = parse_str(GOOD, &["ppo.ent_coef=0.01", "policy.distribution=beta", "train.seed=7"]).unwrap();
+        let c = parse_str(
+            GOOD,
+            &[
+                "ppo.ent_coef=0.01",
+                "policy.distribution=beta",
+                "train.seed=7",
+            ],
+        )
+        .unwrap();
         assert_eq!(c.ppo.ent_coef, 0.01);
         assert_eq!(c.policy.distribution, "beta");
         assert_eq!(c.train.seed, 7);
         let e = err(GOOD, &["ppo.gamma=2"]);
-        assert!(e.contains("--set ppo.gamma=2") && e.contains("[0, 1]"), "{e}");
+        assert!(
+            e.contains("--set ppo.gamma=2") && e.contains("[0, 1]"),
+            "{e}"
+        );
         let e = err(GOOD, &["ppo.bogus=1"]);
-        assert!(e.contains("--set ppo.bogus=1") && e.contains("bogus"), "{e}");
+        assert!(
+            e.contains("--set ppo.bogus=1") && e.contains("bogus"),
+            "{e}"
+        );
         let e = err(GOOD, &["gamma"]);
         assert!(e.contains("table.key=value"), "{e}");
     }

@@ -130,7 +130,16 @@ impl VecEnv {
     /// Resets every env with its derived seed; writes `n_envs × obs_dim` observations.
     pub fn reset(&mut self, obs: &mut [f32]) -> Result<(), EnvError> {
         let n = self.slots.len();
-        self.restore(&vec![EnvCursor { episode: 0, actions: Vec::new() }; n], obs)
+        self.restore(
+            &vec![
+                EnvCursor {
+                    episode: 0,
+                    actions: Vec::new()
+                };
+                n
+            ],
+            obs,
+        )
     }
 
     /// Where each env is now.
@@ -281,9 +290,10 @@ fn step_slot(
     };
     slot.episode += 1;
     slot.actions.clear();
-    let next = slot
-        .env
-        .reset(Some(episode_seed(run_seed, i, slot.episode)), &ResetOptions::default())?;
+    let next = slot.env.reset(
+        Some(episode_seed(run_seed, i, slot.episode)),
+        &ResetOptions::default(),
+    )?;
     obs.copy_from_slice(&next);
     slot.episode_return = 0.0;
     slot.length = 0;
@@ -350,10 +360,20 @@ mod tests {
         let mut ends = Vec::new();
         let mut rng = Rng::seed_from(3);
         let mut act = |rng: &mut Rng| -> Vec<f32> {
-            (0..6).map(|_| rng.uniform_range(-1.0, 1.0) as f32).collect()
+            (0..6)
+                .map(|_| rng.uniform_range(-1.0, 1.0) as f32)
+                .collect()
         };
         for _ in 0..250 {
-            v.step(&act(&mut rng), &mut obs, &mut r, &mut te, &mut tr, &mut ends).unwrap();
+            v.step(
+                &act(&mut rng),
+                &mut obs,
+                &mut r,
+                &mut te,
+                &mut tr,
+                &mut ends,
+            )
+            .unwrap();
         }
         assert!(!ends.is_empty(), "some episodes ended before the snapshot");
         let snap = v.snapshot();
@@ -362,7 +382,8 @@ mod tests {
             let mut trace = obs.clone();
             let mut ends = Vec::new();
             for _ in 0..250 {
-                v.step(&act(&mut rng), obs, &mut r, &mut te, &mut tr, &mut ends).unwrap();
+                v.step(&act(&mut rng), obs, &mut r, &mut te, &mut tr, &mut ends)
+                    .unwrap();
                 trace.extend_from_slice(obs);
                 trace.extend_from_slice(&r);
             }
@@ -374,7 +395,10 @@ mod tests {
         w.restore(&snap, &mut obs_w).unwrap();
         let (b, ends_b) = rest(&mut w, &mut obs_w, rng_at_snap);
         assert_eq!(a, b);
-        assert_eq!(ends_a, ends_b, "episode returns and lengths carry over the restore");
+        assert_eq!(
+            ends_a, ends_b,
+            "episode returns and lengths carry over the restore"
+        );
     }
 
     #[test]

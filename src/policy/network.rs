@@ -88,20 +88,34 @@ struct Linear {
 }
 
 impl Linear {
-    fn new(p: &mut Params, name: &str, inp: usize, out: usize, gain: f64, rng: &mut Rng) -> Result<Self> {
+    fn new(
+        p: &mut Params,
+        name: &str,
+        inp: usize,
+        out: usize,
+        gain: f64,
+        rng: &mut Rng,
+    ) -> Result<Self> {
         // Stored [in, out]: the orthogonal matrix of torch's [out, in] layout, transposed.
         let m = orthogonal(out, inp, gain, rng).transpose();
         let w: Vec<f32> = (0..inp)
             .flat_map(|i| (0..out).map(move |o| (i, o)))
             .map(|(i, o)| m[(i, o)] as f32)
             .collect();
-        let w = p.push(format!("{name}.weight"), Tensor::from_vec(w, (inp, out), &Device::Cpu)?)?;
-        let b = p.push(format!("{name}.bias"), Tensor::zeros(out, DType::F32, &Device::Cpu)?)?;
+        let w = p.push(
+            format!("{name}.weight"),
+            Tensor::from_vec(w, (inp, out), &Device::Cpu)?,
+        )?;
+        let b = p.push(
+            format!("{name}.bias"),
+            Tensor::zeros(out, DType::F32, &Device::Cpu)?,
+        )?;
         Ok(Linear { w, b })
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        x.matmul(self.w.as_tensor())?.broadcast_add(self.b.as_tensor())
+        x.matmul(self.w.as_tensor())?
+            .broadcast_add(self.b.as_tensor())
     }
 }
 
@@ -111,14 +125,31 @@ struct Mlp {
 }
 
 impl Mlp {
-    fn new(p: &mut Params, name: &str, inp: usize, hidden: &[usize], act: Activation, rng: &mut Rng) -> Result<Self> {
+    fn new(
+        p: &mut Params,
+        name: &str,
+        inp: usize,
+        hidden: &[usize],
+        act: Activation,
+        rng: &mut Rng,
+    ) -> Result<Self> {
         let mut layers = Vec::new();
         let mut d = inp;
         for (i, &h) in hidden.iter().enumerate() {
-            layers.push(Linear::new(p, &format!("{name}.{i}"), d, h, 2f64.sqrt(), rng)?);
+            layers.push(Linear::new(
+                p,
+                &format!("{name}.{i}"),
+                d,
+                h,
+                2f64.sqrt(),
+                rng,
+            )?);
             d = h;
         }
-        Ok(Mlp { layers, activation: act })
+        Ok(Mlp {
+            layers,
+            activation: act,
+        })
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
@@ -166,7 +197,14 @@ impl ActorCritic {
     /// 1 value head, zero biases.
     pub fn new(spec: NetSpec, rng: &mut Rng) -> Result<Self> {
         let mut p = Params::default();
-        let trunk = Mlp::new(&mut p, "actor.trunk", spec.obs_dim, &spec.actor_hidden, spec.activation, rng)?;
+        let trunk = Mlp::new(
+            &mut p,
+            "actor.trunk",
+            spec.obs_dim,
+            &spec.actor_hidden,
+            spec.activation,
+            rng,
+        )?;
         let h = *spec.actor_hidden.last().unwrap_or(&spec.obs_dim);
         let head0 = Linear::new(&mut p, "actor.head0", h, spec.act_dim, 0.01, rng)?;
         let (head1, log_std) = match spec.log_std {
@@ -174,10 +212,27 @@ impl ActorCritic {
                 let t = Tensor::full(init as f32, (1, spec.act_dim), &Device::Cpu)?;
                 (None, Some(p.push("actor.log_std".into(), t)?))
             }
-            _ => (Some(Linear::new(&mut p, "actor.head1", h, spec.act_dim, 0.01, rng)?), None),
+            _ => (
+                Some(Linear::new(
+                    &mut p,
+                    "actor.head1",
+                    h,
+                    spec.act_dim,
+                    0.01,
+                    rng,
+                )?),
+                None,
+            ),
         };
         let n_actor = p.vars.len();
-        let critic = Mlp::new(&mut p, "critic.trunk", spec.obs_dim, &spec.critic_hidden, spec.activation, rng)?;
+        let critic = Mlp::new(
+            &mut p,
+            "critic.trunk",
+            spec.obs_dim,
+            &spec.critic_hidden,
+            spec.activation,
+            rng,
+        )?;
         let hc = *spec.critic_hidden.last().unwrap_or(&spec.obs_dim);
         let value = Linear::new(&mut p, "critic.value", hc, 1, 1.0, rng)?;
         // A head-produced ln σ starts at its configured value through the bias.
@@ -224,12 +279,20 @@ mod tests {
         let mut rng = Rng::seed_from(1);
         for (r, c) in [(64, 8), (8, 64), (33, 33)] {
             let m = orthogonal(r, c, 2.0, &mut rng);
-            let g = if r >= c { m.transpose() * &m } else { &m * m.transpose() };
+            let g = if r >= c {
+                m.transpose() * &m
+            } else {
+                &m * m.transpose()
+            };
             let k = r.min(c);
             for i in 0..k {
                 for j in 0..k {
                     let want = if i == j { 4.0 } else { 0.0 };
-                    assert!((g[(i, j)] - want).abs() < 1e-10, "({r},{c}) G[{i},{j}] = {}", g[(i, j)]);
+                    assert!(
+                        (g[(i, j)] - want).abs() < 1e-10,
+                        "({r},{c}) G[{i},{j}] = {}",
+                        g[(i, j)]
+                    );
                 }
             }
         }
@@ -251,10 +314,21 @@ mod tests {
         assert_eq!(h.p0.dims(), &[5, 2]);
         assert_eq!(h.p1.to_vec2::<f32>().unwrap()[4], vec![-0.5, -0.5]);
         // The 0.01-gain head keeps initial means near zero.
-        assert!(h.p0.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap() < 0.1);
+        assert!(
+            h.p0.abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+                < 0.1
+        );
         assert_eq!(net.value(&obs).unwrap().dims(), &[5]);
         // 8·64+64 + 64·64+64 + 64·2+2 + 2 (log_std) + 8·128+128 + 128·128+128 + 128+1
-        assert_eq!(net.params.count(), 576 + 4160 + 130 + 2 + 1152 + 16512 + 129);
+        assert_eq!(
+            net.params.count(),
+            576 + 4160 + 130 + 2 + 1152 + 16512 + 129
+        );
         assert_eq!(net.n_actor, 7);
     }
 

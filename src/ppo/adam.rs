@@ -81,7 +81,10 @@ mod tests {
             rw -= lr * m_hat / (v_hat.sqrt() + eps);
             let got = w.to_vec1::<f32>().unwrap()[0] as f64;
             if t == 1 {
-                assert!((got - (1.0 - 0.1 * 2.0 / (2.0 + 1e-5))).abs() < 1e-7, "{got}");
+                assert!(
+                    (got - (1.0 - 0.1 * 2.0 / (2.0 + 1e-5))).abs() < 1e-7,
+                    "{got}"
+                );
             }
             assert!((got - rw).abs() < 1e-5, "step {t}: {got} vs {rw}");
         }

@@ -71,7 +71,8 @@ impl RolloutBuffer {
                     self.values[k + n] as f64
                 };
                 let not_done = if self.dones[k] { 0.0 } else { 1.0 };
-                let delta = self.rewards[k] as f64 + gamma * next_value * not_done - self.values[k] as f64;
+                let delta =
+                    self.rewards[k] as f64 + gamma * next_value * not_done - self.values[k] as f64;
                 last_gae = delta + gamma * gae_lambda * not_done * last_gae;
                 self.advantages[k] = last_gae;
             }
@@ -92,7 +93,11 @@ impl RolloutBuffer {
             v.iter().map(|a| (a - m) * (a - m)).sum::<f64>() / v.len() as f64
         };
         let vy = var(&mut self.returns.iter().copied());
-        let vr = var(&mut self.returns.iter().zip(&self.values).map(|(r, &v)| r - v as f64));
+        let vr = var(&mut self
+            .returns
+            .iter()
+            .zip(&self.values)
+            .map(|(r, &v)| r - v as f64));
         if vy == 0.0 {
             f64::NAN
         } else {
@@ -110,9 +115,16 @@ mod tests {
     fn gae_matches_the_definition() {
         let (t_max, n) = (7, 2);
         let mut b = RolloutBuffer::new(t_max, n, 1, 1);
-        let rewards = [1.0, -0.5, 2.0, 0.0, 3.0, 1.5, -1.0, 0.5, 2.5, 0.0, 1.0, -2.0, 0.7, 0.1];
-        let values = [0.3, 0.1, -0.2, 0.4, 1.0, 0.0, 0.5, 0.2, -0.1, 0.3, 0.6, 0.9, 0.2, 0.4];
-        let dones = [false, false, false, true, true, false, false, false, false, false, false, true, false, false];
+        let rewards = [
+            1.0, -0.5, 2.0, 0.0, 3.0, 1.5, -1.0, 0.5, 2.5, 0.0, 1.0, -2.0, 0.7, 0.1,
+        ];
+        let values = [
+            0.3, 0.1, -0.2, 0.4, 1.0, 0.0, 0.5, 0.2, -0.1, 0.3, 0.6, 0.9, 0.2, 0.4,
+        ];
+        let dones = [
+            false, false, false, true, true, false, false, false, false, false, false, true, false,
+            false,
+        ];
         b.rewards = rewards.to_vec();
         b.values = values.to_vec();
         b.dones = dones.to_vec();
@@ -125,7 +137,11 @@ mod tests {
                 let mut w = 1.0;
                 for u in t..t_max {
                     let k = u * n + i;
-                    let next = if u + 1 == t_max { last[i] as f64 } else { values[k + n] as f64 };
+                    let next = if u + 1 == t_max {
+                        last[i] as f64
+                    } else {
+                        values[k + n] as f64
+                    };
                     let nd = if dones[k] { 0.0 } else { 1.0 };
                     adv += w * (rewards[k] as f64 + g * next * nd - values[k] as f64);
                     if dones[k] {

@@ -77,9 +77,19 @@ fn f32_tensor(x: &[f32], rows: usize) -> candle_core::Result<Tensor> {
 }
 
 impl Ppo {
-    pub fn new(spec: NetSpec, dist: Box<dyn ActionDistribution>, hyper: Hyper, rng: &mut Rng) -> candle_core::Result<Self> {
+    pub fn new(
+        spec: NetSpec,
+        dist: Box<dyn ActionDistribution>,
+        hyper: Hyper,
+        rng: &mut Rng,
+    ) -> candle_core::Result<Self> {
         let net = ActorCritic::new(spec, rng)?;
-        let sizes: Vec<usize> = net.params.vars.iter().map(|(_, v)| v.elem_count()).collect();
+        let sizes: Vec<usize> = net
+            .params
+            .vars
+            .iter()
+            .map(|(_, v)| v.elem_count())
+            .collect();
         Ok(Ppo {
             net,
             dist,
@@ -98,7 +108,10 @@ impl Ppo {
     pub fn act(&self, obs: &[f32], rows: usize, rng: &mut Rng) -> candle_core::Result<Acted> {
         let x = f32_tensor(obs, rows)?;
         let (p0, p1) = self.heads_f64(&x)?;
-        let (v0, v1) = (p0.flatten_all()?.to_vec1::<f64>()?, p1.flatten_all()?.to_vec1::<f64>()?);
+        let (v0, v1) = (
+            p0.flatten_all()?.to_vec1::<f64>()?,
+            p1.flatten_all()?.to_vec1::<f64>()?,
+        );
         let n = v0.len();
         let (mut act, mut lat) = (vec![0.0; n], vec![0.0; n]);
         self.dist.sample(&v0, &v1, rng, &mut act, &mut lat);
@@ -113,10 +126,18 @@ impl Ppo {
     }
 
     /// The deterministic (evaluation) actions.
-    pub fn act_deterministic(&self, obs: &[f32], rows: usize, kind: Deterministic) -> candle_core::Result<Vec<f32>> {
+    pub fn act_deterministic(
+        &self,
+        obs: &[f32],
+        rows: usize,
+        kind: Deterministic,
+    ) -> candle_core::Result<Vec<f32>> {
         let x = f32_tensor(obs, rows)?;
         let (p0, p1) = self.heads_f64(&x)?;
-        let (v0, v1) = (p0.flatten_all()?.to_vec1::<f64>()?, p1.flatten_all()?.to_vec1::<f64>()?);
+        let (v0, v1) = (
+            p0.flatten_all()?.to_vec1::<f64>()?,
+            p1.flatten_all()?.to_vec1::<f64>()?,
+        );
         let mut act = vec![0.0; v0.len()];
         self.dist.deterministic(&v0, &v1, kind, &mut act);
         Ok(act.iter().map(|&a| a as f32).collect())
@@ -129,7 +150,12 @@ impl Ppo {
 
     /// One PPO update on a full buffer (GAE already computed), at learning rates
     /// `(actor_lr, critic_lr)`.
-    pub fn update(&mut self, buf: &RolloutBuffer, lrs: (f64, f64), rng: &mut Rng) -> Result<UpdateStats, UpdateError> {
+    pub fn update(
+        &mut self,
+        buf: &RolloutBuffer,
+        lrs: (f64, f64),
+        rng: &mut Rng,
+    ) -> Result<UpdateStats, UpdateError> {
         let h = self.hyper.clone();
         let n = buf.len();
         let (od, ad) = (buf.obs_dim, buf.act_dim);
@@ -148,10 +174,20 @@ impl Ppo {
             rng.shuffle(&mut idx);
             for (mb_i, mb) in idx.chunks(h.batch_size).enumerate() {
                 let b = mb.len();
-                let nonfinite = |what| UpdateError::NonFinite { what, epoch, minibatch: mb_i };
+                let nonfinite = |what| UpdateError::NonFinite {
+                    what,
+                    epoch,
+                    minibatch: mb_i,
+                };
                 // Gather the minibatch.
-                let obs: Vec<f32> = mb.iter().flat_map(|&k| buf.obs[k * od..(k + 1) * od].iter().copied()).collect();
-                let lat: Vec<f64> = mb.iter().flat_map(|&k| buf.latents[k * ad..(k + 1) * ad].iter().copied()).collect();
+                let obs: Vec<f32> = mb
+                    .iter()
+                    .flat_map(|&k| buf.obs[k * od..(k + 1) * od].iter().copied())
+                    .collect();
+                let lat: Vec<f64> = mb
+                    .iter()
+                    .flat_map(|&k| buf.latents[k * ad..(k + 1) * ad].iter().copied())
+                    .collect();
                 let old_logp: Vec<f64> = mb.iter().map(|&k| buf.log_probs[k]).collect();
                 let old_v: Vec<f32> = mb.iter().map(|&k| buf.values[k]).collect();
                 let ret: Vec<f32> = mb.iter().map(|&k| buf.returns[k] as f32).collect();
@@ -159,7 +195,8 @@ impl Ppo {
                 if h.normalize_advantage && b > 1 {
                     let m = adv.iter().sum::<f64>() / b as f64;
                     // torch's std is the unbiased one
-                    let s = (adv.iter().map(|a| (a - m) * (a - m)).sum::<f64>() / (b - 1) as f64).sqrt();
+                    let s = (adv.iter().map(|a| (a - m) * (a - m)).sum::<f64>() / (b - 1) as f64)
+                        .sqrt();
                     adv.iter_mut().for_each(|a| *a = (*a - m) / (s + 1e-8));
                 }
                 let dev = &Device::Cpu;
@@ -193,7 +230,10 @@ impl Ppo {
                 // Diagnostics, before the step (SB3 checks target_kl here).
                 let lr_v = log_ratio.to_vec1::<f64>()?;
                 let approx_kl = lr_v.iter().map(|l| (l.exp() - 1.0) - l).sum::<f64>() / b as f64;
-                let clipped = lr_v.iter().filter(|l| (l.exp() - 1.0).abs() > h.clip_range).count();
+                let clipped = lr_v
+                    .iter()
+                    .filter(|l| (l.exp() - 1.0).abs() > h.clip_range)
+                    .count();
                 clip_fracs.push(clipped as f64 / b as f64);
                 kls.push(approx_kl);
                 if let Some(t) = h.target_kl {
@@ -227,7 +267,12 @@ impl Ppo {
                     });
                 }
                 // Global-norm clipping over actor and critic together (torch's clip_grad_norm_).
-                let norm = g.iter().flatten().map(|&x| (x as f64) * (x as f64)).sum::<f64>().sqrt();
+                let norm = g
+                    .iter()
+                    .flatten()
+                    .map(|&x| (x as f64) * (x as f64))
+                    .sum::<f64>()
+                    .sqrt();
                 if !norm.is_finite() {
                     return Err(nonfinite("gradient"));
                 }

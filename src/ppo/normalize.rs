@@ -126,15 +126,25 @@ mod tests {
             let m = col.iter().sum::<f64>() / col.len() as f64;
             let v = col.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / col.len() as f64;
             // The prior (count 1e-4 at mean 0) shifts the mean by about 1e-4 · m / n.
-            assert!((rms.mean[j] - m).abs() < 1e-5, "mean {} vs {m}", rms.mean[j]);
-            assert!((rms.var[j] - v).abs() < 1e-3 * v, "var {} vs {v}", rms.var[j]);
+            assert!(
+                (rms.mean[j] - m).abs() < 1e-5,
+                "mean {} vs {m}",
+                rms.mean[j]
+            );
+            assert!(
+                (rms.var[j] - v).abs() < 1e-3 * v,
+                "var {} vs {v}",
+                rms.var[j]
+            );
         }
     }
 
     #[test]
     fn normalised_observations_have_unit_scale_and_are_clipped() {
         let mut n = ObsNormalizer::new(true, 1);
-        let mut x: Vec<f32> = (0..10_000).map(|i| 5.0 + 3.0 * ((i % 7) as f32 - 3.0)).collect();
+        let mut x: Vec<f32> = (0..10_000)
+            .map(|i| 5.0 + 3.0 * ((i % 7) as f32 - 3.0))
+            .collect();
         n.apply(&mut x, true);
         let m = x.iter().map(|&v| v as f64).sum::<f64>() / x.len() as f64;
         let v = x.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>() / x.len() as f64;

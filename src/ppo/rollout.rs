@@ -46,16 +46,29 @@ pub fn collect_rollout(
         let acted = ppo.act(&state.obs, n, rng)?;
         let t1 = std::time::Instant::now();
         ends.clear();
-        venv.step(&acted.actions, &mut next, &mut rewards, &mut term, &mut trunc, &mut ends)?;
+        venv.step(
+            &acted.actions,
+            &mut next,
+            &mut rewards,
+            &mut term,
+            &mut trunc,
+            &mut ends,
+        )?;
         let t2 = std::time::Instant::now();
         for i in 0..n {
             dones[i] = term[i] || trunc[i];
         }
         rew_scale.apply(&mut rewards, &dones);
         // A time limit is not a terminal state: bootstrap from the final observation.
-        let cut: Vec<&EpisodeEnd> = ends.iter().filter(|e| e.truncated && !e.terminated).collect();
+        let cut: Vec<&EpisodeEnd> = ends
+            .iter()
+            .filter(|e| e.truncated && !e.terminated)
+            .collect();
         if !cut.is_empty() {
-            let mut fo: Vec<f32> = cut.iter().flat_map(|e| e.final_obs.iter().copied()).collect();
+            let mut fo: Vec<f32> = cut
+                .iter()
+                .flat_map(|e| e.final_obs.iter().copied())
+                .collect();
             obs_norm.normalize(&mut fo);
             let v = ppo.values(&fo, cut.len())?;
             for (e, v) in cut.iter().zip(v) {
@@ -78,7 +91,9 @@ pub fn collect_rollout(
     let last = ppo.values(&state.obs, n)?;
     buf.compute_gae(&last, gamma, ppo.hyper.gae_lambda);
     if buf.values.iter().any(|v| !v.is_finite()) {
-        return Err(Error::Runtime("the critic produced a non-finite value during the rollout".into()));
+        return Err(Error::Runtime(
+            "the critic produced a non-finite value during the rollout".into(),
+        ));
     }
     Ok(stats)
 }

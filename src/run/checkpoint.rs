@@ -1,0 +1,178 @@
+//! Checkpoints: named f32/f64 arrays and a JSON metadata document in one safetensors file,
+//! written atomically. Weights, Adam moments, normaliser statistics and the environments'
+//! replay cursors are arrays; counters and RNG state are metadata.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use safetensors::{Dtype, SafeTensors};
+
+use super::files::write_atomic;
+use crate::error::{Error, Result};
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Array {
+    F32(Vec<usize>, Vec<f32>),
+    F64(Vec<usize>, Vec<f64>),
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Checkpoint {
+    pub arrays: BTreeMap<String, Array>,
+    pub meta: serde_json::Map<String, serde_json::Value>,
+}
+
+/// The format tag every checkpoint carries.
+pub const FORMAT: &str = "crane-rl-checkpoint/1";
+
+impl Checkpoint {
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let bytes: Vec<(String, Vec<u8>, Dtype, Vec<usize>)> = self
+            .arrays
+            .iter()
+            .map(|(k, a)| match a {
+                Array::F32(s, v) => (
+                    k.clone(),
+                    v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                    Dtype::F32,
+                    s.clone(),
+                ),
+                Array::F64(s, v) => (
+                    k.clone(),
+                    v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                    Dtype::F64,
+                    s.clone(),
+                ),
+            })
+            .collect();
+        let views = bytes
+            .iter()
+            .map(|(k, b, d, s)| {
+                safetensors::tensor::TensorView::new(*d, s.clone(), b).map(|v| (k.clone(), v))
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| Error::Runtime(format!("checkpoint: {e}")))?;
+        let mut meta = HashMap::new();
+        let mut m = self.meta.clone();
+        m.insert("format".into(), FORMAT.into());
+        meta.insert(
+            "crane_rl".to_string(),
+            serde_json::Value::Object(m).to_string(),
+        );
+        let data = safetensors::serialize(views, Some(meta))
+            .map_err(|e| Error::Runtime(format!("checkpoint: {e}")))?;
+        write_atomic(path, &data)
+    }
+
+    pub fn load(path: &Path) -> Result<Self> {
+        let bad = |message: String| Error::BadFile {
+            path: path.to_path_buf(),
+            message,
+        };
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let st = SafeTensors::deserialize(&bytes)
+            .map_err(|e| bad(format!("not a safetensors checkpoint ({e})")))?;
+        let (_, header) = SafeTensors::read_metadata(&bytes)
+            .map_err(|e| bad(format!("unreadable header ({e})")))?;
+        let meta_text = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get("crane_rl"))
+            .ok_or_else(|| bad("not a crane-rl checkpoint (no crane_rl metadata)".into()))?;
+        let meta: serde_json::Map<String, serde_json::Value> = serde_json::from_str(meta_text)
+            .map_err(|e| bad(format!("metadata is not JSON ({e})")))?;
+        if meta.get("format").and_then(|v| v.as_str()) != Some(FORMAT) {
+            return Err(bad(format!(
+                "unknown checkpoint format (expected {FORMAT})"
+            )));
+        }
+        let mut arrays = BTreeMap::new();
+        for (name, view) in st.tensors() {
+            let shape = view.shape().to_vec();
+            let data = view.data();
+            let a = match view.dtype() {
+                Dtype::F32 => Array::F32(
+                    shape,
+                    data.chunks_exact(4)
+                        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                        .collect(),
+                ),
+                Dtype::F64 => Array::F64(
+                    shape,
+                    data.chunks_exact(8)
+                        .map(|c| {
+                            f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]])
+                        })
+                        .collect(),
+                ),
+                other => return Err(bad(format!("array {name} has unsupported dtype {other:?}"))),
+            };
+            arrays.insert(name, a);
+        }
+        Ok(Checkpoint { arrays, meta })
+    }
+
+    pub fn f32s(&self, path: &Path, name: &str) -> Result<&[f32]> {
+        match self.arrays.get(name) {
+            Some(Array::F32(_, v)) => Ok(v),
+            _ => Err(Error::BadFile {
+                path: path.into(),
+                message: format!("checkpoint has no f32 array `{name}`"),
+            }),
+        }
+    }
+
+    pub fn f64s(&self, path: &Path, name: &str) -> Result<&[f64]> {
+        match self.arrays.get(name) {
+            Some(Array::F64(_, v)) => Ok(v),
+            _ => Err(Error::BadFile {
+                path: path.into(),
+                message: format!("checkpoint has no f64 array `{name}`"),
+            }),
+        }
+    }
+
+    pub fn u64_meta(&self, path: &Path, key: &str) -> Result<u64> {
+        // u64s are stored as strings: JSON numbers lose precision past 2^53.
+        self.meta
+            .get(key)
+            .and_then(|v| v.as_str())
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| Error::BadFile {
+                path: path.into(),
+                message: format!("checkpoint metadata lacks `{key}`"),
+            })
+    }
+
+    pub fn set_u64(&mut self, key: &str, v: u64) {
+        self.meta.insert(key.into(), v.to_string().into());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn roundtrip_and_refusals() {
+        let dir = std::env::temp_dir().join(format!("crane-rl-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("c.safetensors");
+        let mut c = Checkpoint::default();
+        c.arrays.insert(
+            "w".into(),
+            Array::F32(vec![2, 2], vec![1.0, -2.5, 3.0, f32::MIN_POSITIVE]),
+        );
+        c.arrays.insert("m".into(), Array::F64(vec![1], vec![0.1]));
+        c.set_u64("rng0", u64::MAX);
+        c.save(&p).unwrap();
+        let d = Checkpoint::load(&p).unwrap();
+        assert_eq!(d.arrays, c.arrays);
+        assert_eq!(d.u64_meta(&p, "rng0").unwrap(), u64::MAX);
+        std::fs::write(&p, b"garbage").unwrap();
+        let e = Checkpoint::load(&p).unwrap_err().to_string();
+        assert!(e.contains("not a safetensors checkpoint"), "{e}");
+        assert_eq!(Checkpoint::load(&p).unwrap_err().exit_code(), 2);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

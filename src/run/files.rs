@@ -1,0 +1,137 @@
+//! Writing files that matter: whole files atomically (temporary file, fsync, rename), and CSV
+//! logs that a resumed run cuts back to its checkpoint.
+
+use std::fs::{self, File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// Replaces `path` with `bytes` so that a reader sees the old file or the new one, never a mix.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
+    let tmp: PathBuf = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| {
+        let mut f = File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        fs::rename(&tmp, path)?;
+        // Make the rename itself durable.
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    })();
+    result.map_err(|e: std::io::Error| {
+        let _ = fs::remove_file(&tmp);
+        Error::io(path, e)
+    })
+}
+
+/// A CSV log with a fixed header, appended one row at a time.
+pub struct CsvLog {
+    path: PathBuf,
+    file: File,
+}
+
+impl CsvLog {
+    /// Creates the file with its header (it must not exist).
+    pub fn create(path: &Path, header: &[&str]) -> Result<Self> {
+        write_atomic(path, format!("{}\n", header.join(",")).as_bytes())?;
+        Self::open(path)
+    }
+
+    /// Opens an existing log for appending.
+    pub fn open(path: &Path) -> Result<Self> {
+        let file = OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map_err(|e| Error::io(path, e))?;
+        Ok(CsvLog {
+            path: path.to_path_buf(),
+            file,
+        })
+    }
+
+    pub fn row(&mut self, fields: &[String]) -> Result<()> {
+        let line = format!("{}\n", fields.join(","));
+        self.file
+            .write_all(line.as_bytes())
+            .and_then(|()| self.file.flush())
+            .map_err(|e| Error::io(&self.path, e))
+    }
+
+    /// Keeps the header and the rows whose integer column `col` is at most `limit`, dropping
+    /// what a killed run wrote after its last checkpoint (and any half-written last line).
+    pub fn truncate_after(path: &Path, col: &str, limit: u64) -> Result<()> {
+        let text = fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let mut lines = text.split_inclusive('\n');
+        let header = lines.next().unwrap_or("");
+        let idx = header
+            .trim_end()
+            .split(',')
+            .position(|c| c == col)
+            .ok_or_else(|| Error::BadFile {
+                path: path.into(),
+                message: format!("no `{col}` column in the header"),
+            })?;
+        let mut out = String::from(header);
+        for l in lines {
+            if !l.ends_with('\n') {
+                break;
+            }
+            let v = l
+                .split(',')
+                .nth(idx)
+                .and_then(|v| v.trim().parse::<u64>().ok());
+            match v {
+                Some(v) if v <= limit => out.push_str(l),
+                _ => {}
+            }
+        }
+        write_atomic(path, out.as_bytes())
+    }
+}
+
+/// A number for a CSV cell: empty for NaN (a metric the environment does not report).
+pub fn cell(x: f64) -> String {
+    if x.is_nan() {
+        String::new()
+    } else {
+        format!("{x}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn truncation_keeps_rows_up_to_the_checkpoint() {
+        let dir = std::env::temp_dir().join(format!("crane-rl-files-{}", std::process::id()));
+        fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("progress.csv");
+        let mut log = CsvLog::create(&p, &["update", "x"]).unwrap();
+        for u in 1..=5u64 {
+            log.row(&[u.to_string(), "0.5".into()]).unwrap();
+        }
+        drop(log);
+        // A half-written line, as a kill leaves it.
+        fs::OpenOptions::new()
+            .append(true)
+            .open(&p)
+            .unwrap()
+            .write_all(b"6,0.")
+            .unwrap();
+        CsvLog::truncate_after(&p, "update", 3).unwrap();
+        assert_eq!(
+            fs::read_to_string(&p).unwrap(),
+            "update,x\n1,0.5\n2,0.5\n3,0.5\n"
+        );
+        fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,679 @@
+//! One training run: its folder, logs, periodic evaluation, checkpoints and resume.
+//!
+//! A run folder holds `config.toml` (the resolved config, every default written out),
+//! `progress.csv` (one row per update), `eval.csv` (periodic deterministic evaluations on
+//! held-out seeds, and the final one), `final_episodes.csv` (the final evaluation's episodes),
+//! `checkpoint.safetensors` (everything needed to continue) and, at the end,
+//! `model.safetensors` (weights and observation statistics).
+//!
+//! Resume is exact: the checkpoint holds the weights, Adam's moments, the normalisers, the RNG
+//! state, the counters and each environment's replay cursor, and the logs are cut back to the
+//! checkpoint, so a killed and resumed run ends with the same weights and the same
+//! `progress.csv` rows as an uninterrupted one.
+
+pub mod checkpoint;
+pub mod files;
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use checkpoint::{Array, Checkpoint};
+use files::{cell, write_atomic, CsvLog};
+
+use crate::config::{Config, LrSchedule};
+use crate::env::vec_env::EnvCursor;
+use crate::env::{Env, VecEnv};
+use crate::error::{Error, Result};
+use crate::eval::{self, EvalSummary};
+use crate::policy::network::NetSpec;
+use crate::ppo::rollout::RolloutState;
+use crate::ppo::{
+    collect_rollout, Hyper, ObsNormalizer, Ppo, RewardScaler, RolloutBuffer, RunningMeanStd,
+    UpdateError, UpdateStats,
+};
+use crate::rng::{derive_seed, Rng};
+
+pub const PROGRESS_HEADER: &[&str] = &[
+    "update",
+    "timesteps",
+    "episodes",
+    "ep_return_mean",
+    "ep_length_mean",
+    "ep_success_rate",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "approx_kl",
+    "clip_fraction",
+    "explained_variance",
+    "grad_norm",
+    "epochs_done",
+    "actor_lr",
+    "critic_lr",
+    "steps_per_s",
+    "rollout_s",
+    "env_s",
+    "update_s",
+    "wall_s",
+];
+
+pub const EVAL_HEADER: &[&str] = &[
+    "timesteps",
+    "update",
+    "episodes",
+    "return_mean",
+    "return_std",
+    "length_mean",
+    "success_rate",
+    "collision_rate",
+    "final",
+    "wall_s",
+];
+
+/// How many finished training episodes the `ep_*` columns average over (SB3: 100).
+const WINDOW: usize = 100;
+
+/// One update, as logged.
+#[derive(Clone, Debug)]
+pub struct ProgressRow {
+    pub update: u64,
+    pub timesteps: u64,
+    pub total_timesteps: u64,
+    pub episodes: u64,
+    pub ep_return_mean: f64,
+    pub ep_length_mean: f64,
+    pub ep_success_rate: f64,
+    pub stats: UpdateStats,
+    pub lrs: (f64, f64),
+    pub steps_per_s: f64,
+    pub rollout_s: f64,
+    pub env_s: f64,
+    pub update_s: f64,
+    pub wall_s: f64,
+}
+
+/// Where the run reports as it goes (the CLI's progress bar or plain lines).
+pub trait Observer {
+    fn on_update(&mut self, row: &ProgressRow);
+    fn on_eval(&mut self, timesteps: u64, summary: &EvalSummary, is_final: bool);
+}
+
+/// What a finished run reports.
+#[derive(Clone, Debug)]
+pub struct RunSummary {
+    pub dir: PathBuf,
+    pub updates: u64,
+    pub timesteps: u64,
+    pub final_eval: EvalSummary,
+    pub wall_s: f64,
+}
+
+#[derive(Clone, Debug, Default)]
+struct Window {
+    returns: VecDeque<f64>,
+    lengths: VecDeque<f64>,
+    success: VecDeque<f64>,
+}
+
+impl Window {
+    fn push(&mut self, r: f64, l: f64, s: f64) {
+        for (q, v) in [
+            (&mut self.returns, r),
+            (&mut self.lengths, l),
+            (&mut self.success, s),
+        ] {
+            q.push_back(v);
+            if q.len() > WINDOW {
+                q.pop_front();
+            }
+        }
+    }
+
+    fn mean(q: &VecDeque<f64>) -> f64 {
+        if q.is_empty() {
+            f64::NAN
+        } else {
+            q.iter().sum::<f64>() / q.len() as f64
+        }
+    }
+}
+
+pub struct Trainer {
+    cfg: Config,
+    dir: PathBuf,
+    ppo: Ppo,
+    venv: VecEnv,
+    eval_env: Box<dyn Env>,
+    state: RolloutState,
+    obs_norm: ObsNormalizer,
+    rew_scale: RewardScaler,
+    rng: Rng,
+    buf: RolloutBuffer,
+    updates: u64,
+    timesteps: u64,
+    episodes: u64,
+    last_eval: Option<u64>,
+    window: Window,
+    wall_offset: f64,
+    started: Instant,
+    progress: CsvLog,
+    evals: CsvLog,
+}
+
+fn net_spec(cfg: &Config, obs_dim: usize, act_dim: usize) -> NetSpec {
+    let p = &cfg.policy;
+    NetSpec {
+        obs_dim,
+        act_dim,
+        actor_hidden: p.actor_hidden.clone(),
+        critic_hidden: p.critic_hidden.clone(),
+        activation: p.activation,
+        log_std: (p.distribution == "gaussian").then_some((p.log_std, p.log_std_init)),
+    }
+}
+
+fn hyper(cfg: &Config) -> Hyper {
+    let o = &cfg.ppo;
+    Hyper {
+        batch_size: o.batch_size,
+        n_epochs: o.n_epochs,
+        gamma: o.gamma,
+        gae_lambda: o.gae_lambda,
+        clip_range: o.clip_range,
+        clip_range_vf: o.clip_range_vf,
+        ent_coef: o.ent_coef,
+        vf_coef: o.vf_coef,
+        max_grad_norm: o.max_grad_norm,
+        target_kl: o.target_kl,
+        normalize_advantage: o.normalize_advantage,
+    }
+}
+
+impl Trainer {
+    /// Builds everything a run needs, in memory only.
+    fn build(cfg: Config, dir: PathBuf, progress: CsvLog, evals: CsvLog) -> Result<Self> {
+        let o = &cfg.ppo;
+        let envs = (0..o.n_envs)
+            .map(|_| cfg.env.make())
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        let venv = VecEnv::new(envs, cfg.train.seed, cfg.train.env_threads)?;
+        let (od, ad) = (venv.obs_dim(), venv.act_dim());
+        let mut rng = Rng::seed_from(derive_seed(cfg.train.seed, 0x5EED_0F_A6E7));
+        let dist = crate::policy::by_name(&cfg.policy.distribution).ok_or_else(|| {
+            Error::usage(format!("unknown distribution {}", cfg.policy.distribution))
+        })?;
+        let ppo = Ppo::new(net_spec(&cfg, od, ad), dist, hyper(&cfg), &mut rng)?;
+        Ok(Trainer {
+            eval_env: cfg.env.make()?,
+            obs_norm: ObsNormalizer::new(o.normalize_obs, od),
+            rew_scale: RewardScaler::new(o.normalize_reward, o.n_envs, o.gamma),
+            buf: RolloutBuffer::new(o.n_steps, o.n_envs, od, ad),
+            state: RolloutState {
+                obs: vec![0.0; o.n_envs * od],
+            },
+            ppo,
+            venv,
+            rng,
+            updates: 0,
+            timesteps: 0,
+            episodes: 0,
+            last_eval: None,
+            window: Window::default(),
+            wall_offset: 0.0,
+            started: Instant::now(),
+            progress,
+            evals,
+            dir,
+            cfg,
+        })
+    }
+
+    /// Starts a new run in `dir`, which must not hold a run already.
+    pub fn start(cfg: Config, dir: &Path) -> Result<Self> {
+        if dir.join("config.toml").exists() || dir.join("checkpoint.safetensors").exists() {
+            return Err(Error::usage(format!(
+                "{} already holds a run; continue it with --resume {0}, or choose another --out",
+                dir.display()
+            )));
+        }
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        write_atomic(&dir.join("config.toml"), cfg.to_toml()?.as_bytes())?;
+        let progress = CsvLog::create(&dir.join("progress.csv"), PROGRESS_HEADER)?;
+        let evals = CsvLog::create(&dir.join("eval.csv"), EVAL_HEADER)?;
+        let mut t = Self::build(cfg, dir.to_path_buf(), progress, evals)?;
+        let mut raw = vec![0.0; t.state.obs.len()];
+        t.venv.reset(&mut raw)?;
+        t.obs_norm.apply(&mut raw, true);
+        t.state.obs = raw;
+        Ok(t)
+    }
+
+    /// Continues the run in `dir` from its last checkpoint.
+    pub fn resume(dir: &Path) -> Result<Self> {
+        let cfg_path = dir.join("config.toml");
+        let ckpt_path = dir.join("checkpoint.safetensors");
+        if !cfg_path.exists() {
+            return Err(Error::usage(format!(
+                "{} is not a run folder (no config.toml)",
+                dir.display()
+            )));
+        }
+        if !ckpt_path.exists() {
+            return Err(Error::usage(format!(
+                "{} has no checkpoint yet; start the run again with --config",
+                dir.display()
+            )));
+        }
+        let cfg = crate::config::load(&cfg_path, &[])?;
+        let ck = Checkpoint::load(&ckpt_path)?;
+        let updates = ck.u64_meta(&ckpt_path, "updates")?;
+        let timesteps = ck.u64_meta(&ckpt_path, "timesteps")?;
+        CsvLog::truncate_after(&dir.join("progress.csv"), "update", updates)?;
+        CsvLog::truncate_after(&dir.join("eval.csv"), "timesteps", timesteps)?;
+        let progress = CsvLog::open(&dir.join("progress.csv"))?;
+        let evals = CsvLog::open(&dir.join("eval.csv"))?;
+        let mut t = Self::build(cfg, dir.to_path_buf(), progress, evals)?;
+        t.restore(&ck, &ckpt_path)?;
+        Ok(t)
+    }
+
+    fn checkpoint(&self) -> Result<Checkpoint> {
+        let mut ck = Checkpoint::default();
+        let a = &mut ck.arrays;
+        for (k, (name, var)) in self.ppo.net.params.vars.iter().enumerate() {
+            let shape = var.dims().to_vec();
+            a.insert(
+                format!("param.{name}"),
+                Array::F32(shape.clone(), var.flatten_all()?.to_vec1::<f32>()?),
+            );
+            a.insert(
+                format!("adam.m.{name}"),
+                Array::F32(shape.clone(), self.ppo.adam.m[k].clone()),
+            );
+            a.insert(
+                format!("adam.v.{name}"),
+                Array::F32(shape, self.ppo.adam.v[k].clone()),
+            );
+        }
+        let mut rms =
+            |prefix: &str,
+             r: &Option<RunningMeanStd>,
+             meta: &mut serde_json::Map<String, serde_json::Value>| {
+                if let Some(r) = r {
+                    a.insert(
+                        format!("{prefix}.mean"),
+                        Array::F64(vec![r.mean.len()], r.mean.clone()),
+                    );
+                    a.insert(
+                        format!("{prefix}.var"),
+                        Array::F64(vec![r.var.len()], r.var.clone()),
+                    );
+                    meta.insert(format!("{prefix}.count"), r.count.into());
+                }
+            };
+        let mut meta = serde_json::Map::new();
+        rms("obs_rms", &self.obs_norm.rms, &mut meta);
+        rms("ret_rms", &self.rew_scale.rms, &mut meta);
+        a.insert(
+            "rew.returns".into(),
+            Array::F64(
+                vec![self.rew_scale.returns.len()],
+                self.rew_scale.returns.clone(),
+            ),
+        );
+        let cursors = self.venv.snapshot();
+        for (i, c) in cursors.iter().enumerate() {
+            a.insert(
+                format!("env.{i}.actions"),
+                Array::F32(vec![c.actions.len()], c.actions.clone()),
+            );
+        }
+        for (name, q) in [
+            ("returns", &self.window.returns),
+            ("lengths", &self.window.lengths),
+            ("success", &self.window.success),
+        ] {
+            a.insert(
+                format!("window.{name}"),
+                Array::F64(vec![q.len()], q.iter().copied().collect()),
+            );
+        }
+        ck.meta = meta;
+        ck.meta.insert(
+            "env_episodes".into(),
+            cursors
+                .iter()
+                .map(|c| c.episode.to_string())
+                .collect::<Vec<_>>()
+                .into(),
+        );
+        ck.meta.insert(
+            "rng".into(),
+            self.rng
+                .state()
+                .iter()
+                .map(|w| w.to_string())
+                .collect::<Vec<_>>()
+                .into(),
+        );
+        ck.meta.insert("config".into(), self.cfg.to_toml()?.into());
+        ck.meta.insert("wall_s".into(), self.wall_s().into());
+        ck.set_u64("updates", self.updates);
+        ck.set_u64("timesteps", self.timesteps);
+        ck.set_u64("episodes", self.episodes);
+        ck.set_u64("adam_t", self.ppo.adam.t);
+        if let Some(l) = self.last_eval {
+            ck.set_u64("last_eval", l);
+        }
+        Ok(ck)
+    }
+
+    fn restore(&mut self, ck: &Checkpoint, path: &Path) -> Result<()> {
+        let bad = |message: String| Error::BadFile {
+            path: path.into(),
+            message,
+        };
+        if ck.meta.get("config").and_then(|v| v.as_str()) != Some(self.cfg.to_toml()?.as_str()) {
+            return Err(bad(
+                "the checkpoint was written under another config.toml than the run folder holds"
+                    .into(),
+            ));
+        }
+        for (k, (name, var)) in self.ppo.net.params.vars.iter().enumerate() {
+            let w = ck.f32s(path, &format!("param.{name}"))?;
+            if w.len() != var.elem_count() {
+                return Err(bad(format!(
+                    "param.{name} has {} values, the network needs {}",
+                    w.len(),
+                    var.elem_count()
+                )));
+            }
+            var.set(&candle_core::Tensor::from_slice(
+                w,
+                var.shape(),
+                var.device(),
+            )?)?;
+            self.ppo.adam.m[k] = ck.f32s(path, &format!("adam.m.{name}"))?.to_vec();
+            self.ppo.adam.v[k] = ck.f32s(path, &format!("adam.v.{name}"))?.to_vec();
+            if self.ppo.adam.m[k].len() != w.len() || self.ppo.adam.v[k].len() != w.len() {
+                return Err(bad(format!("Adam state of {name} has the wrong size")));
+            }
+        }
+        self.ppo.adam.t = ck.u64_meta(path, "adam_t")?;
+        let count = |key: &str| {
+            ck.meta
+                .get(key)
+                .and_then(|v| v.as_f64())
+                .ok_or_else(|| bad(format!("metadata lacks {key}")))
+        };
+        for (prefix, r) in [
+            ("obs_rms", &mut self.obs_norm.rms),
+            ("ret_rms", &mut self.rew_scale.rms),
+        ] {
+            if let Some(r) = r {
+                r.mean = ck.f64s(path, &format!("{prefix}.mean"))?.to_vec();
+                r.var = ck.f64s(path, &format!("{prefix}.var"))?.to_vec();
+                r.count = count(&format!("{prefix}.count"))?;
+            }
+        }
+        self.rew_scale.returns = ck.f64s(path, "rew.returns")?.to_vec();
+        let eps = ck
+            .meta
+            .get("env_episodes")
+            .and_then(|v| v.as_array())
+            .ok_or_else(|| bad("metadata lacks env_episodes".into()))?;
+        let mut cursors = Vec::new();
+        for (i, e) in eps.iter().enumerate() {
+            let episode = e
+                .as_str()
+                .and_then(|s| s.parse().ok())
+                .ok_or_else(|| bad(format!("bad env_episodes[{i}]")))?;
+            cursors.push(EnvCursor {
+                episode,
+                actions: ck.f32s(path, &format!("env.{i}.actions"))?.to_vec(),
+            });
+        }
+        let mut raw = vec![0.0; self.state.obs.len()];
+        self.venv
+            .restore(&cursors, &mut raw)
+            .map_err(|e| bad(format!("cannot replay the environments: {e}")))?;
+        self.obs_norm.normalize(&mut raw);
+        self.state.obs = raw;
+        let rng: Vec<u64> = ck
+            .meta
+            .get("rng")
+            .and_then(|v| v.as_array())
+            .map(|a| a.iter().filter_map(|w| w.as_str()?.parse().ok()).collect())
+            .unwrap_or_default();
+        let rng: [u64; 4] = rng
+            .try_into()
+            .map_err(|_| bad("metadata lacks the RNG state".into()))?;
+        self.rng = Rng::from_state(rng).ok_or_else(|| bad("invalid RNG state".into()))?;
+        self.updates = ck.u64_meta(path, "updates")?;
+        self.timesteps = ck.u64_meta(path, "timesteps")?;
+        self.episodes = ck.u64_meta(path, "episodes")?;
+        self.last_eval = ck.u64_meta(path, "last_eval").ok();
+        self.wall_offset = ck
+            .meta
+            .get("wall_s")
+            .and_then(|v| v.as_f64())
+            .unwrap_or(0.0);
+        let q = |name: &str| -> Result<VecDeque<f64>> {
+            Ok(ck
+                .f64s(path, &format!("window.{name}"))?
+                .iter()
+                .copied()
+                .collect())
+        };
+        self.window = Window {
+            returns: q("returns")?,
+            lengths: q("lengths")?,
+            success: q("success")?,
+        };
+        Ok(())
+    }
+
+    pub fn total_timesteps(&self) -> u64 {
+        self.cfg.train.total_timesteps
+    }
+
+    pub fn timesteps(&self) -> u64 {
+        self.timesteps
+    }
+
+    fn wall_s(&self) -> f64 {
+        self.wall_offset + self.started.elapsed().as_secs_f64()
+    }
+
+    fn evaluate(
+        &mut self,
+        episodes: u64,
+        is_final: bool,
+        obs: &mut dyn Observer,
+    ) -> Result<EvalSummary> {
+        let kind = self.cfg.policy.deterministic;
+        let eps = eval::run_episodes(
+            &self.ppo,
+            self.eval_env.as_mut(),
+            &self.obs_norm,
+            kind,
+            0,
+            episodes,
+        )?;
+        let s = eval::summarize(&eps);
+        self.evals.row(&[
+            self.timesteps.to_string(),
+            self.updates.to_string(),
+            s.episodes.to_string(),
+            cell(s.return_mean),
+            cell(s.return_std),
+            cell(s.length_mean),
+            cell(s.success_rate),
+            cell(s.collision_rate),
+            u8::from(is_final).to_string(),
+            format!("{:.3}", self.wall_s()),
+        ])?;
+        if is_final {
+            let mut text = String::from("seed,return,length,success,collision\n");
+            for e in &eps {
+                text += &format!(
+                    "{},{},{},{},{}\n",
+                    e.seed,
+                    e.episode_return,
+                    e.length,
+                    cell(e.success),
+                    cell(e.collision)
+                );
+            }
+            write_atomic(&self.dir.join("final_episodes.csv"), text.as_bytes())?;
+        }
+        obs.on_eval(self.timesteps, &s, is_final);
+        Ok(s)
+    }
+
+    fn lrs(&self) -> (f64, f64) {
+        let o = &self.cfg.ppo;
+        let f = match o.lr_schedule {
+            LrSchedule::Constant => 1.0,
+            LrSchedule::Linear => {
+                (1.0 - self.timesteps as f64 / self.cfg.train.total_timesteps as f64).max(0.0)
+            }
+        };
+        (o.actor_lr * f, o.critic_lr * f)
+    }
+
+    /// Trains to `total_timesteps`, evaluating and checkpointing on the way.
+    pub fn run(&mut self, obs: &mut dyn Observer) -> Result<RunSummary> {
+        let total = self.cfg.train.total_timesteps;
+        let eval_freq = self.cfg.train.eval_freq;
+        let batch = (self.cfg.ppo.n_steps * self.cfg.ppo.n_envs) as u64;
+        if eval_freq > 0 && self.last_eval.is_none() {
+            self.evaluate(self.cfg.train.eval_episodes, false, obs)?;
+            self.last_eval = Some(0);
+        }
+        while self.timesteps < total {
+            let t0 = Instant::now();
+            let rs = collect_rollout(
+                &self.ppo,
+                &mut self.venv,
+                &mut self.state,
+                &mut self.buf,
+                &mut self.obs_norm,
+                &mut self.rew_scale,
+                &mut self.rng,
+            )?;
+            let rollout_s = t0.elapsed().as_secs_f64();
+            self.timesteps += batch;
+            for e in &rs.ends {
+                self.episodes += 1;
+                self.window.push(
+                    e.episode_return,
+                    e.length as f64,
+                    e.info.metric("success").unwrap_or(f64::NAN),
+                );
+            }
+            let lrs = self.lrs();
+            let t1 = Instant::now();
+            let next_update = self.updates + 1;
+            let stats = self.ppo.update(&self.buf, lrs, &mut self.rng).map_err(|e| match e {
+                UpdateError::Tensor(t) => Error::Tensor(t),
+                other => Error::Runtime(format!(
+                    "update {next_update}: {other}; training stopped. The last good checkpoint is {}",
+                    self.dir.join("checkpoint.safetensors").display()
+                )),
+            })?;
+            let update_s = t1.elapsed().as_secs_f64();
+            self.updates = next_update;
+            let row = ProgressRow {
+                update: self.updates,
+                timesteps: self.timesteps,
+                total_timesteps: total,
+                episodes: self.episodes,
+                ep_return_mean: Window::mean(&self.window.returns),
+                ep_length_mean: Window::mean(&self.window.lengths),
+                ep_success_rate: Window::mean(&self.window.success),
+                stats,
+                lrs,
+                steps_per_s: batch as f64 / (rollout_s + update_s),
+                rollout_s,
+                env_s: rs.env_s,
+                update_s,
+                wall_s: self.wall_s(),
+            };
+            self.log_progress(&row)?;
+            obs.on_update(&row);
+            if eval_freq > 0
+                && self.timesteps / eval_freq > self.last_eval.unwrap_or(0) / eval_freq
+                && self.timesteps < total
+            {
+                self.evaluate(self.cfg.train.eval_episodes, false, obs)?;
+                self.last_eval = Some(self.timesteps);
+            }
+            if self.updates % self.cfg.train.checkpoint_every == 0 || self.timesteps >= total {
+                self.checkpoint()?
+                    .save(&self.dir.join("checkpoint.safetensors"))?;
+            }
+        }
+        let final_eval = self.evaluate(self.cfg.train.final_eval_episodes, true, obs)?;
+        self.save_model()?;
+        Ok(RunSummary {
+            dir: self.dir.clone(),
+            updates: self.updates,
+            timesteps: self.timesteps,
+            final_eval,
+            wall_s: self.wall_s(),
+        })
+    }
+
+    fn log_progress(&mut self, r: &ProgressRow) -> Result<()> {
+        let s = &r.stats;
+        self.progress.row(&[
+            r.update.to_string(),
+            r.timesteps.to_string(),
+            r.episodes.to_string(),
+            cell(r.ep_return_mean),
+            cell(r.ep_length_mean),
+            cell(r.ep_success_rate),
+            cell(s.policy_loss),
+            cell(s.value_loss),
+            cell(s.entropy),
+            cell(s.approx_kl),
+            cell(s.clip_fraction),
+            cell(s.explained_variance),
+            cell(s.grad_norm),
+            s.epochs_done.to_string(),
+            cell(r.lrs.0),
+            cell(r.lrs.1),
+            format!("{:.1}", r.steps_per_s),
+            format!("{:.4}", r.rollout_s),
+            format!("{:.4}", r.env_s),
+            format!("{:.4}", r.update_s),
+            format!("{:.3}", r.wall_s),
+        ])
+    }
+
+    /// The final model: weights and observation statistics, for `play` and `eval`.
+    fn save_model(&self) -> Result<()> {
+        let mut ck = Checkpoint::default();
+        for (name, var) in &self.ppo.net.params.vars {
+            ck.arrays.insert(
+                format!("param.{name}"),
+                Array::F32(var.dims().to_vec(), var.flatten_all()?.to_vec1::<f32>()?),
+            );
+        }
+        if let Some(r) = &self.obs_norm.rms {
+            ck.arrays.insert(
+                "obs_rms.mean".into(),
+                Array::F64(vec![r.mean.len()], r.mean.clone()),
+            );
+            ck.arrays.insert(
+                "obs_rms.var".into(),
+                Array::F64(vec![r.var.len()], r.var.clone()),
+            );
+        }
+        ck.meta.insert("config".into(), self.cfg.to_toml()?.into());
+        ck.set_u64("timesteps", self.timesteps);
+        ck.save(&self.dir.join("model.safetensors"))
+    }
+}
