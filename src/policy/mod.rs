@@ -21,6 +21,7 @@ pub mod beta;
 pub mod fused;
 pub mod gaussian;
 pub mod kumaraswamy;
+pub mod matmul;
 pub mod network;
 pub mod ops;
 pub mod quadrature;

@@ -194,7 +194,7 @@ pub mod scalar {
     }
 
     /// tanh in f32 as a branch-free rational function (the form Eigen uses), which the compiler
-    /// vectorises; absolute error below 4e-7 (a few ulp) against libm, exactly ±1 beyond |x| ≈ 7.99.
+    /// vectorises (plain multiply-adds: `mul_add` without an FMA target is a libm call); absolute error below 4e-7 (a few ulp) against libm, exactly ±1 beyond |x| ≈ 7.99.
     #[inline]
     pub fn fast_tanh_f32(x: f32) -> f32 {
         const CLAMP: f32 = 7.998_811_7;
@@ -211,16 +211,16 @@ pub mod scalar {
         const B6: f32 = 1.198_258_4e-6;
         let x = x.clamp(-CLAMP, CLAMP);
         let x2 = x * x;
-        let p = x2.mul_add(A13, A11);
-        let p = x2.mul_add(p, A9);
-        let p = x2.mul_add(p, A7);
-        let p = x2.mul_add(p, A5);
-        let p = x2.mul_add(p, A3);
-        let p = x2.mul_add(p, A1);
+        let p = x2 * A13 + A11;
+        let p = x2 * p + A9;
+        let p = x2 * p + A7;
+        let p = x2 * p + A5;
+        let p = x2 * p + A3;
+        let p = x2 * p + A1;
         let p = x * p;
-        let q = x2.mul_add(B6, B4);
-        let q = x2.mul_add(q, B2);
-        let q = x2.mul_add(q, B0);
+        let q = x2 * B6 + B4;
+        let q = x2 * q + B2;
+        let q = x2 * q + B0;
         p / q
     }
 }
