@@ -458,11 +458,13 @@ mod tests {
             flight_steps > 2000,
             "only {flight_steps} free-flight steps compared"
         );
-        // Measured on 30 episodes (3005 steps): first 10 steps <= 0.0024, whole flights
-        // [0.0088, 0.0057, 0.020, 0.0059, 0.016, 0.0077] (x, y, vx, vy, angle, angular
-        // velocity, observation units). What is left comes from Box2D's first-step leg snap
-        // (its lift and turn are modelled, not replayed) and f32 rounding, amplified by the
-        // open-loop replay of actions over up to 200 steps. The bounds are about twice that.
+        // Measured on 30 episodes (3004 steps): first 10 steps <= 0.0024, whole flights
+        // [0.0145, 0.0090, 0.019, 0.0053, 0.013, 0.0076] (x, y, vx, vy, angle, angular
+        // velocity, observation units; the rigid-leg port had [0.0088, 0.0057, 0.020, 0.0059,
+        // 0.016, 0.0077]). What is left comes from Box2D's first-step leg snap (its lift and
+        // turn are modelled, not replayed; its legs then close from ±0.54 rad, ours start at
+        // ±0.4) and f32 rounding, amplified by the open-loop replay of actions over up to
+        // 200 steps. The bounds are 1.3 to 2.4 times that.
         assert!(early.iter().all(|&e| e < 0.005), "first 10 steps {early:?}");
         let bound = [0.02, 0.012, 0.04, 0.012, 0.032, 0.016];
         for d in 0..6 {
@@ -690,19 +692,89 @@ mod tests {
         );
     }
 
-    /// Box2D: all 10 recorded zero-action episodes end at -100 (the legs' 40 N·m motors
-    /// yield on a free-fall impact and the hull hits). The rigid legs here survive most free
-    /// falls (89 of seeds 0..99 "land"): a known gap, kept visible until the legs yield.
-    #[test]
-    #[ignore = "known gap: rigid legs do not yield on hard impacts"]
-    fn lunar_zero_policy_crashes_like_box2d() {
+    /// Runs `policy` on seeds 0..100 (`Controller` reseeded per episode as `play` does) and
+    /// returns the outcomes and the mean length.
+    fn outcomes(policy: &str) -> (std::collections::BTreeMap<&'static str, u32>, f64) {
         let mut env = lander();
-        let mut crashed = 0;
-        for seed in 0..20 {
-            reset(&mut env, seed);
-            while !env.step(&[0.0, 0.0]).unwrap().done() {}
-            crashed += (env.outcome() == Some(Outcome::Crashed)) as u32;
+        let mut c = crate::env::lunar::Controller::from_name(policy).unwrap();
+        let mut counts = std::collections::BTreeMap::new();
+        let mut steps = 0;
+        for seed in 0..100 {
+            c.reseed(seed);
+            let mut obs = reset(&mut env, seed);
+            loop {
+                let s = env.step(&c.act(&obs)).unwrap();
+                steps += 1;
+                if s.done() {
+                    break;
+                }
+                obs = s.obs;
+            }
+            *counts.entry(env.outcome().unwrap().name()).or_insert(0) += 1;
         }
-        assert!(crashed >= 19, "{crashed} of 20 crashed");
+        (counts, steps as f64 / 100.0)
+    }
+
+    /// Gymnasium 1.4.0 / Box2D, seeds 0..99, zero actions: 100 of 100 crash, mean length
+    /// 70.4 (50..113). The legs' 40 N·m motors yield on a free-fall impact and the hull hits.
+    #[test]
+    fn lunar_zero_policy_crashes_like_box2d() {
+        let (counts, mean_len) = outcomes("zero");
+        let crashed = counts.get("crashed").copied().unwrap_or(0);
+        assert!(crashed >= 97, "{counts:?}");
+        assert!((60.0..=80.0).contains(&mean_len), "mean length {mean_len}");
+    }
+
+    /// Gymnasium 1.4.0 / Box2D, seeds 0..99, uniform random actions (numpy's stream, so not
+    /// the same actions): 71 crash, 29 leave the screen, none survive to the limit; mean
+    /// length 109.1 (69..203).
+    #[test]
+    fn lunar_random_policy_ends_like_box2d() {
+        let (counts, mean_len) = outcomes("random");
+        let crashed = counts.get("crashed").copied().unwrap_or(0);
+        let out = counts.get("out_of_bounds").copied().unwrap_or(0);
+        assert!(crashed + out >= 97, "{counts:?}");
+        assert!((55..=85).contains(&crashed), "{counts:?}");
+        assert!((94.0..=124.0).contains(&mean_len), "mean length {mean_len}");
+    }
+
+    /// Gymnasium's recorded zero and random episodes, replayed with their draws and
+    /// actions: each ends at -100 within a few steps of Box2D's end (past the recorded
+    /// actions the engines stay off, for at most 8 steps).
+    #[test]
+    fn lunar_golden_zero_and_random_episodes_end_like_box2d() {
+        for (policy, mut draws, actions, _) in golden() {
+            if policy == "heuristic" {
+                continue;
+            }
+            // Two dispersion draws per extra step, zero dispersion.
+            draws.extend([0.0; 16]);
+            let mut env =
+                LunarLander::with_draws(LunarConfig::default(), Draws::recorded(draws)).unwrap();
+            env.reset(None, &ResetOptions::default()).unwrap();
+            let mut last = None;
+            let past_end = [[0.0f32; 2]; 8];
+            for (k, a) in actions.iter().chain(&past_end).enumerate() {
+                let s = env.step(a).unwrap();
+                if s.done() {
+                    last = Some((k + 1, s.reward));
+                    break;
+                }
+            }
+            let (len, reward) = last.unwrap_or((actions.len() + past_end.len(), 0.0));
+            eprintln!(
+                "{policy}: Box2D {} steps, ours {len} ({reward})",
+                actions.len()
+            );
+            assert_eq!(
+                reward, -100.0,
+                "{policy}: ours ended at {len} with {reward}"
+            );
+            assert!(
+                len.abs_diff(actions.len()) <= 8,
+                "{policy}: {len} steps, Box2D {}",
+                actions.len()
+            );
+        }
     }
 }

@@ -1,6 +1,47 @@
-//! The rapier2d scene: moon (ground edges) and the lander (hull and two legs, see
-//! `LEG_REST_ANGLE_RAD` for why the legs are rigid), stepped with Box2D's semantics where
+//! The rapier2d scene: moon (ground edges) and the lander, stepped with Box2D's semantics where
 //! rapier's differ (see the spec's porting pitfalls).
+//!
+//! # The legs: a multibody (reduced-coordinate) articulation
+//!
+//! Box2D's lander is a 4.82 kg hull with two 0.071 kg legs on revolute joints (limits
+//! [0.4, 0.9] and [-0.9, -0.4], motors at 0.3·i rad/s with at most 40 N·m). The motors hold a
+//! landed lander (about 22 N·m per leg) but yield on hard impacts, so the legs fold and the
+//! hull hits the ground: every zero-action free fall crashes.
+//!
+//! Here the hull is the root of a rapier multibody and each leg a link on a revolute
+//! multibody joint with the same limits and a rigid velocity motor (target 0.3·i rad/s, max
+//! 40 N·m). Alternatives measured first, on the heuristic's 100 landings:
+//! - Impulse joints (the same joint in maximal coordinates): PGS cannot carry the hull's
+//!   load through the 0.071 kg leg. A landed leg's motor delivers only ~21 N·m of its 40 and
+//!   the leg keeps yielding at ~0.8 rad/s, so all 100 heuristic landings crash, with 4, 50 or
+//!   200 PGS iterations, 4 or 10 substeps, joint warm-starting, 0.5 or 2 kg of extra leg mass
+//!   or a 10⁵ N·m motor. 2000 iterations hold the lander, but it jitters and is far too slow.
+//! - Rigid legs (the previous port): heuristic fine, but 89 of 100 zero-action falls "land".
+//! - Multibody: the joint is exact, so a leg's contact impulse reaches the hull in one solve,
+//!   and the motor saturates at 40 N·m and yields as Box2D's does.
+//!
+//! Result (`crane-rl play --env lunar --policy P --episodes 100`, seeds 0..99; Gymnasium
+//! 1.4.0 / Box2D on its seeds 0..99 in brackets): heuristic mean 283.2 (280.3), 100 (99)
+//! above 200, mean length 207.3 (207.2); zero actions 100 (100) crash, mean length 69.1
+//! (70.4); random actions 71 (71) crash, 29 (29) leave the screen, mean length 108.2
+//! (109.1). The 20 recorded zero/random golden episodes all end at -100 within 1 step of
+//! Box2D's end but one (6). One env steps ~120 000 times a second (`cargo bench`).
+//!
+//! rapier multibody pitfalls met on the way:
+//! - a link's `RigidBody` velocity is overwritten from the generalized velocities at the
+//!   start of each step and not refreshed at its end, so velocities are read from the
+//!   multibody's generalized velocities, and `apply_impulse` on the hull would be lost: the
+//!   engines' one-step impulses are applied as forces `J / dt` for one step (the same
+//!   velocity change under rapier's symplectic Euler);
+//! - a new multibody joint starts at coordinate 0 whatever the bodies' poses (the legs
+//!   straight down, outside their limits, kicked in at ~15 rad/s): the coordinates are set
+//!   to the rest angle;
+//! - rapier gives every angular coordinate, the hull's free rotation included, a default
+//!   damping of 0.1 N·m·s/rad: zeroed.
+//!
+//! Not modelled: Box2D's first-step snap leaves the legs at ±0.54 rad, closing to ±0.4 over
+//! ~24 steps (measured in Gymnasium); here they start at ±0.4, and the snap's extra turn of
+//! the reset push is the calibrated `SNAP_TURN_GAIN`.
 
 use rapier2d::prelude::*;
 
@@ -17,41 +58,41 @@ const SLEEP_LINEAR_M_S: f32 = 0.01;
 const SLEEP_ANGULAR_RAD_S: f32 = 2.0 / 180.0 * std::f32::consts::PI;
 const TIME_TO_SLEEP_S: f32 = 0.5;
 
-/// Joint angle (leg relative to hull) each leg rests at: its motor (0.3 rad/s, 40 N·m) drives
-/// it into this limit, and Box2D holds it there while the load stays under 40 N·m.
-///
-/// Why the legs are rigid parts of the lander body here and not jointed bodies: with rapier's
-/// impulse joints the 0.07 kg leg between the 4.8 kg hull and the ground does not carry the
-/// hull's weight (measured: on touchdown the hull kept falling at ~9 m/s² and the legs
-/// splayed to their outer limit, with 12 or 180 solver iterations, 1 to 20 substeps, joint
-/// warm-starting, and even a 40 000 N·m motor), so every landing became a crash. The rigid leg
-/// is Box2D's behaviour below the motor's torque limit, which covers the heuristic's landings
-/// (a hull half-weight of 24 N at a 0.9 m lever is 22 N·m); above it Box2D's legs yield,
-/// ours do not. Box2D builds the legs outside their joint and snaps them in on the first
-/// step; here they start in place, with the hull shifted so the lander's centre of mass is
-/// where the snap leaves it (a snap moves no mass centre).
+/// Joint angle (leg relative to hull) each leg starts at: its motor drives it into this
+/// limit. Box2D builds the legs outside their joint and snaps them in on the first step;
+/// here they start in place, with the hull shifted so the lander's centre of mass is where
+/// the snap leaves it (a snap moves no mass centre).
 const LEG_REST_ANGLE_RAD: [f32; 2] = [0.4, -0.4];
+/// Joint limits, Gymnasium's `lowerAngle`/`upperAngle`.
+const LEG_LIMITS_RAD: [[f32; 2]; 2] = [[0.4, 0.9], [-0.9, -0.4]];
 /// Leg side, Gymnasium's `i`: `legs[0]` is i = -1.
 const LEG_SIDE: [f32; 2] = [-1.0, 1.0];
+/// Gymnasium's `motorSpeed = 0.3·i` and `maxMotorTorque = LEG_SPRING_TORQUE`.
+const LEG_MOTOR_SPEED_RAD_S: f32 = 0.3;
+const LEG_SPRING_TORQUE_NM: f32 = 40.0;
+/// The velocity motor's damping factor (rapier's `set_motor_velocity`): large, so the motor
+/// is rigid up to its torque limit like Box2D's.
+const LEG_MOTOR_FACTOR: f32 = 1.0e6;
 
 /// Collision groups: hull and legs collide with the moon only.
 const MOON: Group = Group::GROUP_1;
 const LANDER: Group = Group::GROUP_2;
 
-/// Solver settings: one substep per 1/50 s step like Box2D; the lander is one body, so a few
-/// iterations settle its contacts.
+/// Solver settings: one substep per 1/50 s step like Box2D; the multibody legs need ~20 PGS
+/// iterations (10 leave every heuristic landing rocking until truncation).
 const SOLVER_ITERATIONS: usize = 1;
-const PGS_ITERATIONS: usize = 4;
+const PGS_ITERATIONS: usize = 20;
+const STABILIZATION_ITERATIONS: usize = 4;
 
 pub(crate) struct LunarWorld {
     w: PhysicsWorld,
+    /// The hull, root link of the lander multibody.
     lander: RigidBodyHandle,
+    legs: [RigidBodyHandle; 2],
+    /// Each leg's joint, for the generalized velocities.
+    leg_joints: [MultibodyJointHandle; 2],
     hull_collider: ColliderHandle,
     leg_colliders: [ColliderHandle; 2],
-    /// The hull's own centre of mass and the legs' centres, in the lander frame (m): the
-    /// points whose velocities Box2D reports and tests for sleep.
-    hull_com: Vec2,
-    leg_centres: [Vec2; 2],
     /// Time below the sleep thresholds (Box2D's island timer), s.
     sleep_time_s: f32,
 }
@@ -85,6 +126,13 @@ pub(crate) struct HullState {
     pub wrapped_angle_rad: f32,
 }
 
+/// Linear (of the centre of mass) and angular velocity of one body.
+#[derive(Clone, Copy)]
+struct BodyVelocity {
+    linear: Vec2,
+    angular: f32,
+}
+
 impl LunarWorld {
     /// Builds the scene for one episode; `smooth_y` are the terrain heights at the 11 chunk
     /// x positions (m).
@@ -95,6 +143,13 @@ impl LunarWorld {
         p.dt = DT_S;
         p.num_solver_iterations = SOLVER_ITERATIONS;
         p.num_internal_pgs_iterations = PGS_ITERATIONS;
+        p.num_internal_stabilization_iterations = STABILIZATION_ITERATIONS;
+        // rapier's default contact with a fixed body (60 Hz, damping ratio 10) is made for
+        // 60 Hz games; at 50 Hz with the hull's load on the light legs it keeps a landed
+        // lander rocking on its legs (measured: heuristic episodes 271 steps long against
+        // Box2D's 207, the 5 cm set-down test asleep after 115 steps). 30 Hz, ratio 5 and
+        // four stabilisation passes settle it like Box2D (207 steps).
+        p.static_contact_softness = SpringCoefficients::new(30.0, 5.0);
         // Touching points are read up to TOUCH_DISTANCE_M, so the narrow phase must make
         // them that far out.
         p.normalized_prediction_distance = 2.0 * TOUCH_DISTANCE_M;
@@ -125,9 +180,10 @@ impl LunarWorld {
         }
 
         let lander_groups = InteractionGroups::new(LANDER, MOON, InteractionTestMode::And);
+        let hull_origin = hull_start() + snap_shift();
         let lander = w.bodies.insert(
             RigidBodyBuilder::dynamic()
-                .translation(hull_start() + snap_shift())
+                .translation(hull_origin)
                 // Box2D's sleep rule is emulated in `step`; rapier's thresholds differ.
                 .can_sleep(false),
         );
@@ -141,28 +197,64 @@ impl LunarWorld {
             lander,
             &mut w.bodies,
         );
-        let hull_com = w.colliders[hull_collider].mass_properties().local_com;
+        let mut legs = [lander; 2];
         let mut leg_colliders = [hull_collider; 2];
-        for (i, c) in leg_colliders.iter_mut().enumerate() {
-            *c = w.colliders.insert_with_parent(
+        let mut leg_joints = [MultibodyJointHandle::invalid(); 2];
+        for i in 0..2 {
+            legs[i] = w.bodies.insert(
+                RigidBodyBuilder::dynamic()
+                    .pose(Pose::new(
+                        hull_origin + leg_offset(i),
+                        LEG_REST_ANGLE_RAD[i],
+                    ))
+                    .can_sleep(false),
+            );
+            leg_colliders[i] = w.colliders.insert_with_parent(
                 leg_shape()
-                    .position(Pose::new(leg_offset(i), LEG_REST_ANGLE_RAD[i]))
                     .density(1.0)
                     .friction(0.2)
                     .friction_combine_rule(CoefficientCombineRule::GeometricMean)
                     .restitution(0.0)
                     .collision_groups(lander_groups),
-                lander,
+                legs[i],
                 &mut w.bodies,
             );
+            let joint = RevoluteJointBuilder::new()
+                .local_anchor1(Vec2::ZERO)
+                .local_anchor2(leg_anchor_on_leg(i))
+                .limits(LEG_LIMITS_RAD[i])
+                .motor_model(MotorModel::ForceBased)
+                .motor_velocity(LEG_MOTOR_SPEED_RAD_S * LEG_SIDE[i], LEG_MOTOR_FACTOR)
+                .motor_max_force(LEG_SPRING_TORQUE_NM)
+                .contacts_enabled(false);
+            leg_joints[i] = match w.multibody_joints.insert(lander, legs[i], joint, true) {
+                Some(h) => h,
+                None => unreachable!("two legs on a fresh hull form no loop"),
+            };
+        }
+        // rapier adds a stabilising damping of 0.1 N·m·s/rad to every angular coordinate,
+        // the hull's free rotation included; Box2D has none.
+        if let Some((mb, _)) = w.multibody_joints.get_mut(leg_joints[0]) {
+            mb.damping_mut().fill(0.0);
+        }
+        // A new multibody joint starts at coordinate 0 (legs straight down, outside the
+        // limits, which then kick them in at ~15 rad/s); start them at the rest angle.
+        for (i, &h) in leg_joints.iter().enumerate() {
+            if let Some((mb, link)) = w.multibody_joints.get_mut(h) {
+                if let Some(l) = mb.link_mut(link) {
+                    l.joint.apply_displacement(&[LEG_REST_ANGLE_RAD[i]]);
+                }
+                mb.forward_kinematics(&w.bodies, true);
+                mb.update_rigid_bodies(&mut w.bodies, true);
+            }
         }
         LunarWorld {
             w,
             lander,
+            legs,
+            leg_joints,
             hull_collider,
             leg_colliders,
-            hull_com,
-            leg_centres: [leg_offset(0), leg_offset(1)],
             sleep_time_s: 0.0,
         }
     }
@@ -171,13 +263,55 @@ impl LunarWorld {
         &self.w.bodies[self.lander]
     }
 
+    /// The joint angles (leg relative to hull), rad.
+    #[cfg(test)]
+    fn leg_angles(&self) -> [f32; 2] {
+        let hull = self.body().rotation();
+        std::array::from_fn(|i| {
+            let leg = self.w.bodies[self.legs[i]].rotation();
+            (hull.inverse() * *leg).angle()
+        })
+    }
+
+    /// Current velocities of hull, leg 0 and leg 1, from the multibody's generalized
+    /// velocities (the links' `RigidBody` velocities lag one step).
+    fn velocities(&self) -> [BodyVelocity; 3] {
+        let Some((mb, _)) = self.w.multibody_joints.get(self.leg_joints[0]) else {
+            unreachable!("the legs' joints live as long as the world")
+        };
+        let q = mb.generalized_velocity();
+        // The root is a free joint: its coordinates are the hull's centre-of-mass velocity.
+        let hull = BodyVelocity {
+            linear: Vec2::new(q[0], q[1]),
+            angular: q[2],
+        };
+        let hull_com = self.body().center_of_mass();
+        let anchor = self.body().translation();
+        let v_anchor = hull.linear + hull.angular * (anchor - hull_com).perp();
+        let leg = |i: usize| {
+            let rate = match self.w.multibody_joints.get(self.leg_joints[i]) {
+                Some((mb, link)) => mb
+                    .link(link)
+                    .map_or(0.0, |l| mb.generalized_velocity()[l.assembly_id()]),
+                None => 0.0,
+            };
+            let angular = hull.angular + rate;
+            let com = self.w.bodies[self.legs[i]].center_of_mass();
+            BodyVelocity {
+                linear: v_anchor + angular * (com - anchor).perp(),
+                angular,
+            }
+        };
+        [hull, leg(0), leg(1)]
+    }
+
     pub fn hull_state(&self) -> HullState {
         let b = self.body();
-        let pose = b.position();
+        let [hull, ..] = self.velocities();
         HullState {
             position: b.translation(),
-            velocity: b.velocity_at_point(pose.transform_point(self.hull_com)),
-            angular_velocity_rad_s: b.angvel(),
+            velocity: hull.linear,
+            angular_velocity_rad_s: hull.angular,
             wrapped_angle_rad: b.rotation().angle(),
         }
     }
@@ -189,52 +323,56 @@ impl LunarWorld {
         (hull.mass(), leg.mass(), hull.local_com)
     }
 
-    /// A linear impulse (N·s) on the hull at a world point, as Box2D's `ApplyLinearImpulse`.
+    /// A linear impulse (N·s) on the hull at a world point, as Box2D's `ApplyLinearImpulse`:
+    /// given to the multibody as the force `J / dt` for the next step.
     pub fn hull_impulse_at(&mut self, impulse: Vec2, point: Vec2) {
-        self.w.bodies[self.lander].apply_impulse_at_point(impulse, point, true);
+        self.w.bodies[self.lander].add_force_at_point(impulse / DT_S, point, true);
     }
 
-    /// A force on the hull's centre of mass for one step (Box2D's `ApplyForceToCenter` is
-    /// cleared after the step; rapier's forces persist, so it is given as `F·dt`).
+    /// A force on the hull's centre of mass for one step (Box2D's `ApplyForceToCenter`).
     pub fn hull_force_for_one_step(&mut self, force: Vec2) {
-        let at = self.body().position().transform_point(self.hull_com);
-        self.hull_impulse_at(force * DT_S, at);
+        self.w.bodies[self.lander].add_force(force, true);
     }
 
     /// Reset's random push: a force on the hull's centre for the first step. Box2D applies
-    /// it while snapping the legs into their joints, which turns the lander 1.844 times as
-    /// much as the same force on the assembled lander does (the replay of Gymnasium's
-    /// episodes gives angular velocity / Fx = -1.8315e-4 obs units per N on Box2D against
-    /// -0.9930e-4 here, linear in Fx). The push is therefore applied that much further from
-    /// the lander's centre of mass, which keeps its linear effect exact.
+    /// it while snapping the legs into their joints, which turns the lander more than the
+    /// same force on the assembled lander does; the push is therefore applied
+    /// `SNAP_TURN_GAIN` times as far from the lander's centre of mass as the hull's centre,
+    /// which keeps its linear effect exact (calibrated on Gymnasium's recorded episodes).
     pub fn initial_push(&mut self, force: Vec2) {
-        const SNAP_TURN_GAIN: f32 = 1.8444;
-        let b = self.body();
-        let com = b.center_of_mass();
-        let hull_com = b.position().transform_point(self.hull_com);
+        let hull_com = self.body().center_of_mass();
+        let total: f32 = std::iter::once(self.lander)
+            .chain(self.legs)
+            .map(|h| self.w.bodies[h].mass())
+            .sum();
+        let com = std::iter::once(self.lander)
+            .chain(self.legs)
+            .map(|h| self.w.bodies[h].center_of_mass() * self.w.bodies[h].mass())
+            .sum::<Vec2>()
+            / total;
         let at = com + SNAP_TURN_GAIN * (hull_com - com);
-        self.hull_impulse_at(force * DT_S, at);
+        self.w.bodies[self.lander].add_force_at_point(force, at, true);
     }
 
-    /// A torque on the hull for one step, as an angular impulse.
+    /// A torque on the hull for one step.
     pub fn hull_torque_for_one_step(&mut self, torque: f32) {
-        self.w.bodies[self.lander].apply_torque_impulse(torque * DT_S, true);
+        self.w.bodies[self.lander].add_torque(torque, true);
     }
 
-    /// One 1/50 s step, then Box2D's sleep bookkeeping: the island sleeps once every body
-    /// (hull, both legs) has stayed under the thresholds for 0.5 s.
+    /// One 1/50 s step (the one-step forces then cleared), then Box2D's sleep bookkeeping:
+    /// the island sleeps once every body (hull, both legs) has stayed under the thresholds
+    /// for 0.5 s.
     pub fn step(&mut self) {
         self.w.step();
-        let b = self.body();
-        let pose = *b.position();
-        let still_at = |p: Vec2| {
-            b.velocity_at_point(pose.transform_point(p))
-                .length_squared()
-                <= SLEEP_LINEAR_M_S * SLEEP_LINEAR_M_S
-        };
-        let still = b.angvel() * b.angvel() <= SLEEP_ANGULAR_RAD_S * SLEEP_ANGULAR_RAD_S
-            && still_at(self.hull_com)
-            && self.leg_centres.iter().all(|&c| still_at(c));
+        let hull = &mut self.w.bodies[self.lander];
+        hull.reset_forces(false);
+        hull.reset_torques(false);
+        let lin = SLEEP_LINEAR_M_S * SLEEP_LINEAR_M_S;
+        let ang = SLEEP_ANGULAR_RAD_S * SLEEP_ANGULAR_RAD_S;
+        let still = self
+            .velocities()
+            .iter()
+            .all(|v| v.linear.length_squared() <= lin && v.angular * v.angular <= ang);
         self.sleep_time_s = if still { self.sleep_time_s + DT_S } else { 0.0 };
     }
 
@@ -261,6 +399,9 @@ impl LunarWorld {
         })
     }
 }
+
+/// See [`LunarWorld::initial_push`].
+const SNAP_TURN_GAIN: f32 = 1.8444;
 
 fn hull_shape() -> ColliderBuilder {
     let poly: Vec<Vec2> = LANDER_POLY_PX
@@ -343,8 +484,44 @@ mod tests {
             }
         }
         assert!(w.leg_touching(0) && w.leg_touching(1));
+        // The motors (22 N·m of load against 40) hold the legs at their limits.
+        let [a0, a1] = w.leg_angles();
+        assert!(
+            (0.39..0.45).contains(&a0) && (-0.45..-0.39).contains(&a1),
+            "{a0} {a1}"
+        );
         // Box2D needs 0.5 s of stillness (25 steps) after the drop settles.
         let k = slept_at.expect("the lander never fell asleep");
         assert!((25..60).contains(&k), "asleep after {k} steps");
+    }
+
+    #[test]
+    fn lunar_hard_landing_folds_the_legs_and_the_hull_hits() {
+        // A 3 m drop (7.7 m/s at touchdown, like a short zero-action fall): the motors
+        // yield, the legs fold (measured: to ±0.575 rad when the hull first touches) and the
+        // hull hits the pad. Rigid legs at ±0.4 would have held it.
+        let mut w = LunarWorld::new(-10.0, &flat());
+        let b = &mut w.w.bodies[w.lander];
+        b.set_translation(Vec2::new(10.0, HELIPAD_Y as f32 + 3.6), true);
+        let mut widest = [0.0f32; 2];
+        let mut hit = false;
+        for _ in 0..100 {
+            w.step();
+            let a = w.leg_angles();
+            widest = [widest[0].max(a[0]), widest[1].min(a[1])];
+            if w.hull_touching() {
+                hit = true;
+                break;
+            }
+        }
+        assert!(hit, "the hull never touched; legs reached {widest:?}");
+        assert!(
+            widest[0] > 0.5 && widest[1] < -0.5,
+            "legs reached {widest:?}"
+        );
+        assert!(
+            widest[0] <= 0.92 && widest[1] >= -0.92,
+            "past the limits: {widest:?}"
+        );
     }
 }
