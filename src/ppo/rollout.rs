@@ -44,6 +44,17 @@ pub fn collect_rollout(
     for _ in 0..buf.n_steps {
         let t0 = std::time::Instant::now();
         let acted = ppo.act(&state.obs, n, rng)?;
+        if let Some(i) = acted.values.iter().position(|v| !v.is_finite()) {
+            return Err(Error::Runtime(format!(
+                "non-finite value {} from the critic (env {i})",
+                acted.values[i]
+            )));
+        }
+        if let Some(i) = acted.actions.iter().position(|a| !a.is_finite()) {
+            return Err(Error::Runtime(format!(
+                "non-finite action from the actor (component {i})"
+            )));
+        }
         let t1 = std::time::Instant::now();
         ends.clear();
         venv.step(

@@ -259,6 +259,12 @@ impl Trainer {
                 dir.display()
             )));
         }
+        if dir.join("model.safetensors").exists() {
+            return Err(Error::usage(format!(
+                "the run in {} has finished already (model.safetensors exists)",
+                dir.display()
+            )));
+        }
         if !ckpt_path.exists() {
             return Err(Error::usage(format!(
                 "{} has no checkpoint yet; start the run again with --config",
@@ -554,6 +560,13 @@ impl Trainer {
         }
         while self.timesteps < total {
             let t0 = Instant::now();
+            let next_update = self.updates + 1;
+            let stopped = |what: String| {
+                Error::Runtime(format!(
+                    "update {next_update}: {what}; training stopped. The last good checkpoint is {}",
+                    self.dir.join("checkpoint.safetensors").display()
+                ))
+            };
             let rs = collect_rollout(
                 &self.ppo,
                 &mut self.venv,
@@ -562,7 +575,11 @@ impl Trainer {
                 &mut self.obs_norm,
                 &mut self.rew_scale,
                 &mut self.rng,
-            )?;
+            )
+            .map_err(|e| match e {
+                Error::Runtime(m) => stopped(format!("rollout: {m}")),
+                other => other,
+            })?;
             let rollout_s = t0.elapsed().as_secs_f64();
             self.timesteps += batch;
             for e in &rs.ends {
@@ -575,14 +592,13 @@ impl Trainer {
             }
             let lrs = self.lrs();
             let t1 = Instant::now();
-            let next_update = self.updates + 1;
-            let stats = self.ppo.update(&self.buf, lrs, &mut self.rng).map_err(|e| match e {
-                UpdateError::Tensor(t) => Error::Tensor(t),
-                other => Error::Runtime(format!(
-                    "update {next_update}: {other}; training stopped. The last good checkpoint is {}",
-                    self.dir.join("checkpoint.safetensors").display()
-                )),
-            })?;
+            let stats = self
+                .ppo
+                .update(&self.buf, lrs, &mut self.rng)
+                .map_err(|e| match e {
+                    UpdateError::Tensor(t) => Error::Tensor(t),
+                    other => stopped(other.to_string()),
+                })?;
             let update_s = t1.elapsed().as_secs_f64();
             self.updates = next_update;
             let row = ProgressRow {

@@ -1,0 +1,329 @@
+//! `crane-rl train` as a user runs it: learning, bad input, exact resume after a kill, and a
+//! run that diverges.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_crane-rl"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("crane-rl-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// A small, fast lunar config.
+fn small_config(dir: &Path, extra: &str) -> PathBuf {
+    let p = dir.join("small.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "[env]\nid = \"lunar\"\n\n[policy]\ndistribution = \"kumaraswamy\"\nactor_hidden = [32, 32]\ncritic_hidden = [32, 32]\n\n\
+             [ppo]\nn_envs = 4\nn_steps = 128\nbatch_size = 64\nn_epochs = 2\ngamma = 0.99\n\n\
+             [train]\ntotal_timesteps = 16384\neval_freq = 4096\neval_episodes = 2\nfinal_eval_episodes = 2\ncheckpoint_every = 1\n{extra}"
+        ),
+    )
+    .unwrap();
+    p
+}
+
+fn final_return(stdout: &str) -> f64 {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("final eval:"))
+        .expect("a final eval line");
+    line.split_whitespace().nth(3).unwrap().parse().unwrap()
+}
+
+#[test]
+fn a_short_training_beats_the_random_policy_clearly() {
+    let dir = tmp("learn");
+    let out = bin()
+        .args([
+            "train",
+            "--config",
+            "configs/lunar-gaussian.toml",
+            "--no-progress",
+            "--out",
+        ])
+        .arg(dir.join("run"))
+        .args([
+            "--set",
+            "train.total_timesteps=196608",
+            "--set",
+            "train.eval_freq=0",
+            "--set",
+            "train.final_eval_episodes=10",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let trained = final_return(&String::from_utf8_lossy(&out.stdout));
+    // The random policy on the same environment: uniform actions, 10 episodes.
+    let rnd = bin()
+        .args([
+            "play",
+            "--env",
+            "lunar",
+            "--policy",
+            "random",
+            "--episodes",
+            "10",
+            "--format",
+            "csv",
+        ])
+        .output()
+        .unwrap();
+    let rows: Vec<f64> = String::from_utf8_lossy(&rnd.stdout)
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    let random = rows.iter().sum::<f64>() / rows.len() as f64;
+    assert!(
+        trained > random + 100.0,
+        "trained {trained} vs random {random}"
+    );
+    // The run folder holds what the other commands read.
+    for f in [
+        "config.toml",
+        "progress.csv",
+        "eval.csv",
+        "final_episodes.csv",
+        "checkpoint.safetensors",
+        "model.safetensors",
+    ] {
+        assert!(dir.join("run").join(f).exists(), "{f}");
+    }
+    let progress = std::fs::read_to_string(dir.join("run/progress.csv")).unwrap();
+    assert_eq!(progress.lines().count(), 1 + 12, "one row per update");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_configs_and_flags_exit_2_and_write_nothing() {
+    let dir = tmp("bad");
+    let cases = [
+        ("[env]\nid = \"lunar\"\n[ppo]\nn_stepz = 3\n", "line 4"),
+        ("[env]\nid = \"lunar\"\n[ppo]\ngamma = 1.5\n", "gamma = 1.5"),
+        (
+            "[env]\nid = \"lunar\"\n[policy]\ndistribution = \"cauchy\"\n",
+            "distribution",
+        ),
+        (
+            "[env]\nid = \"lunar\"\n[train]\ntotal_timesteps = -5\n",
+            "total_timesteps",
+        ),
+    ];
+    for (i, (cfg, needle)) in cases.iter().enumerate() {
+        let p = dir.join(format!("bad{i}.toml"));
+        std::fs::write(&p, cfg).unwrap();
+        let run = dir.join(format!("run{i}"));
+        let out = bin()
+            .args(["train", "--no-progress", "--config"])
+            .arg(&p)
+            .arg("--out")
+            .arg(&run)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+        let msg = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            msg.contains(&*p.to_string_lossy()) && msg.contains(needle),
+            "{msg}"
+        );
+        assert_eq!(msg.lines().count(), 1, "{msg}");
+        assert!(!run.exists(), "nothing is written for a refused config");
+    }
+    let good = small_config(&dir, "");
+    let out = bin()
+        .args(["train", "--config"])
+        .arg(&good)
+        .args(["--set", "ppo.clip_range=-1"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--set ppo.clip_range=-1"));
+    let out = bin()
+        .args(["train", "--config"])
+        .arg(dir.join("missing.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    // An existing run is never overwritten.
+    let run = dir.join("taken");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("config.toml"), "precious").unwrap();
+    let out = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&good)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
+    assert_eq!(
+        std::fs::read_to_string(run.join("config.toml")).unwrap(),
+        "precious"
+    );
+    let out = bin()
+        .args(["train", "--resume"])
+        .arg(dir.join("nowhere"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// progress.csv without the timing columns, which differ between any two runs.
+fn progress_values(run: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(run.join("progress.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let timing = ["steps_per_s", "rollout_s", "env_s", "update_s", "wall_s"];
+    text.lines()
+        .map(|l| {
+            l.split(',')
+                .zip(&header)
+                .filter(|(_, h)| !timing.contains(h))
+                .map(|(v, _)| v)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_weights_and_rows() {
+    let dir = tmp("resume");
+    let cfg = small_config(&dir, "");
+    let whole = dir.join("whole");
+    let out = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&whole)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+
+    let cut = dir.join("cut");
+    let mut child = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&cut)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it mid-run, after a few checkpoints.
+    let t0 = Instant::now();
+    loop {
+        let rows = std::fs::read_to_string(cut.join("progress.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if rows >= 1 + 5 || t0.elapsed() > Duration::from_secs(60) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !cut.join("model.safetensors").exists(),
+        "the run was killed before it finished"
+    );
+    let out = bin()
+        .args(["train", "--no-progress", "--resume"])
+        .arg(&cut)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+
+    let a = std::fs::read(whole.join("model.safetensors")).unwrap();
+    let b = std::fs::read(cut.join("model.safetensors")).unwrap();
+    assert!(
+        a == b,
+        "a resumed run ends with other weights than an uninterrupted one"
+    );
+    assert_eq!(
+        progress_values(&whole),
+        progress_values(&cut),
+        "lost or doubled rows"
+    );
+    assert_eq!(progress_values(&cut).len(), 1 + 32);
+    // A finished run is not resumed again.
+    let out = bin()
+        .args(["train", "--resume"])
+        .arg(&cut)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_diverging_run_stops_naming_the_update_and_keeps_its_checkpoint() {
+    let dir = tmp("nan");
+    let cfg = small_config(&dir, "");
+    let run = dir.join("run");
+    let mut child = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&run)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let ck = run.join("checkpoint.safetensors");
+    let t0 = Instant::now();
+    while !ck.exists() && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Poison the critic: its output goes non-finite at the next rollout.
+    use crane_rl::run::checkpoint::{Array, Checkpoint};
+    let mut c = Checkpoint::load(&ck).unwrap();
+    if let Some(Array::F32(_, w)) = c.arrays.get_mut("param.critic.value.weight") {
+        w[0] = f32::NAN;
+    } else {
+        panic!("no critic weight in the checkpoint");
+    }
+    c.save(&ck).unwrap();
+    let before = std::fs::read(&ck).unwrap();
+    let out = bin()
+        .args(["train", "--no-progress", "--resume"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out));
+    let msg = String::from_utf8_lossy(&out.stderr);
+    let updates = c.u64_meta(&ck, "updates").unwrap();
+    assert!(
+        msg.contains(&format!("update {}", updates + 1)) && msg.contains("non-finite value"),
+        "{msg}"
+    );
+    assert!(msg.contains("checkpoint.safetensors"), "{msg}");
+    assert_eq!(
+        std::fs::read(&ck).unwrap(),
+        before,
+        "the last checkpoint is left as it was"
+    );
+    assert!(Checkpoint::load(&ck).is_ok());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
