@@ -235,7 +235,7 @@ fn a_killed_run_resumes_to_the_same_weights_and_rows() {
         let rows = std::fs::read_to_string(cut.join("progress.csv"))
             .map(|t| t.lines().count())
             .unwrap_or(0);
-        if rows >= 1 + 5 || t0.elapsed() > Duration::from_secs(60) {
+        if rows > 5 || t0.elapsed() > Duration::from_secs(60) {
             break;
         }
         std::thread::sleep(Duration::from_millis(2));

@@ -150,6 +150,8 @@ impl Default for TrainConfig {
 /// The environment and its settings.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(tag = "id", rename_all = "lowercase")]
+// One config per run: the size difference between variants costs nothing.
+#[allow(clippy::large_enum_variant)]
 pub enum EnvConfig {
     Lunar(LunarConfig),
     Crane(CraneConfig),

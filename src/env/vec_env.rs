@@ -359,7 +359,7 @@ mod tests {
         let (mut r, mut te, mut tr) = (vec![0.0; 3], vec![false; 3], vec![false; 3]);
         let mut ends = Vec::new();
         let mut rng = Rng::seed_from(3);
-        let mut act = |rng: &mut Rng| -> Vec<f32> {
+        let act = |rng: &mut Rng| -> Vec<f32> {
             (0..6)
                 .map(|_| rng.uniform_range(-1.0, 1.0) as f32)
                 .collect()

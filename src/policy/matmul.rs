@@ -4,8 +4,7 @@
 //! here (measured: a 64×8·8×64 product takes 17 µs, a 64×64·64×64 one 24 µs), which dominates
 //! PPO's minibatches of 64 rows. This op computes `A·B` with a register-tiled loop (4 rows ×
 //! 16 columns of C kept in registers while k runs) that the compiler vectorises, using AVX2
-//! when the processor has it. Products are summed in the same order on every path, so results
-//! do not depend on the processor. Its backward pass is two more products with this op.
+//! when the processor has it. Its backward pass is two more products with this op.
 
 use candle_core::{CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
 
@@ -20,7 +19,7 @@ pub fn matmul(a: &Tensor, b: &Tensor) -> Result<Tensor> {
 struct MatMul;
 
 /// A row-major copy of a 2-D strided view (or the slice itself when already contiguous).
-fn contiguous<'a>(v: &'a [f32], l: &Layout) -> Result<std::borrow::Cow<'a, [f32]>> {
+pub(crate) fn to_row_major<'a>(v: &'a [f32], l: &Layout) -> Result<std::borrow::Cow<'a, [f32]>> {
     let dims = l.dims();
     if dims.len() != 2 {
         return Err(candle_core::Error::Msg(format!(
@@ -42,42 +41,43 @@ fn contiguous<'a>(v: &'a [f32], l: &Layout) -> Result<std::borrow::Cow<'a, [f32]
     Ok(std::borrow::Cow::Owned(out))
 }
 
+/// C = A·B with A packed in panels of MR rows and B in tiles of NR columns (zero-padded at the
+/// ragged edges), so the inner loop is always the full MR×NR register tile.
 #[inline(always)]
 fn kernel(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
-    let mut i0 = 0;
-    while i0 < m {
+    let tiles = n.div_ceil(NR);
+    let mut bp = vec![0f32; tiles * k * NR];
+    for t in 0..tiles {
+        let (j0, cols) = (t * NR, NR.min(n - t * NR));
+        for kk in 0..k {
+            bp[(t * k + kk) * NR..][..cols].copy_from_slice(&b[kk * n + j0..][..cols]);
+        }
+    }
+    let mut ap = vec![0f32; k * MR];
+    for i0 in (0..m).step_by(MR) {
         let rows = MR.min(m - i0);
-        let mut j0 = 0;
-        while j0 < n {
-            let cols = NR.min(n - j0);
-            if rows == MR && cols == NR {
-                let mut acc = [[0f32; NR]; MR];
-                for kk in 0..k {
-                    let br = &b[kk * n + j0..][..NR];
-                    for (r, row) in acc.iter_mut().enumerate() {
-                        let av = a[(i0 + r) * k + kk];
-                        for (x, &y) in row.iter_mut().zip(br) {
-                            *x += av * y;
-                        }
-                    }
-                }
-                for r in 0..MR {
-                    c[(i0 + r) * n + j0..(i0 + r) * n + j0 + NR].copy_from_slice(&acc[r]);
-                }
-            } else {
-                for r in 0..rows {
-                    for cc in 0..cols {
-                        let mut s = 0f32;
-                        for kk in 0..k {
-                            s += a[(i0 + r) * k + kk] * b[kk * n + j0 + cc];
-                        }
-                        c[(i0 + r) * n + j0 + cc] = s;
+        for kk in 0..k {
+            for r in 0..MR {
+                ap[kk * MR + r] = if r < rows { a[(i0 + r) * k + kk] } else { 0.0 };
+            }
+        }
+        for t in 0..tiles {
+            let (j0, cols) = (t * NR, NR.min(n - t * NR));
+            let mut acc = [[0f32; NR]; MR];
+            for (a4, bt) in ap
+                .chunks_exact(MR)
+                .zip(bp[t * k * NR..][..k * NR].chunks_exact(NR))
+            {
+                for (row, &av) in acc.iter_mut().zip(a4) {
+                    for (x, &y) in row.iter_mut().zip(bt) {
+                        *x += av * y;
                     }
                 }
             }
-            j0 += NR;
+            for (r, row) in acc.iter().enumerate().take(rows) {
+                c[(i0 + r) * n + j0..][..cols].copy_from_slice(&row[..cols]);
+            }
         }
-        i0 += MR;
     }
 }
 
@@ -87,14 +87,30 @@ unsafe fn kernel_avx2(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mu
     kernel(m, n, k, a, b, c)
 }
 
-fn gemm(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
+/// `C = A·B` for row-major `A [m, k]`, `B [k, n]`, `C [m, n]`. Every path sums the products in
+/// the same order without fusing, so results do not depend on the processor. (A fused
+/// multiply-add variant through `f32::mul_add` ran 10× slower here: it stayed a library call.)
+pub(crate) fn gemm(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor has AVX2, checked just above.
-        unsafe { kernel_avx2(m, n, k, a, b, c) };
-        return;
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor has AVX2, checked just above.
+            unsafe { kernel_avx2(m, n, k, a, b, c) };
+            return;
+        }
     }
     kernel(m, n, k, a, b, c)
+}
+
+/// The transpose of a row-major `[r, c]` matrix.
+pub(crate) fn transpose(v: &[f32], r: usize, c: usize) -> Vec<f32> {
+    let mut t = vec![0f32; r * c];
+    for i in 0..r {
+        for j in 0..c {
+            t[j * r + i] = v[i * c + j];
+        }
+    }
+    t
 }
 
 impl CustomOp2 for MatMul {
@@ -115,8 +131,8 @@ impl CustomOp2 for MatMul {
                 "small_matmul",
             ));
         };
-        let a = contiguous(va, l1)?;
-        let b = contiguous(vb, l2)?;
+        let a = to_row_major(va, l1)?;
+        let b = to_row_major(vb, l2)?;
         let (m, k) = (l1.dims()[0], l1.dims()[1]);
         let (k2, n) = (l2.dims()[0], l2.dims()[1]);
         if k != k2 {

@@ -18,6 +18,7 @@ use candle_core::{Result, Tensor};
 use crate::rng::Rng;
 
 pub mod beta;
+pub mod dense;
 pub mod fused;
 pub mod gaussian;
 pub mod kumaraswamy;

@@ -11,7 +11,7 @@
 use candle_core::{DType, Device, Result, Tensor, Var};
 use nalgebra::DMatrix;
 
-use super::ops;
+use super::dense::{dense, Act};
 use crate::rng::Rng;
 
 /// Hidden-layer activation.
@@ -23,10 +23,10 @@ pub enum Activation {
 }
 
 impl Activation {
-    fn apply(self, x: &Tensor) -> Result<Tensor> {
+    fn act(self) -> Act {
         match self {
-            Activation::Tanh => ops::tanh(x),
-            Activation::Relu => x.relu(),
+            Activation::Tanh => Act::Tanh,
+            Activation::Relu => Act::Relu,
         }
     }
 }
@@ -113,9 +113,8 @@ impl Linear {
         Ok(Linear { w, b })
     }
 
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        x.matmul(self.w.as_tensor())?
-            .broadcast_add(self.b.as_tensor())
+    fn forward(&self, x: &Tensor, act: Act) -> Result<Tensor> {
+        dense(x, self.w.as_tensor(), self.b.as_tensor(), act)
     }
 }
 
@@ -155,7 +154,7 @@ impl Mlp {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut h = x.clone();
         for l in &self.layers {
-            h = self.activation.apply(&l.forward(&h)?)?;
+            h = l.forward(&h, self.activation.act())?;
         }
         Ok(h)
     }
@@ -255,9 +254,9 @@ impl ActorCritic {
     /// The actor's raw heads for observations `[batch, obs_dim]`.
     pub fn actor(&self, obs: &Tensor) -> Result<Heads> {
         let h = self.trunk.forward(obs)?;
-        let p0 = self.head0.forward(&h)?;
+        let p0 = self.head0.forward(&h, Act::Identity)?;
         let p1 = match (&self.head1, &self.log_std) {
-            (Some(l), _) => l.forward(&h)?,
+            (Some(l), _) => l.forward(&h, Act::Identity)?,
             (None, Some(ls)) => ls.as_tensor().broadcast_as(p0.shape())?,
             (None, None) => unreachable!("the constructor makes a head or a log_std"),
         };
@@ -266,7 +265,9 @@ impl ActorCritic {
 
     /// State values `[batch]`.
     pub fn value(&self, obs: &Tensor) -> Result<Tensor> {
-        self.value.forward(&self.critic.forward(obs)?)?.squeeze(1)
+        self.value
+            .forward(&self.critic.forward(obs)?, Act::Identity)?
+            .squeeze(1)
     }
 }
 

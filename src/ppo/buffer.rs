@@ -61,12 +61,12 @@ impl RolloutBuffer {
     pub fn compute_gae(&mut self, last_values: &[f32], gamma: f64, gae_lambda: f64) {
         let (t_max, n) = (self.n_steps, self.n_envs);
         self.advantages = vec![0.0; t_max * n];
-        for i in 0..n {
+        for (i, &last_value) in last_values.iter().enumerate().take(n) {
             let mut last_gae = 0.0;
             for t in (0..t_max).rev() {
                 let k = t * n + i;
                 let next_value = if t + 1 == t_max {
-                    last_values[i] as f64
+                    last_value as f64
                 } else {
                     self.values[k + n] as f64
                 };
@@ -131,14 +131,14 @@ mod tests {
         let last = [0.8f32, -0.3];
         let (g, l) = (0.9, 0.8);
         b.compute_gae(&last, g, l);
-        for i in 0..n {
+        for (i, &last_i) in last.iter().enumerate() {
             for t in 0..t_max {
                 let mut adv = 0.0;
                 let mut w = 1.0;
                 for u in t..t_max {
                     let k = u * n + i;
                     let next = if u + 1 == t_max {
-                        last[i] as f64
+                        last_i as f64
                     } else {
                         values[k + n] as f64
                     };

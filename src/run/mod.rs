@@ -199,7 +199,7 @@ impl Trainer {
             .collect::<std::result::Result<Vec<_>, _>>()?;
         let venv = VecEnv::new(envs, cfg.train.seed, cfg.train.env_threads)?;
         let (od, ad) = (venv.obs_dim(), venv.act_dim());
-        let mut rng = Rng::seed_from(derive_seed(cfg.train.seed, 0x5EED_0F_A6E7));
+        let mut rng = Rng::seed_from(derive_seed(cfg.train.seed, 0x005E_ED0F_A6E7));
         let dist = crate::policy::by_name(&cfg.policy.distribution).ok_or_else(|| {
             Error::usage(format!("unknown distribution {}", cfg.policy.distribution))
         })?;

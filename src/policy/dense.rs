@@ -1,0 +1,206 @@
+//! A dense layer `act(x·W + b)` as one op, with its backward pass written out.
+//!
+//! Composed from candle ops, a layer is a matmul, a broadcast add and an activation, and its
+//! backward pass another half-dozen ops, each walking the batch and allocating; in PPO's
+//! minibatches of 64 rows that per-op cost, not arithmetic, is most of the update. As one op the
+//! forward pass is one tiled product plus a pass over the output, and the backward pass
+//! `dz = g ⊙ act'(y)`, `dx = dz·Wᵀ`, `dW = xᵀ·dz`, `db = Σ dz` is three products.
+
+use candle_core::{CpuStorage, CustomOp3, DType, Layout, Result, Shape, Tensor};
+
+use super::matmul::{gemm, to_row_major, transpose};
+use super::ops::scalar::fast_tanh_f32;
+
+/// What follows the affine map.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Act {
+    Identity,
+    Tanh,
+    Relu,
+}
+
+/// `act(x·W + b)` for x `[batch, in]`, W `[in, out]`, b `[out]` (f32).
+pub fn dense(x: &Tensor, w: &Tensor, b: &Tensor, act: Act) -> Result<Tensor> {
+    x.apply_op3(w, b, Dense(act))
+}
+
+struct Dense(Act);
+
+fn f32s<'a>(s: &'a CpuStorage, l: &Layout) -> Result<std::borrow::Cow<'a, [f32]>> {
+    match s {
+        CpuStorage::F32(v) => to_row_major(v, l),
+        _ => Err(candle_core::Error::UnsupportedDTypeForOp(
+            DType::F64,
+            "dense",
+        )),
+    }
+}
+
+impl CustomOp3 for Dense {
+    fn name(&self) -> &'static str {
+        "dense"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, w) = (f32s(s1, l1)?, f32s(s2, l2)?);
+        let b = match s3 {
+            CpuStorage::F32(v) => match l3.contiguous_offsets() {
+                Some((s, e)) => &v[s..e],
+                None => return Err(candle_core::Error::RequiresContiguous { op: "dense" }),
+            },
+            _ => {
+                return Err(candle_core::Error::UnsupportedDTypeForOp(
+                    DType::F64,
+                    "dense",
+                ))
+            }
+        };
+        let (m, k) = (l1.dims()[0], l1.dims()[1]);
+        let n = l2.dims()[1];
+        if l2.dims()[0] != k || b.len() != n {
+            return Err(candle_core::Error::Msg(format!(
+                "dense: x {:?}, W {:?}, b {:?} do not fit",
+                l1.dims(),
+                l2.dims(),
+                l3.dims()
+            )));
+        }
+        let mut y = vec![0f32; m * n];
+        gemm(m, n, k, &x, &w, &mut y);
+        for row in y.chunks_mut(n) {
+            for (v, bias) in row.iter_mut().zip(b) {
+                *v += bias;
+            }
+        }
+        match self.0 {
+            Act::Identity => {}
+            Act::Tanh => y.iter_mut().for_each(|v| *v = fast_tanh_f32(*v)),
+            Act::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+        }
+        Ok((CpuStorage::F32(y), Shape::from((m, n))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        b: &Tensor,
+        y: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (m, k) = x.dims2()?;
+        let n = w.dim(1)?;
+        let yv = y.flatten_all()?.to_vec1::<f32>()?;
+        let mut dz = g.flatten_all()?.to_vec1::<f32>()?;
+        match self.0 {
+            Act::Identity => {}
+            Act::Tanh => dz.iter_mut().zip(&yv).for_each(|(d, y)| *d *= 1.0 - y * y),
+            Act::Relu => dz.iter_mut().zip(&yv).for_each(|(d, y)| {
+                if *y <= 0.0 {
+                    *d = 0.0
+                }
+            }),
+        }
+        let xv = x.flatten_all()?.to_vec1::<f32>()?;
+        let wv = w.flatten_all()?.to_vec1::<f32>()?;
+        // dx = dz · Wᵀ   [m, n]·[n, k]
+        let mut dx = vec![0f32; m * k];
+        gemm(m, k, n, &dz, &transpose(&wv, k, n), &mut dx);
+        // dW = xᵀ · dz   [k, m]·[m, n]
+        let mut dw = vec![0f32; k * n];
+        gemm(k, n, m, &transpose(&xv, m, k), &dz, &mut dw);
+        let mut db = vec![0f32; n];
+        for row in dz.chunks(n) {
+            for (s, d) in db.iter_mut().zip(row) {
+                *s += d;
+            }
+        }
+        let dev = x.device();
+        Ok((
+            Some(Tensor::from_vec(dx, (m, k), dev)?),
+            Some(Tensor::from_vec(dw, (k, n), dev)?),
+            Some(Tensor::from_vec(db, b.shape(), dev)?),
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+    use candle_core::{Device, Var};
+
+    fn random(shape: (usize, usize), rng: &mut Rng) -> Tensor {
+        let v: Vec<f32> = (0..shape.0 * shape.1)
+            .map(|_| rng.normal() as f32)
+            .collect();
+        Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
+    }
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    }
+
+    /// The op against the same layer composed of candle's own ops, values and all gradients.
+    #[test]
+    fn agrees_with_candle_composition() {
+        let mut rng = Rng::seed_from(5);
+        for act in [Act::Identity, Act::Tanh, Act::Relu] {
+            for (m, k, n) in [(64, 8, 64), (16, 64, 2), (1, 7, 3), (37, 130, 17)] {
+                let x = Var::from_tensor(&random((m, k), &mut rng)).unwrap();
+                let w = Var::from_tensor(&random((k, n), &mut rng)).unwrap();
+                let b = Var::from_tensor(&random((1, n), &mut rng).squeeze(0).unwrap()).unwrap();
+                let wt = random((m, n), &mut rng);
+                let ours = dense(x.as_tensor(), w.as_tensor(), b.as_tensor(), act).unwrap();
+                let z = x
+                    .as_tensor()
+                    .matmul(w.as_tensor())
+                    .unwrap()
+                    .broadcast_add(b.as_tensor())
+                    .unwrap();
+                let theirs = match act {
+                    Act::Identity => z,
+                    Act::Tanh => z.tanh().unwrap(),
+                    Act::Relu => z.relu().unwrap(),
+                };
+                assert!(max_diff(&ours, &theirs) < 1e-4, "{act:?} {m}x{k}x{n}");
+                let go = (&ours * &wt)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .backward()
+                    .unwrap();
+                let gt = (&theirs * &wt)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .backward()
+                    .unwrap();
+                for (name, v) in [("x", &x), ("W", &w), ("b", &b)] {
+                    let d = max_diff(
+                        go.get(v.as_tensor()).unwrap(),
+                        gt.get(v.as_tensor()).unwrap(),
+                    );
+                    assert!(d < 1e-3, "{act:?} {m}x{k}x{n}: d{name} off by {d}");
+                }
+            }
+        }
+    }
+}
