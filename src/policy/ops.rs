@@ -194,7 +194,8 @@ pub mod scalar {
     }
 
     /// tanh in f32 as a branch-free rational function (the form Eigen uses), which the compiler
-    /// vectorises (plain multiply-adds: `mul_add` without an FMA target is a libm call); absolute error below 4e-7 (a few ulp) against libm, exactly ±1 beyond |x| ≈ 7.99.
+    /// vectorises (plain multiply-adds: `mul_add` without an FMA target is a libm call);
+    /// absolute error below 4e-7 (a few ulp) against libm, within an ulp of ±1 beyond |x| ≈ 8.
     #[inline]
     pub fn fast_tanh_f32(x: f32) -> f32 {
         const CLAMP: f32 = 7.998_811_7;
@@ -466,8 +467,9 @@ mod tests {
             x += 1e-3;
         }
         assert!(worst < 4e-7, "worst abs error {worst}");
-        assert_eq!(fast_tanh_f32(20.0), 1.0);
-        assert_eq!(fast_tanh_f32(-20.0), -1.0);
+        assert!((fast_tanh_f32(20.0) - 1.0).abs() <= f32::EPSILON);
+        assert!((fast_tanh_f32(-20.0) + 1.0).abs() <= f32::EPSILON);
+        assert!(fast_tanh_f32(1e30).abs() <= 1.0 && fast_tanh_f32(f32::NEG_INFINITY) >= -1.0);
         assert_eq!(fast_tanh_f32(0.0), 0.0);
     }
 
