@@ -12,8 +12,8 @@
 
 use candle_core::{Result, Tensor};
 
-use super::ops::{self, scalar, LN_2};
-use super::{action_of_x, sum_dims, ActionDistribution, Deterministic};
+use super::ops::{self, LN_2};
+use super::{alpha_beta, deterministic_ab, sum_dims, ActionDistribution, Deterministic};
 use crate::rng::Rng;
 
 /// ln B(a, b) = lnΓ(a) + lnΓ(b) - lnΓ(a + b).
@@ -78,8 +78,7 @@ impl ActionDistribution for Beta {
         latent: &mut [f64],
     ) {
         for i in 0..action.len() {
-            let a = 1.0 + scalar::softplus(za[i]);
-            let b = 1.0 + scalar::softplus(zb[i]);
+            let (a, b) = alpha_beta(za[i], zb[i]);
             let t = rng.ln_gamma_draw(a) - rng.ln_gamma_draw(b);
             latent[i] = t;
             action[i] = self.action_of_latent(t);
@@ -116,22 +115,7 @@ impl ActionDistribution for Beta {
     }
 
     fn deterministic(&self, za: &[f64], zb: &[f64], kind: Deterministic, action: &mut [f64]) {
-        for i in 0..action.len() {
-            let a = 1.0 + scalar::softplus(za[i]);
-            let b = 1.0 + scalar::softplus(zb[i]);
-            let x = match kind {
-                Deterministic::Mean => mean_x(a, b),
-                Deterministic::Mode => {
-                    let m = mode_x(a, b);
-                    if m.is_nan() {
-                        0.5
-                    } else {
-                        m
-                    }
-                }
-            };
-            action[i] = action_of_x(x);
-        }
+        deterministic_ab(za, zb, kind, action, mean_x, mode_x)
     }
 }
 
@@ -140,6 +124,7 @@ impl ActionDistribution for Beta {
 #[allow(clippy::excessive_precision)]
 mod tests {
     use super::*;
+    use crate::policy::ops::scalar;
     use crate::policy::testutil::*;
     use statrs::distribution::ContinuousCDF;
 

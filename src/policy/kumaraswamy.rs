@@ -18,7 +18,7 @@
 use candle_core::{Result, Tensor};
 
 use super::ops::{self, scalar, EULER_GAMMA, LN_2};
-use super::{action_of_x, sum_dims, ActionDistribution, Deterministic};
+use super::{alpha_beta, deterministic_ab, sum_dims, ActionDistribution, Deterministic};
 use crate::rng::Rng;
 
 /// ln f(x) on (0, 1) with `sa = a - 1`, `sb = b - 1`, `lx = ln x` (all `[batch, d]`):
@@ -102,8 +102,7 @@ impl ActionDistribution for Kumaraswamy {
         latent: &mut [f64],
     ) {
         for i in 0..action.len() {
-            let a = 1.0 + scalar::softplus(za[i]);
-            let b = 1.0 + scalar::softplus(zb[i]);
+            let (a, b) = alpha_beta(za[i], zb[i]);
             let lx = sample_ln_x(a, b, rng.uniform_open());
             latent[i] = lx;
             action[i] = self.action_of_latent(lx);
@@ -141,22 +140,7 @@ impl ActionDistribution for Kumaraswamy {
     }
 
     fn deterministic(&self, za: &[f64], zb: &[f64], kind: Deterministic, action: &mut [f64]) {
-        for i in 0..action.len() {
-            let a = 1.0 + scalar::softplus(za[i]);
-            let b = 1.0 + scalar::softplus(zb[i]);
-            let x = match kind {
-                Deterministic::Mean => mean_x(a, b),
-                Deterministic::Mode => {
-                    let m = mode_x(a, b);
-                    if m.is_nan() {
-                        0.5
-                    } else {
-                        m
-                    }
-                }
-            };
-            action[i] = action_of_x(x);
-        }
+        deterministic_ab(za, zb, kind, action, mean_x, mode_x)
     }
 }
 

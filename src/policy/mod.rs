@@ -104,10 +104,33 @@ fn sum_dims(per_dim: Tensor) -> Result<Tensor> {
     per_dim.sum(candle_core::D::Minus1)
 }
 
-/// Maps x ∈ [0, 1] to the action 2x - 1.
+/// α, β = 1 + softplus(head) of the Kumaraswamy and Beta families.
 #[inline]
-fn action_of_x(x: f64) -> f64 {
-    2.0 * x - 1.0
+fn alpha_beta(za: f64, zb: f64) -> (f64, f64) {
+    (
+        1.0 + ops::scalar::softplus(za),
+        1.0 + ops::scalar::softplus(zb),
+    )
+}
+
+/// The deterministic action of an (α, β) family on x ∈ [0, 1], mapped to 2x - 1: its mean, or
+/// its mode (the uniform α = β = 1, which has none, gives the centre).
+fn deterministic_ab(
+    za: &[f64],
+    zb: &[f64],
+    kind: Deterministic,
+    action: &mut [f64],
+    mean: fn(f64, f64) -> f64,
+    mode: fn(f64, f64) -> f64,
+) {
+    for ((out, &p0), &p1) in action.iter_mut().zip(za).zip(zb) {
+        let (a, b) = alpha_beta(p0, p1);
+        let x = match kind {
+            Deterministic::Mean => mean(a, b),
+            Deterministic::Mode => Some(mode(a, b)).filter(|m| !m.is_nan()).unwrap_or(0.5),
+        };
+        *out = 2.0 * x - 1.0;
+    }
 }
 
 #[cfg(test)]

@@ -8,25 +8,10 @@ use candle_core::{DType, Device, Tensor, Var};
 
 use super::adam::Adam;
 use super::buffer::RolloutBuffer;
+use crate::config::PpoConfig;
 use crate::policy::network::{ActorCritic, NetSpec};
 use crate::policy::{ActionDistribution, Deterministic};
 use crate::rng::Rng;
-
-/// The update's hyperparameters, with SB3's names.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Hyper {
-    pub batch_size: usize,
-    pub n_epochs: usize,
-    pub gamma: f64,
-    pub gae_lambda: f64,
-    pub clip_range: f64,
-    pub clip_range_vf: Option<f64>,
-    pub ent_coef: f64,
-    pub vf_coef: f64,
-    pub max_grad_norm: f64,
-    pub target_kl: Option<f64>,
-    pub normalize_advantage: bool,
-}
 
 /// What one update did, averaged over its minibatches (SB3's logger keys).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -69,7 +54,8 @@ pub struct Ppo {
     pub net: ActorCritic,
     pub dist: Box<dyn ActionDistribution>,
     pub adam: Adam,
-    pub hyper: Hyper,
+    /// The hyperparameters (the learning rates come per update, from the schedule).
+    pub hyper: PpoConfig,
 }
 
 fn f32_tensor(x: &[f32], rows: usize) -> candle_core::Result<Tensor> {
@@ -80,7 +66,7 @@ impl Ppo {
     pub fn new(
         spec: NetSpec,
         dist: Box<dyn ActionDistribution>,
-        hyper: Hyper,
+        hyper: PpoConfig,
         rng: &mut Rng,
     ) -> candle_core::Result<Self> {
         let net = ActorCritic::new(spec, rng)?;

@@ -12,6 +12,6 @@ pub mod rollout;
 
 pub use adam::Adam;
 pub use buffer::RolloutBuffer;
-pub use learner::{Hyper, Ppo, UpdateError, UpdateStats};
+pub use learner::{Ppo, UpdateError, UpdateStats};
 pub use normalize::{ObsNormalizer, RewardScaler, RunningMeanStd};
 pub use rollout::{collect_rollout, RolloutStats};

@@ -29,8 +29,8 @@ use crate::eval::{self, EvalSummary};
 use crate::policy::network::NetSpec;
 use crate::ppo::rollout::RolloutState;
 use crate::ppo::{
-    collect_rollout, Hyper, ObsNormalizer, Ppo, RewardScaler, RolloutBuffer, RunningMeanStd,
-    UpdateError, UpdateStats,
+    collect_rollout, ObsNormalizer, Ppo, RewardScaler, RolloutBuffer, RunningMeanStd, UpdateError,
+    UpdateStats,
 };
 use crate::rng::{derive_seed, Rng};
 
@@ -173,23 +173,6 @@ fn net_spec(cfg: &Config, obs_dim: usize, act_dim: usize) -> NetSpec {
     }
 }
 
-fn hyper(cfg: &Config) -> Hyper {
-    let o = &cfg.ppo;
-    Hyper {
-        batch_size: o.batch_size,
-        n_epochs: o.n_epochs,
-        gamma: o.gamma,
-        gae_lambda: o.gae_lambda,
-        clip_range: o.clip_range,
-        clip_range_vf: o.clip_range_vf,
-        ent_coef: o.ent_coef,
-        vf_coef: o.vf_coef,
-        max_grad_norm: o.max_grad_norm,
-        target_kl: o.target_kl,
-        normalize_advantage: o.normalize_advantage,
-    }
-}
-
 impl Trainer {
     /// Builds everything a run needs, in memory only.
     fn build(cfg: Config, dir: PathBuf, progress: CsvLog, evals: CsvLog) -> Result<Self> {
@@ -203,7 +186,7 @@ impl Trainer {
         let dist = crate::policy::by_name(&cfg.policy.distribution).ok_or_else(|| {
             Error::usage(format!("unknown distribution {}", cfg.policy.distribution))
         })?;
-        let ppo = Ppo::new(net_spec(&cfg, od, ad), dist, hyper(&cfg), &mut rng)?;
+        let ppo = Ppo::new(net_spec(&cfg, od, ad), dist, cfg.ppo.clone(), &mut rng)?;
         Ok(Trainer {
             eval_env: cfg.env.make()?,
             obs_norm: ObsNormalizer::new(o.normalize_obs, od),
