@@ -11,7 +11,7 @@
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, D};
 
 use super::ops::scalar::{
-    digamma_trigamma, ln_gamma_digamma_trigamma, log1mexp_with_slope, softplus_sigmoid,
+    digamma_trigamma, ln_gamma_digamma_trigamma, log1mexp_with_slope, log1p, softplus_sigmoid,
 };
 use super::ops::{EULER_GAMMA, HALF_LN_2PI, LN_2};
 
@@ -62,7 +62,7 @@ impl Kernel for KumaraswamyKernel {
         let (sa, dsa) = softplus_sigmoid(za);
         let (sb, dsb) = softplus_sigmoid(zb);
         let (a, b) = (1.0 + sa, 1.0 + sb);
-        let (ln_a, ln_b) = (sa.ln_1p(), sb.ln_1p());
+        let (ln_a, ln_b) = (log1p(sa), log1p(sb));
         let (inv_a, inv_b) = (1.0 / a, 1.0 / b);
         let (tail, slope) = log1mexp_with_slope(a * lx);
         let (psi, psi1) = digamma_trigamma(b + 1.0);

@@ -147,6 +147,21 @@ pub mod scalar {
         ln_gamma_digamma_trigamma(x).2
     }
 
+    /// ln(1 + x), accurate to a few ulp: `ln(u)·x/(u - 1)` with `u = 1 + x` cancels the
+    /// rounding of u (Goldberg 1991). glibc's `log1p` is several times slower than its `log`
+    /// here and was most of the Kumaraswamy kernel's time (measured with perf).
+    #[inline]
+    pub fn log1p(x: f64) -> f64 {
+        let u = 1.0 + x;
+        if u == 1.0 {
+            x
+        } else if u.is_infinite() {
+            u
+        } else {
+            u.ln() * x / (u - 1.0)
+        }
+    }
+
     /// (ln(1 - e^y), its derivative -e^y/(1 - e^y)) for y ≤ 0.
     #[inline]
     pub fn log1mexp_with_slope(y: f64) -> (f64, f64) {
@@ -155,7 +170,7 @@ pub mod scalar {
             ((-em).ln(), (em + 1.0) / em)
         } else {
             let ey = y.exp();
-            ((-ey).ln_1p(), -ey / (1.0 - ey))
+            (log1p(-ey), -ey / (1.0 - ey))
         }
     }
 
@@ -163,7 +178,7 @@ pub mod scalar {
     #[inline]
     pub fn softplus_sigmoid(x: f64) -> (f64, f64) {
         let e = (-x.abs()).exp();
-        let sp = x.max(0.0) + e.ln_1p();
+        let sp = x.max(0.0) + log1p(e);
         let sig = if x >= 0.0 {
             1.0 / (1.0 + e)
         } else {
@@ -262,7 +277,7 @@ impl Kind {
             Kind::LnGamma => scalar::ln_gamma(x),
             Kind::Digamma => scalar::digamma(x),
             Kind::Trigamma => scalar::trigamma(x),
-            Kind::Log1p => x.ln_1p(),
+            Kind::Log1p => scalar::log1p(x),
             Kind::Expm1 => x.exp_m1(),
             Kind::Log1mexp => scalar::log1mexp(x),
             Kind::Softplus => scalar::softplus(x),
@@ -440,6 +455,26 @@ mod tests {
             let fd = (digamma(x + h) - digamma(x - h)) / (2.0 * h);
             assert!(rel(trigamma(x), fd) < 1e-7, "ψ' vs FD at {x}");
         }
+    }
+
+    #[test]
+    fn log1p_agrees_with_libm() {
+        let mut worst = 0.0f64;
+        for i in 0..200_000 {
+            // log-spaced over (1e-300, 1e300) and both signs near zero, plus (-1, 0)
+            let t = i as f64 / 200_000.0;
+            for x in [
+                10f64.powf(-300.0 + 600.0 * t),
+                -(10f64.powf(-300.0 + 300.0 * t)).min(0.999_999),
+            ] {
+                let (got, want) = (super::scalar::log1p(x), x.ln_1p());
+                worst = worst.max((got - want).abs() / want.abs().max(f64::MIN_POSITIVE));
+            }
+        }
+        assert!(worst < 1e-15, "worst relative error {worst:e}");
+        let l = super::scalar::log1p;
+        assert_eq!(l(-1.0), f64::NEG_INFINITY);
+        assert!(l(f64::INFINITY).is_infinite() && l(f64::NAN).is_nan());
     }
 
     #[test]

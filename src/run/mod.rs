@@ -3,8 +3,9 @@
 //! A run folder holds `config.toml` (the resolved config, every default written out),
 //! `progress.csv` (one row per update), `eval.csv` (periodic deterministic evaluations on
 //! held-out seeds, and the final one), `final_episodes.csv` (the final evaluation's episodes),
-//! `checkpoint.safetensors` (everything needed to continue) and, at the end,
-//! `model.safetensors` (weights and observation statistics).
+//! `checkpoint.safetensors` (everything needed to continue), `best_model.safetensors` (the
+//! weights that scored the best evaluation mean return so far) and, at the end,
+//! `model.safetensors` (the final weights and observation statistics).
 //!
 //! Resume is exact: the checkpoint holds the weights, Adam's moments, the normalisers, the RNG
 //! state, the counters and each environment's replay cursor, and the logs are cut back to the
@@ -154,6 +155,8 @@ pub struct Trainer {
     timesteps: u64,
     episodes: u64,
     last_eval: Option<u64>,
+    /// The best evaluation mean return so far (SB3's EvalCallback keeps that model too).
+    best_eval: Option<f64>,
     window: Window,
     wall_offset: f64,
     started: Instant,
@@ -202,6 +205,7 @@ impl Trainer {
             timesteps: 0,
             episodes: 0,
             last_eval: None,
+            best_eval: None,
             window: Window::default(),
             wall_offset: 0.0,
             started: Instant::now(),
@@ -355,6 +359,9 @@ impl Trainer {
         if let Some(l) = self.last_eval {
             ck.set_u64("last_eval", l);
         }
+        if let Some(b) = self.best_eval {
+            ck.meta.insert("best_eval".into(), b.into());
+        }
         Ok(ck)
     }
 
@@ -443,6 +450,7 @@ impl Trainer {
         self.timesteps = ck.u64_meta(path, "timesteps")?;
         self.episodes = ck.u64_meta(path, "episodes")?;
         self.last_eval = ck.u64_meta(path, "last_eval").ok();
+        self.best_eval = ck.meta.get("best_eval").and_then(|v| v.as_f64());
         self.wall_offset = ck
             .meta
             .get("wall_s")
@@ -516,6 +524,10 @@ impl Trainer {
                 );
             }
             write_atomic(&self.dir.join("final_episodes.csv"), text.as_bytes())?;
+        }
+        if self.best_eval.is_none_or(|b| s.return_mean > b) {
+            self.best_eval = Some(s.return_mean);
+            self.save_weights("best_model.safetensors", Some(&s))?;
         }
         obs.on_eval(self.timesteps, &s, is_final);
         Ok(s)
@@ -615,7 +627,7 @@ impl Trainer {
             }
         }
         let final_eval = self.evaluate(self.cfg.train.final_eval_episodes, true, obs)?;
-        self.save_model()?;
+        self.save_weights("model.safetensors", Some(&final_eval))?;
         Ok(RunSummary {
             dir: self.dir.clone(),
             updates: self.updates,
@@ -652,8 +664,9 @@ impl Trainer {
         ])
     }
 
-    /// The final model: weights and observation statistics, for `play` and `eval`.
-    fn save_model(&self) -> Result<()> {
+    /// Weights and observation statistics (the final or the best model), with the evaluation
+    /// that scored them.
+    fn save_weights(&self, file: &str, scored: Option<&EvalSummary>) -> Result<()> {
         let mut ck = Checkpoint::default();
         for (name, var) in &self.ppo.net.params.vars {
             ck.arrays.insert(
@@ -673,6 +686,11 @@ impl Trainer {
         }
         ck.meta.insert("config".into(), self.cfg.to_toml()?.into());
         ck.set_u64("timesteps", self.timesteps);
-        ck.save(&self.dir.join("model.safetensors"))
+        if let Some(s) = scored {
+            ck.meta
+                .insert("eval_return_mean".into(), s.return_mean.into());
+            ck.meta.insert("eval_episodes".into(), s.episodes.into());
+        }
+        ck.save(&self.dir.join(file))
     }
 }
