@@ -61,7 +61,7 @@ fn a_short_training_beats_the_random_policy_clearly() {
         .arg(dir.join("run"))
         .args([
             "--set",
-            "train.total_timesteps=196608",
+            "train.total_timesteps=262144",
             "--set",
             "train.eval_freq=0",
             "--set",
@@ -108,7 +108,7 @@ fn a_short_training_beats_the_random_policy_clearly() {
         assert!(dir.join("run").join(f).exists(), "{f}");
     }
     let progress = std::fs::read_to_string(dir.join("run/progress.csv")).unwrap();
-    assert_eq!(progress.lines().count(), 1 + 12, "one row per update");
+    assert_eq!(progress.lines().count(), 1 + 16, "one row per update");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
