@@ -276,6 +276,59 @@ fn a_killed_run_resumes_to_the_same_weights_and_rows() {
 }
 
 #[test]
+fn a_run_killed_before_its_first_checkpoint_resumes_from_the_start() {
+    let dir = tmp("early");
+    let cfg = small_config(&dir, "");
+    let text_cfg = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("checkpoint_every = 1", "checkpoint_every = 1000");
+    std::fs::write(&cfg, text_cfg).unwrap();
+    let whole = dir.join("whole");
+    let out = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&whole)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let cut = dir.join("cut");
+    let mut child = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&cut)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while std::fs::read_to_string(cut.join("progress.csv"))
+        .map(|t| t.lines().count())
+        .unwrap_or(0)
+        < 3
+        && t0.elapsed() < Duration::from_secs(60)
+    {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !cut.join("checkpoint.safetensors").exists() && !cut.join("model.safetensors").exists()
+    );
+    let out = bin()
+        .args(["train", "--no-progress", "--resume"])
+        .arg(&cut)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let model = |d: &Path| std::fs::read(d.join("model.safetensors")).unwrap();
+    assert!(model(&whole) == model(&cut));
+    assert_eq!(progress_values(&whole), progress_values(&cut));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn a_diverging_run_stops_naming_the_update_and_keeps_its_checkpoint() {
     let dir = tmp("nan");
     let cfg = small_config(&dir, "");

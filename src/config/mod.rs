@@ -58,7 +58,8 @@ impl Default for PolicyConfig {
 #[serde(rename_all = "lowercase")]
 pub enum LrSchedule {
     Constant,
-    /// Linear decay to 0 at the end of training (CleanRL's `anneal_lr`).
+    /// Linear decay to 0 at the end of training, SB3's way: each update uses the fraction of
+    /// the budget that remains after its rollout.
     Linear,
 }
 
@@ -337,20 +338,50 @@ fn resolve(raw: RawConfig, origin: &Origin) -> Result<Config> {
     };
     let env_err = |e: toml::de::Error| {
         let msg = e.message().trim().to_string();
-        let line = key_in_message(&msg).and_then(|k| origin.line_of("env", &k));
-        origin.error(line, format!("[env]: {msg}"))
+        // Without the input text, toml names the key path on a line `in `a.b``.
+        let full = e.to_string();
+        let path = full
+            .lines()
+            .find_map(|l| l.strip_prefix("in `")?.strip_suffix('`'))
+            .map(str::to_string);
+        let key = key_in_message(&msg).or_else(|| {
+            path.as_ref()
+                .and_then(|p| p.rsplit('.').next().map(str::to_string))
+        });
+        let line = key.and_then(|k| origin.line_of("env", &k));
+        let at = path
+            .map(|p| format!("[env] {p}"))
+            .unwrap_or_else(|| "[env]".into());
+        origin.error(line, format!("{at}: {msg}"))
+    };
+    // The environments' own checks start their messages with the setting's name.
+    let invalid = |e: crate::env::EnvError| {
+        let msg = match e {
+            crate::env::EnvError::Config(m) => m,
+            other => other.to_string(),
+        };
+        let body = msg.strip_prefix(&format!("{id}: ")).unwrap_or(&msg);
+        let key = body
+            .split([' ', '='])
+            .next()
+            .filter(|k| {
+                !k.is_empty()
+                    && k.chars()
+                        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '.')
+            })
+            .map(|k| k.rsplit('.').next().unwrap_or(k).to_string());
+        let line = key.and_then(|k| origin.line_of("env", &k));
+        origin.error(line, format!("[env] {msg}"))
     };
     let env = match id.as_str() {
         "lunar" => {
             let c: LunarConfig = toml::Value::Table(env_table).try_into().map_err(env_err)?;
-            c.validate()
-                .map_err(|e| origin.error(None, format!("[env] {e}")))?;
+            c.validate().map_err(invalid)?;
             EnvConfig::Lunar(c)
         }
         "crane" => {
             let c: CraneConfig = toml::Value::Table(env_table).try_into().map_err(env_err)?;
-            c.validate()
-                .map_err(|e| origin.error(None, format!("[env] {e}")))?;
+            c.validate().map_err(invalid)?;
             EnvConfig::Crane(c)
         }
         other => {
@@ -618,8 +649,12 @@ mod tests {
             e.contains("line 2") && e.contains("moon") && e.contains("lunar, crane"),
             "{e}"
         );
-        let e = err("[env]\nid = \"lunar\"\ngravity = 5.0\n", &[]);
-        assert!(e.contains("gravity"), "{e}");
+        let e = err("[env]\nid = \"lunar\"\n\ngravity = 5.0\n", &[]);
+        assert!(e.contains("line 4") && e.contains("gravity"), "{e}");
+        let e = err("[env]\nid = \"crane\"\nmax_steps = \"x\"\n", &[]);
+        assert!(e.contains("line 3") && e.contains("max_steps"), "{e}");
+        let e = err("[env]\nid = \"crane\"\nmax_steps = 0\n", &[]);
+        assert!(e.contains("line 3") && e.contains("max_steps"), "{e}");
         let e = err("[env]\nid = \"crane\"\nwobble = 1\n", &[]);
         assert!(e.contains("line 3") && e.contains("wobble"), "{e}");
         let e = err(

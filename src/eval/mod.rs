@@ -21,7 +21,8 @@ pub struct EpisodeResult {
     pub seed: u64,
     pub episode_return: f64,
     pub length: u64,
-    /// The environment's `success` / `collision` metrics at the end, NaN where it has none.
+    /// Whether it succeeded or collided (crashed), see [`outcome`]; NaN where the environment
+    /// says neither.
     pub success: f64,
     pub collision: f64,
 }
@@ -58,12 +59,13 @@ pub fn run_episodes(
             ret += step.reward;
             len += 1;
             if step.done() {
+                let (success, collision) = outcome(&step.info);
                 out.push(EpisodeResult {
                     seed,
                     episode_return: ret,
                     length: len,
-                    success: step.info.metric("success").unwrap_or(f64::NAN),
-                    collision: step.info.metric("collision").unwrap_or(f64::NAN),
+                    success,
+                    collision,
                 });
                 break;
             }
@@ -71,6 +73,17 @@ pub fn run_episodes(
         }
     }
     Ok(out)
+}
+
+/// An episode's (success, collision) from its last `info`: the crane's `success` and
+/// `collision`; LunarLander's `landed`, and `crashed` or `out_of_bounds`; NaN where neither.
+pub fn outcome(info: &crate::env::Info) -> (f64, f64) {
+    let success = info.metric("success").or_else(|| info.metric("landed"));
+    let collision = info.metric("collision").or_else(|| {
+        let c = info.metric("crashed")?;
+        Some(c.max(info.metric("out_of_bounds").unwrap_or(0.0)))
+    });
+    (success.unwrap_or(f64::NAN), collision.unwrap_or(f64::NAN))
 }
 
 pub fn summarize(eps: &[EpisodeResult]) -> EvalSummary {

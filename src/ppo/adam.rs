@@ -1,4 +1,5 @@
-//! Adam (Kingma & Ba) exactly as `torch.optim.Adam` computes it, with its state exposed so a
+//! Adam (Kingma & Ba) with `torch.optim.Adam`'s bias correction and eps placement (the rounding
+//! order differs from torch's in the last bits), with its state exposed so a
 //! checkpoint can save and restore it (candle-nn's AdamW can do neither, and defaults to weight
 //! decay 0.01). No weight decay.
 

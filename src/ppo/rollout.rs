@@ -70,6 +70,9 @@ pub fn collect_rollout(
             dones[i] = term[i] || trunc[i];
         }
         rew_scale.apply(&mut rewards, &dones);
+        // SB3's VecNormalize order: fold the new observations into the statistics, then
+        // normalise them and the final observations of the episodes that just ended.
+        obs_norm.apply(&mut next, true);
         // A time limit is not a terminal state: bootstrap from the final observation.
         let cut: Vec<&EpisodeEnd> = ends
             .iter()
@@ -92,7 +95,6 @@ pub fn collect_rollout(
         buf.values.extend_from_slice(&acted.values);
         buf.rewards.extend_from_slice(&rewards);
         buf.dones.extend_from_slice(&dones);
-        obs_norm.apply(&mut next, true);
         std::mem::swap(&mut state.obs, &mut next);
         stats.ends.append(&mut ends);
         let t3 = std::time::Instant::now();

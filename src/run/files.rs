@@ -39,7 +39,7 @@ pub struct CsvLog {
 }
 
 impl CsvLog {
-    /// Creates the file with its header (it must not exist).
+    /// Creates (or empties) the file, writing its header.
     pub fn create(path: &Path, header: &[&str]) -> Result<Self> {
         write_atomic(path, format!("{}\n", header.join(",")).as_bytes())?;
         Self::open(path)

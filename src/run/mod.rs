@@ -224,8 +224,21 @@ impl Trainer {
                 dir.display()
             )));
         }
+        // Everything that can refuse the config does so before a file is written.
+        cfg.env.make()?;
+        if crate::policy::by_name(&cfg.policy.distribution).is_none() {
+            return Err(Error::usage(format!(
+                "unknown distribution {}",
+                cfg.policy.distribution
+            )));
+        }
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         write_atomic(&dir.join("config.toml"), cfg.to_toml()?.as_bytes())?;
+        Self::from_scratch(cfg, dir)
+    }
+
+    /// A run at update 0 in a folder that holds its config.toml; the logs start empty.
+    fn from_scratch(cfg: Config, dir: &Path) -> Result<Self> {
         let progress = CsvLog::create(&dir.join("progress.csv"), PROGRESS_HEADER)?;
         let evals = CsvLog::create(&dir.join("eval.csv"), EVAL_HEADER)?;
         let mut t = Self::build(cfg, dir.to_path_buf(), progress, evals)?;
@@ -236,7 +249,8 @@ impl Trainer {
         Ok(t)
     }
 
-    /// Continues the run in `dir` from its last checkpoint.
+    /// Continues the run in `dir` from its last checkpoint (from the start, with the folder's
+    /// config, if it was stopped before its first checkpoint).
     pub fn resume(dir: &Path) -> Result<Self> {
         let cfg_path = dir.join("config.toml");
         let ckpt_path = dir.join("checkpoint.safetensors");
@@ -252,13 +266,12 @@ impl Trainer {
                 dir.display()
             )));
         }
-        if !ckpt_path.exists() {
-            return Err(Error::usage(format!(
-                "{} has no checkpoint yet; start the run again with --config",
-                dir.display()
-            )));
-        }
         let cfg = crate::config::load(&cfg_path, &[])?;
+        if !ckpt_path.exists() {
+            // Nothing to continue from: the same run again from update 0 gives what the
+            // interrupted one would have.
+            return Self::from_scratch(cfg, dir);
+        }
         let ck = Checkpoint::load(&ckpt_path)?;
         let updates = ck.u64_meta(&ckpt_path, "updates")?;
         let timesteps = ck.u64_meta(&ckpt_path, "timesteps")?;
@@ -579,11 +592,8 @@ impl Trainer {
             self.timesteps += batch;
             for e in &rs.ends {
                 self.episodes += 1;
-                self.window.push(
-                    e.episode_return,
-                    e.length as f64,
-                    e.info.metric("success").unwrap_or(f64::NAN),
-                );
+                self.window
+                    .push(e.episode_return, e.length as f64, eval::outcome(&e.info).0);
             }
             let lrs = self.lrs();
             let t1 = Instant::now();

@@ -48,6 +48,8 @@ use crate::rng::Rng;
 const MAX_START_DRAWS: usize = 10_000;
 /// Cap on collision checks per control step (see [`Crane::substeps`]).
 const MAX_SUBSTEPS: usize = 64;
+/// The deepest edge-grazing contact of the hook or boom that collision checks may miss (m).
+const GRAZE_DEPTH_M: f64 = 0.002;
 /// Physics steps per control step in sway mode: 12.5 ms at the default 20 Hz, short against
 /// the pendulum's ≥ 0.9 s period.
 const SWAY_SUBSTEPS: usize = 4;
@@ -88,7 +90,13 @@ impl Crane {
         cfg.validate()?;
         let world = World::new(&cfg)?;
         let thinnest_part = cfg.rope_radius.min(cfg.boom_radius).min(cfg.hook_radius) * 2.0;
-        let substep_travel = world.thinnest_obstacle() + thinnest_part;
+        // Crossing a face: a part cannot jump the thinnest wall if it moves less than the wall
+        // plus its own diameter between checks. Grazing an edge or corner is the harder case: a
+        // ball of radius r whose centre moves d between checks can miss a contact only if it
+        // would have gone less than d²/(8r) deep, so d ≤ √(8 r δ) bounds the missed depth by
+        // δ for the hook and the boom.
+        let graze = (8.0 * cfg.hook_radius.min(cfg.boom_radius) * GRAZE_DEPTH_M).sqrt();
+        let substep_travel = (world.thinnest_obstacle() + thinnest_part).min(graze);
         // A placeholder until the first reset.
         let q = [0.0, cfg.luff.min, cfg.telescope.min, cfg.hoist.min];
         let pose = forward(&cfg, &q);
@@ -153,10 +161,12 @@ impl Crane {
     }
 
     /// Collision checks for one step: enough that no point of boom, rope or hook moves more
-    /// than the thinnest obstacle plus the thinnest part's diameter between two checks, so no
-    /// part can pass through an obstacle unseen. At the default maximum speeds a point moves at
-    /// most (4.5·(0.5 + 0.25) + 0.5 + 0.8)·0.05 = 0.234 m per step against 0.1 + 0.02 m,
-    /// i.e. 2 checks; a resting crane needs 1.
+    /// than the thinnest obstacle plus the thinnest part's diameter between two checks (no part
+    /// passes through an obstacle unseen), and at most √(8 r δ) = 0.036 m for the boom's
+    /// r = 0.08 and δ = 2 mm (no edge is grazed deeper than 2 mm unseen). At the default
+    /// maximum speeds a point moves at most (4.5·(0.5 + 0.25) + 0.5 + 0.8)·0.05 = 0.234 m per
+    /// step, i.e. 7 checks; a resting crane needs 1. The 1 cm rope is not bounded this way: in
+    /// the default scene the hook below it meets any edge first.
     pub fn substeps(&self, motions: &[JointMotion; 4]) -> usize {
         let speed = motions.map(|m| m.max_speed());
         let boom_max = self.cfg.boom_base_length + motions[2].q_old.max(motions[2].q_new);
@@ -429,7 +439,8 @@ impl Env for Crane {
         let r = &self.cfg.reward;
         let mut reward = r.c3 * (previous - self.distance);
         let mut events = Vec::new();
-        let clamped = motions.iter().any(|m| m.clamped);
+        // A crane stopped by a collision did not reach the positions where a joint would clamp.
+        let clamped = !collided && motions.iter().any(|m| m.clamped);
         if clamped {
             reward += r.c6;
             self.limit_hits += 1;

@@ -151,7 +151,8 @@ fn crane_no_tunnelling_through_thin_wall_at_coarse_dt() {
 #[test]
 fn crane_max_travel_per_step_is_bounded_by_the_substeps() {
     // At full speed on every joint with the boom fully out, one 0.05 s step moves the hook at
-    // most 0.234 m (the bound), which takes 2 checks against the 0.12 m allowed between checks.
+    // most 0.234 m (the bound), which takes 7 checks against the 0.036 m allowed between checks
+    // (the edge-grazing bound, tighter than the 0.12 m face-crossing one).
     let mut env = Crane::new(CraneConfig::default()).unwrap();
     let cfg = env.config().clone();
     let mut rng = Rng::seed_from(5);
@@ -170,7 +171,8 @@ fn crane_max_travel_per_step_is_bounded_by_the_substeps() {
         let moved = kinematics::distance(&before.hook, &after.hook)
             .max(kinematics::distance(&before.tip, &after.tip));
         worst = worst.max(moved);
-        assert!(env.substeps(&m) >= 2);
+        let checks = env.substeps(&m);
+        assert!(checks >= 2 && moved / checks as f64 <= (8.0f64 * 0.08 * 0.002).sqrt() + 1e-12);
     }
     assert!(worst < 0.234, "hook moved {worst} m in one step");
     assert!(
