@@ -205,6 +205,31 @@ fn progress_values(run: &Path) -> Vec<String> {
         .collect()
 }
 
+/// Starts a training run and kills it once `ready(run folder)` holds (or after a minute).
+fn train_and_kill(cfg: &Path, run: &Path, ready: impl Fn(&Path) -> bool) {
+    let mut child = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(cfg)
+        .arg("--out")
+        .arg(run)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !ready(run) && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
+
+fn progress_rows(run: &Path) -> usize {
+    std::fs::read_to_string(run.join("progress.csv"))
+        .map(|t| t.lines().count())
+        .unwrap_or(0)
+}
+
 #[test]
 fn a_killed_run_resumes_to_the_same_weights_and_rows() {
     let dir = tmp("resume");
@@ -220,28 +245,8 @@ fn a_killed_run_resumes_to_the_same_weights_and_rows() {
     assert!(out.status.success(), "{}", text(&out));
 
     let cut = dir.join("cut");
-    let mut child = bin()
-        .args(["train", "--no-progress", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&cut)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
     // Kill it mid-run, after a few checkpoints.
-    let t0 = Instant::now();
-    loop {
-        let rows = std::fs::read_to_string(cut.join("progress.csv"))
-            .map(|t| t.lines().count())
-            .unwrap_or(0);
-        if rows > 5 || t0.elapsed() > Duration::from_secs(60) {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    train_and_kill(&cfg, &cut, |r| progress_rows(r) > 5);
     assert!(
         !cut.join("model.safetensors").exists(),
         "the run was killed before it finished"
@@ -293,26 +298,7 @@ fn a_run_killed_before_its_first_checkpoint_resumes_from_the_start() {
         .unwrap();
     assert!(out.status.success(), "{}", text(&out));
     let cut = dir.join("cut");
-    let mut child = bin()
-        .args(["train", "--no-progress", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&cut)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let t0 = Instant::now();
-    while std::fs::read_to_string(cut.join("progress.csv"))
-        .map(|t| t.lines().count())
-        .unwrap_or(0)
-        < 3
-        && t0.elapsed() < Duration::from_secs(60)
-    {
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    train_and_kill(&cfg, &cut, |r| progress_rows(r) >= 3);
     assert!(
         !cut.join("checkpoint.safetensors").exists() && !cut.join("model.safetensors").exists()
     );
@@ -333,22 +319,8 @@ fn a_diverging_run_stops_naming_the_update_and_keeps_its_checkpoint() {
     let dir = tmp("nan");
     let cfg = small_config(&dir, "");
     let run = dir.join("run");
-    let mut child = bin()
-        .args(["train", "--no-progress", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&run)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
     let ck = run.join("checkpoint.safetensors");
-    let t0 = Instant::now();
-    while !ck.exists() && t0.elapsed() < Duration::from_secs(60) {
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    train_and_kill(&cfg, &run, |r| r.join("checkpoint.safetensors").exists());
     // Poison the critic: its output goes non-finite at the next rollout.
     use crane_rl::run::checkpoint::{Array, Checkpoint};
     let mut c = Checkpoint::load(&ck).unwrap();

@@ -36,6 +36,8 @@ pub struct EvalSummary {
     pub length_mean: f64,
     pub success_rate: f64,
     pub collision_rate: f64,
+    /// Mean length of the successful episodes (the crane's completion time in steps).
+    pub success_length_mean: f64,
 }
 
 /// Runs `n` deterministic episodes on `env`, seeds `EVAL_SEED_BASE + first..`.
@@ -98,5 +100,17 @@ pub fn summarize(eps: &[EpisodeResult]) -> EvalSummary {
         length_mean: mean(&|e| e.length as f64),
         success_rate: mean(&|e| e.success),
         collision_rate: mean(&|e| e.collision),
+        success_length_mean: {
+            let ok: Vec<f64> = eps
+                .iter()
+                .filter(|e| e.success == 1.0)
+                .map(|e| e.length as f64)
+                .collect();
+            if ok.is_empty() {
+                f64::NAN
+            } else {
+                ok.iter().sum::<f64>() / ok.len() as f64
+            }
+        },
     }
 }

@@ -68,6 +68,7 @@ pub const EVAL_HEADER: &[&str] = &[
     "length_mean",
     "success_rate",
     "collision_rate",
+    "success_length_mean",
     "final",
     "wall_s",
 ];
@@ -521,6 +522,7 @@ impl Trainer {
             cell(s.length_mean),
             cell(s.success_rate),
             cell(s.collision_rate),
+            cell(s.success_length_mean),
             u8::from(is_final).to_string(),
             format!("{:.3}", self.wall_s()),
         ])?;
