@@ -109,6 +109,40 @@ fn a_short_training_beats_the_random_policy_clearly() {
     }
     let progress = std::fs::read_to_string(dir.join("run/progress.csv")).unwrap();
     assert_eq!(progress.lines().count(), 1 + 16, "one row per update");
+    // `play` with the trained model replays the final evaluation episode for episode.
+    let model = dir.join("run/model.safetensors");
+    let play = bin()
+        .args([
+            "play",
+            "--env",
+            "lunar",
+            "--episodes",
+            "10",
+            "--seed",
+            "1000000000",
+            "--format",
+            "csv",
+            "--policy",
+        ])
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert!(play.status.success(), "{}", text(&play));
+    let returns = |csv: &str, col: usize| -> Vec<f64> {
+        csv.lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(col).unwrap().parse::<f64>().unwrap())
+            .collect()
+    };
+    let played = returns(&String::from_utf8_lossy(&play.stdout), 1);
+    let evaluated = returns(
+        &std::fs::read_to_string(dir.join("run/final_episodes.csv")).unwrap(),
+        1,
+    );
+    assert_eq!(played.len(), evaluated.len());
+    for (p, e) in played.iter().zip(&evaluated) {
+        assert!((p - e).abs() < 1e-3, "play {p} vs final eval {e}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -165,6 +165,79 @@ pub struct Trainer {
     evals: CsvLog,
 }
 
+/// A trained policy loaded from a run's `model.safetensors` or `best_model.safetensors`, acting
+/// deterministically as in evaluation.
+pub struct TrainedPolicy {
+    pub config: Config,
+    ppo: Ppo,
+    obs_norm: ObsNormalizer,
+}
+
+impl TrainedPolicy {
+    pub fn load(path: &Path) -> Result<Self> {
+        let bad = |message: String| Error::BadFile {
+            path: path.into(),
+            message,
+        };
+        let ck = Checkpoint::load(path)?;
+        let text = ck
+            .meta
+            .get("config")
+            .and_then(|v| v.as_str())
+            .ok_or_else(|| bad("no config in the model's metadata".into()))?;
+        let config = crate::config::parse(path, text, &[])?;
+        let env = config.env.make()?;
+        let (od, ad) = (env.observation_space().dim(), env.action_space().dim());
+        let dist = crate::policy::by_name(&config.policy.distribution).ok_or_else(|| {
+            bad(format!(
+                "unknown distribution {}",
+                config.policy.distribution
+            ))
+        })?;
+        let mut rng = Rng::seed_from(0);
+        let ppo = Ppo::new(
+            net_spec(&config, od, ad),
+            dist,
+            config.ppo.clone(),
+            &mut rng,
+        )?;
+        for (name, var) in &ppo.net.params.vars {
+            let w = ck.f32s(path, &format!("param.{name}"))?;
+            if w.len() != var.elem_count() {
+                return Err(bad(format!(
+                    "param.{name} has {} values, the network needs {}",
+                    w.len(),
+                    var.elem_count()
+                )));
+            }
+            var.set(&candle_core::Tensor::from_slice(
+                w,
+                var.shape(),
+                var.device(),
+            )?)?;
+        }
+        let mut obs_norm = ObsNormalizer::new(config.ppo.normalize_obs, od);
+        if let Some(r) = obs_norm.rms.as_mut() {
+            r.mean = ck.f64s(path, "obs_rms.mean")?.to_vec();
+            r.var = ck.f64s(path, "obs_rms.var")?.to_vec();
+        }
+        Ok(TrainedPolicy {
+            config,
+            ppo,
+            obs_norm,
+        })
+    }
+
+    /// The deterministic action for one observation.
+    pub fn act(&self, obs: &[f32]) -> Result<Vec<f32>> {
+        let mut x = obs.to_vec();
+        self.obs_norm.normalize(&mut x);
+        Ok(self
+            .ppo
+            .act_deterministic(&x, 1, self.config.policy.deterministic)?)
+    }
+}
+
 fn net_spec(cfg: &Config, obs_dim: usize, act_dim: usize) -> NetSpec {
     let p = &cfg.policy;
     NetSpec {

@@ -15,6 +15,8 @@ use crate::rng::{derive_seed, Rng};
 /// Who chooses the actions.
 enum Controller<'a> {
     Scripted(Box<Scripted>),
+    /// A trained policy, deterministic.
+    Model(&'a crate::run::TrainedPolicy),
     Random(Rng),
     Zero,
     Replay(&'a [[f32; 4]]),
@@ -34,12 +36,19 @@ struct Outcome {
 const RANDOM_POLICY_STREAM: u64 = 1;
 
 pub fn run(args: &PlayArgs, out: &mut dyn Write) -> Result<()> {
-    let cfg = CraneConfig::default();
+    let model = super::trained(args)?;
+    let cfg = match model.as_ref().map(|m| &m.config.env) {
+        Some(crate::config::EnvConfig::Crane(c)) => c.clone(),
+        _ => CraneConfig::default(),
+    };
     let replay = match &args.actions {
         Some(path) => Some(read_actions(path)?),
         None => None,
     };
-    if replay.is_none() && !matches!(args.policy.as_str(), "scripted" | "random" | "zero") {
+    if replay.is_none()
+        && model.is_none()
+        && !matches!(args.policy.as_str(), "scripted" | "random" | "zero")
+    {
         return Err(Error::usage(format!(
             "--policy: `{}` is not a crane controller (known: scripted, random, zero)",
             args.policy
@@ -60,6 +69,10 @@ pub fn run(args: &PlayArgs, out: &mut dyn Write) -> Result<()> {
         let seed = args.seed.wrapping_add(i);
         let controller = match (&replay, args.policy.as_str()) {
             (Some(rows), _) => Controller::Replay(rows),
+            (None, _) if model.is_some() => match &model {
+                Some(m) => Controller::Model(m),
+                None => Controller::Zero,
+            },
             (None, "scripted") => Controller::Scripted(Box::new(Scripted::new(&cfg))),
             (None, "random") => {
                 Controller::Random(Rng::seed_from(derive_seed(seed, RANDOM_POLICY_STREAM)))
@@ -116,6 +129,7 @@ fn episode(
     loop {
         let action: Vec<f32> = match &mut controller {
             Controller::Scripted(s) => s.act(&obs),
+            Controller::Model(m) => m.act(&obs)?,
             Controller::Random(rng) => (0..4)
                 .map(|_| rng.uniform_range(-1.0, 1.0) as f32)
                 .collect(),

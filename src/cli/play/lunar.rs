@@ -15,6 +15,8 @@ use crate::rng::derive_seed;
 /// Where the actions of an episode come from.
 enum Actor {
     Controller(Controller),
+    /// A trained policy, deterministic.
+    Model(Box<crate::run::TrainedPolicy>),
     /// Rows of a CSV file, applied from the first step of every episode.
     Replay(Vec<[f32; 2]>),
 }
@@ -32,17 +34,25 @@ pub fn run(args: &PlayArgs, out: &mut dyn Write) -> Result<()> {
             "--start and --goal pin the crane's start joints and goal; --env lunar has neither",
         ));
     }
-    let mut actor = match &args.actions {
-        Some(path) => Actor::Replay(read_actions(path)?),
-        None => Actor::Controller(Controller::from_name(&args.policy).ok_or_else(|| {
-            Error::usage(format!(
-                "--policy: unknown lunar policy `{}` (known: {})",
-                args.policy,
-                Controller::NAMES
-            ))
-        })?),
+    let model = super::trained(args)?;
+    let env_cfg = match model.as_ref().map(|m| &m.config.env) {
+        Some(crate::config::EnvConfig::Lunar(c)) => c.clone(),
+        _ => LunarConfig::default(),
     };
-    let mut env = LunarLander::new(LunarConfig::default())?;
+    let mut actor = match (&args.actions, model) {
+        (Some(path), _) => Actor::Replay(read_actions(path)?),
+        (None, Some(m)) => Actor::Model(Box::new(m)),
+        (None, None) => {
+            Actor::Controller(Controller::from_name(&args.policy).ok_or_else(|| {
+                Error::usage(format!(
+                    "--policy: unknown lunar policy `{}` (known: {})",
+                    args.policy,
+                    Controller::NAMES
+                ))
+            })?)
+        }
+    };
+    let mut env = LunarLander::new(env_cfg)?;
     let mut trace = args.trace.as_ref().map(|p| (p, String::from(TRACE_HEADER)));
     let mut results = Vec::with_capacity(args.episodes.min(1 << 20) as usize);
     if args.format == Format::Csv {
@@ -99,6 +109,10 @@ fn run_episode(
     loop {
         let action = match actor {
             Actor::Controller(c) => c.act(&obs),
+            Actor::Model(m) => {
+                let a = m.act(&obs)?;
+                [a[0], a[1]]
+            }
             Actor::Replay(rows) => match rows.get(length as usize) {
                 Some(a) => *a,
                 // The file ran out before the episode ended: a time limit of its own.

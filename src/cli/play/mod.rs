@@ -22,7 +22,8 @@ pub struct PlayArgs {
     /// Environment: `lunar` or `crane`.
     #[arg(long)]
     pub env: String,
-    /// Controller: `heuristic` (lunar), `scripted` (crane), `random`, `zero`.
+    /// Controller: `heuristic` (lunar), `scripted` (crane), `random`, `zero`, or a trained
+    /// model: the path of a run's `model.safetensors` or `best_model.safetensors`.
     #[arg(long, default_value = "random")]
     pub policy: String,
     /// Number of episodes; episode i uses seed `seed + i`.
@@ -45,6 +46,22 @@ pub struct PlayArgs {
     /// Write a per-step trace CSV of the (first) episode.
     #[arg(long)]
     pub trace: Option<PathBuf>,
+}
+
+/// The trained model `--policy` names, if it names a file, checked against `--env`.
+fn trained(args: &PlayArgs) -> Result<Option<crate::run::TrainedPolicy>> {
+    if !args.policy.ends_with(".safetensors") {
+        return Ok(None);
+    }
+    let p = crate::run::TrainedPolicy::load(std::path::Path::new(&args.policy))?;
+    let id = p.config.env.id();
+    if id != args.env {
+        return Err(Error::usage(format!(
+            "--policy {} was trained on --env {id}, not {}",
+            args.policy, args.env
+        )));
+    }
+    Ok(Some(p))
 }
 
 pub fn run(args: &PlayArgs, out: &mut dyn Write) -> Result<()> {
