@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use super::{Format, PlayArgs};
 use crate::cli::emit;
@@ -85,7 +85,7 @@ pub fn run(args: &PlayArgs, out: &mut dyn Write) -> Result<()> {
 
     // Everything the user gave has been accepted by now; only then does a file appear.
     if let (Some(path), Some(text)) = (&args.trace, &trace) {
-        write_atomically(path, text)?;
+        crate::run::files::write_atomic(path, text.as_bytes())?;
     }
     match args.format {
         Format::Csv => {
@@ -222,21 +222,6 @@ fn trace_row(t: &mut String, env: &Crane, step: u32, reward: f64, events: &[Stri
 
 /// Writes next to the target and renames, so a reader never sees half a trace and a failed
 /// run leaves any old file as it was.
-fn write_atomically(path: &Path, text: &str) -> Result<()> {
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::usage(format!("--trace: `{}` is not a file name", path.display())))?;
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(name);
-    tmp_name.push(format!(".tmp{}", std::process::id()));
-    let tmp: PathBuf = path.with_file_name(tmp_name);
-    let result = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, path));
-    result.map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(path, e)
-    })
-}
-
 /// Reads logged commands: one row of 4 numbers in [-1, 1] per step; a first row with no number
 /// in it is a header.
 fn read_actions(path: &Path) -> Result<Vec<[f32; 4]>> {

@@ -64,7 +64,7 @@ pub fn run(args: &PlayArgs, out: &mut dyn Write) -> Result<()> {
         let seed = args.seed.wrapping_add(i);
         let r = run_episode(&mut env, &mut actor, seed, trace.as_mut().map(|t| &mut t.1))?;
         if let Some((path, text)) = trace.take() {
-            std::fs::write(path, text).map_err(|e| Error::io(path, e))?;
+            crate::run::files::write_atomic(path, text.as_bytes())?;
         }
         let line = match args.format {
             Format::Csv => format!(
