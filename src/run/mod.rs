@@ -201,21 +201,7 @@ impl TrainedPolicy {
             config.ppo.clone(),
             &mut rng,
         )?;
-        for (name, var) in &ppo.net.params.vars {
-            let w = ck.f32s(path, &format!("param.{name}"))?;
-            if w.len() != var.elem_count() {
-                return Err(bad(format!(
-                    "param.{name} has {} values, the network needs {}",
-                    w.len(),
-                    var.elem_count()
-                )));
-            }
-            var.set(&candle_core::Tensor::from_slice(
-                w,
-                var.shape(),
-                var.device(),
-            )?)?;
-        }
+        load_params(&ppo, &ck, path)?;
         let mut obs_norm = ObsNormalizer::new(config.ppo.normalize_obs, od);
         if let Some(r) = obs_norm.rms.as_mut() {
             r.mean = ck.f64s(path, "obs_rms.mean")?.to_vec();
@@ -236,6 +222,29 @@ impl TrainedPolicy {
             .ppo
             .act_deterministic(&x, 1, self.config.policy.deterministic)?)
     }
+}
+
+/// Sets the network's weights from a checkpoint's `param.*` arrays, checking their sizes.
+fn load_params(ppo: &Ppo, ck: &Checkpoint, path: &Path) -> Result<()> {
+    for (name, var) in &ppo.net.params.vars {
+        let w = ck.f32s(path, &format!("param.{name}"))?;
+        if w.len() != var.elem_count() {
+            return Err(Error::BadFile {
+                path: path.into(),
+                message: format!(
+                    "param.{name} has {} values, the network needs {}",
+                    w.len(),
+                    var.elem_count()
+                ),
+            });
+        }
+        var.set(&candle_core::Tensor::from_slice(
+            w,
+            var.shape(),
+            var.device(),
+        )?)?;
+    }
+    Ok(())
 }
 
 fn net_spec(cfg: &Config, obs_dim: usize, act_dim: usize) -> NetSpec {
@@ -463,23 +472,12 @@ impl Trainer {
                     .into(),
             ));
         }
+        load_params(&self.ppo, ck, path)?;
         for (k, (name, var)) in self.ppo.net.params.vars.iter().enumerate() {
-            let w = ck.f32s(path, &format!("param.{name}"))?;
-            if w.len() != var.elem_count() {
-                return Err(bad(format!(
-                    "param.{name} has {} values, the network needs {}",
-                    w.len(),
-                    var.elem_count()
-                )));
-            }
-            var.set(&candle_core::Tensor::from_slice(
-                w,
-                var.shape(),
-                var.device(),
-            )?)?;
+            let n = var.elem_count();
             self.ppo.adam.m[k] = ck.f32s(path, &format!("adam.m.{name}"))?.to_vec();
             self.ppo.adam.v[k] = ck.f32s(path, &format!("adam.v.{name}"))?.to_vec();
-            if self.ppo.adam.m[k].len() != w.len() || self.ppo.adam.v[k].len() != w.len() {
+            if self.ppo.adam.m[k].len() != n || self.ppo.adam.v[k].len() != n {
                 return Err(bad(format!("Adam state of {name} has the wrong size")));
             }
         }
