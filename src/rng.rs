@@ -32,6 +32,15 @@ pub fn splitmix64(state: &mut u64) -> u64 {
 
 /// A seed derived deterministically from a parent seed and a stream index (env i of a run,
 /// evaluation episode j, ...). Distinct indices give statistically independent streams.
+/// The top 53 bits of `bits` as a point of (0, 1): the cell centre `(k + 0.5) / 2^53`. The last
+/// cell's centre rounds to exactly 1.0 in f64, so it is pulled down to the largest double
+/// below 1 (every other value is unchanged).
+#[inline]
+pub fn open_unit(bits: u64) -> f64 {
+    const BELOW_ONE: f64 = 1.0 - f64::EPSILON / 2.0;
+    (((bits >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)).min(BELOW_ONE)
+}
+
 pub fn derive_seed(parent: u64, index: u64) -> u64 {
     let mut s = parent ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03);
     splitmix64(&mut s);
@@ -86,10 +95,10 @@ impl Rng {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
-    /// Uniform in (0, 1): never 0, so `ln u` is finite.
+    /// Uniform in (0, 1): never 0, so `ln u` is finite, and never 1, so `ln(1 - u)` is too.
     #[inline]
     pub fn uniform_open(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
+        open_unit(self.next_u64())
     }
 
     /// Uniform in [lo, hi).
@@ -217,5 +226,16 @@ mod tests {
                 "gamma({k}) mean {mean}"
             );
         }
+    }
+
+    #[test]
+    fn uniform_open_never_reaches_either_end() {
+        for bits in [0, 1, 1 << 11, u64::MAX - (1 << 11), u64::MAX - 1, u64::MAX] {
+            let u = open_unit(bits);
+            assert!(u > 0.0 && u < 1.0, "bits {bits:#x} gave {u}");
+            assert!((1.0 - u).ln().is_finite() && u.ln().is_finite());
+        }
+        // Unchanged below the top cell: the stream's values are what they always were.
+        assert_eq!(open_unit(1 << 11), 1.5 / (1u64 << 53) as f64);
     }
 }

@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 use crate::error::{Error, Result};
 
 mod dist;
+mod eval;
 mod play;
 mod train;
 
@@ -25,6 +26,9 @@ pub struct Cli {
 enum Command {
     /// Log-prob, entropy, mean and mode of one action distribution, in action space.
     Dist(dist::DistArgs),
+    /// The seed sweeper: train a config on several seeds (and a swap family), score every
+    /// model on the test episodes, write the across-seed tables.
+    Eval(eval::EvalArgs),
     /// Run a built-in controller on an environment and print per-episode results.
     Play(play::PlayArgs),
     /// Train a PPO agent from a TOML config (or continue a run with --resume).
@@ -70,6 +74,7 @@ pub fn main() -> ExitCode {
 fn run(cli: Cli, out: &mut dyn Write) -> Result<()> {
     match cli.command {
         Command::Dist(args) => dist::run(&args, out),
+        Command::Eval(args) => eval::run(&args, out),
         Command::Play(args) => play::run(&args, out),
         Command::Train(args) => train::run(&args, out),
     }

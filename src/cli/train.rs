@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use super::emit;
 use crate::error::{Error, Result};
 use crate::eval::EvalSummary;
-use crate::run::{Observer, ProgressRow, Trainer};
+use crate::run::{Control, Observer, ProgressRow, Trainer};
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
@@ -70,7 +70,7 @@ impl Observer for Reporter {
         }
     }
 
-    fn on_eval(&mut self, timesteps: u64, s: &EvalSummary, is_final: bool) {
+    fn on_eval(&mut self, timesteps: u64, s: &EvalSummary, is_final: bool) -> Control {
         let what = if is_final { "final eval" } else { "eval" };
         let rates = if s.success_rate.is_nan() {
             String::new()
@@ -88,6 +88,7 @@ impl Observer for Reporter {
             Some(b) => b.println(line),
             None => eprintln!("{line}"),
         }
+        Control::Continue
     }
 }
 

@@ -39,9 +39,11 @@ struct Slot {
     actions: Vec<f32>,
 }
 
-/// The seed of episode `k` of env `i` in a run seeded `run_seed`.
+/// The seed of episode `k` of env `i` in a run seeded `run_seed`. The top bit is always set,
+/// which keeps training episodes apart from the validation and test seeds (< 2^63, see
+/// `crate::eval::SeedSet`).
 pub fn episode_seed(run_seed: u64, i: usize, k: u64) -> u64 {
-    derive_seed(derive_seed(run_seed, i as u64), k)
+    derive_seed(derive_seed(run_seed, i as u64), k) | (1 << 63)
 }
 
 /// Where one env of a [`VecEnv`] is: enough to rebuild its state by replay.

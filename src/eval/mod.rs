@@ -1,19 +1,90 @@
-//! Evaluation: deterministic episodes of a trained policy on seeds never used in training, and
-//! their statistics.
+//! Evaluation: episodes of a trained policy on seeds never used in training, and their
+//! statistics.
 //!
-//! Training envs are seeded with 64-bit hashes of the run seed ([`episode_seed`]); evaluation
-//! episode j uses seed [`EVAL_SEED_BASE`]` + j` for every run, so all runs of a study are
-//! scored on the same held-out episodes.
+//! Three disjoint seed sets (see [`SeedSet`]), the same for every run of a study:
+//! - training episodes: 64-bit hashes of the run seed with the top bit set
+//!   ([`episode_seed`]), so always ≥ 2^63;
+//! - validation episodes `1_000_000_000 + j`: periodic evaluation during training, the choice
+//!   of `best_model.safetensors`, the tuner's intermediate values;
+//! - test episodes `2_000_000_000 + j`: only `crane-rl eval`'s final scoring.
 //!
 //! [`episode_seed`]: crate::env::vec_env::episode_seed
+
+use std::time::Instant;
 
 use crate::env::{Env, ResetOptions};
 use crate::error::Result;
 use crate::policy::Deterministic;
 use crate::ppo::{ObsNormalizer, Ppo};
+use crate::rng::{derive_seed, Rng};
 
-/// Seed of evaluation episode 0.
-pub const EVAL_SEED_BASE: u64 = 1_000_000_000;
+pub mod stats;
+pub mod summary;
+pub mod sweep;
+
+/// Episodes per seed set: validation and test seeds stay below the next set's base.
+pub const SEED_SET_SIZE: u64 = 1_000_000_000;
+
+/// Which held-out episodes an evaluation plays.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SeedSet {
+    /// Periodic evaluation, best-model choice, tuner values.
+    Validation,
+    /// Final scoring by `crane-rl eval` only.
+    Test,
+}
+
+impl SeedSet {
+    /// Seed of episode 0 of the set.
+    pub const fn base(self) -> u64 {
+        match self {
+            SeedSet::Validation => SEED_SET_SIZE,
+            SeedSet::Test => 2 * SEED_SET_SIZE,
+        }
+    }
+
+    /// The seed of episode `j` (`j < SEED_SET_SIZE`).
+    pub fn seed(self, j: u64) -> u64 {
+        debug_assert!(j < SEED_SET_SIZE);
+        self.base() + j
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SeedSet::Validation => "validation",
+            SeedSet::Test => "test",
+        }
+    }
+}
+
+/// How the policy acts in an evaluation episode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// The distribution's deterministic action (mean, mode or median).
+    Deterministic(Deterministic),
+    /// A sample of the stochastic policy, from a stream seeded by the episode seed.
+    Stochastic,
+}
+
+impl Mode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Deterministic(_) => "deterministic",
+            Mode::Stochastic => "stochastic",
+        }
+    }
+
+    /// Which action is taken: `mean`, `mode` or `median` (deterministic), `sample`.
+    pub fn action(self) -> &'static str {
+        match self {
+            Mode::Deterministic(kind) => kind.name(),
+            Mode::Stochastic => "sample",
+        }
+    }
+}
+
+/// Stream of the stochastic policy's draws in an evaluation episode (derived from its seed).
+const STOCHASTIC_STREAM: u64 = 0x5A3B_1E00_AC75;
 
 /// One evaluation episode.
 #[derive(Clone, Debug, PartialEq)]
@@ -25,6 +96,8 @@ pub struct EpisodeResult {
     /// says neither.
     pub success: f64,
     pub collision: f64,
+    /// Compute time of the episode (policy and environment), seconds.
+    pub wall_s: f64,
 }
 
 /// Summary of an evaluation.
@@ -40,23 +113,60 @@ pub struct EvalSummary {
     pub success_length_mean: f64,
 }
 
-/// Runs `n` deterministic episodes on `env`, seeds `EVAL_SEED_BASE + first..`.
+/// Counts of the actions taken, per action dimension, in equal bins over [-1, 1].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ActionHistogram {
+    pub bins: usize,
+    /// `counts[d * bins + k]`: actions of dimension d in bin k.
+    pub counts: Vec<u64>,
+}
+
+impl ActionHistogram {
+    pub fn new(dims: usize, bins: usize) -> Self {
+        ActionHistogram {
+            bins,
+            counts: vec![0; dims * bins],
+        }
+    }
+
+    pub fn add(&mut self, action: &[f32]) {
+        for (d, &a) in action.iter().enumerate() {
+            let x = (f64::from(a).clamp(-1.0, 1.0) + 1.0) / 2.0;
+            let k = ((x * self.bins as f64) as usize).min(self.bins - 1);
+            if let Some(c) = self.counts.get_mut(d * self.bins + k) {
+                *c += 1;
+            }
+        }
+    }
+}
+
+/// Runs episodes `first..first + n` of seed set `set` with the policy acting by `mode`,
+/// counting the actions into `histogram` when one is given.
 pub fn run_episodes(
     ppo: &Ppo,
     env: &mut dyn Env,
     obs_norm: &ObsNormalizer,
-    kind: Deterministic,
-    first: u64,
-    n: u64,
+    mode: Mode,
+    set: SeedSet,
+    (first, n): (u64, u64),
+    mut histogram: Option<&mut ActionHistogram>,
 ) -> Result<Vec<EpisodeResult>> {
     let mut out = Vec::new();
     for j in first..first + n {
-        let seed = EVAL_SEED_BASE + j;
+        let seed = set.seed(j);
+        let t0 = Instant::now();
+        let mut rng = Rng::seed_from(derive_seed(seed, STOCHASTIC_STREAM));
         let mut obs = env.reset(Some(seed), &ResetOptions::default())?;
         let (mut ret, mut len) = (0.0, 0u64);
         loop {
             obs_norm.normalize(&mut obs);
-            let a = ppo.act_deterministic(&obs, 1, kind)?;
+            let a = match mode {
+                Mode::Deterministic(kind) => ppo.act_deterministic(&obs, 1, kind)?,
+                Mode::Stochastic => ppo.act(&obs, 1, &mut rng)?.actions,
+            };
+            if let Some(h) = histogram.as_deref_mut() {
+                h.add(&a);
+            }
             let step = env.step(&a)?;
             ret += step.reward;
             len += 1;
@@ -68,6 +178,7 @@ pub fn run_episodes(
                     length: len,
                     success,
                     collision,
+                    wall_s: t0.elapsed().as_secs_f64(),
                 });
                 break;
             }
@@ -112,5 +223,37 @@ pub fn summarize(eps: &[EpisodeResult]) -> EvalSummary {
                 ok.iter().sum::<f64>() / ok.len() as f64
             }
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::vec_env::episode_seed;
+
+    #[test]
+    fn action_histogram_bins_cover_the_action_space() {
+        let mut h = ActionHistogram::new(2, 4);
+        h.add(&[-1.0, 0.9]);
+        h.add(&[-0.5, 1.0]);
+        h.add(&[0.0, 2.0]); // out of range: clamped into the last bin
+        assert_eq!(h.counts, [1, 1, 1, 0, 0, 0, 0, 3]);
+    }
+
+    #[test]
+    fn seed_sets_cannot_overlap_for_any_run_seed() {
+        // Validation [1e9, 2e9) and test [2e9, 3e9) are disjoint intervals, both below 2^63;
+        // training seeds always carry the top bit.
+        let (v, t) = (SeedSet::Validation, SeedSet::Test);
+        assert_eq!(v.seed(SEED_SET_SIZE - 1) + 1, t.seed(0));
+        assert!(t.seed(SEED_SET_SIZE - 1) < 1 << 63);
+        let mut rng = Rng::seed_from(7);
+        for run_seed in (0..64).chain((0..2000).map(|_| rng.next_u64())) {
+            for i in [0, 1, 15, 255] {
+                for k in [0, 1, 1000, u64::MAX] {
+                    assert!(episode_seed(run_seed, i, k) >= 1 << 63);
+                }
+            }
+        }
     }
 }

@@ -56,6 +56,12 @@ pub fn mode_x(a: f64, b: f64) -> f64 {
     }
 }
 
+/// Median on x, by inverting the regularised incomplete beta function (statrs); no closed form.
+pub fn median_x(a: f64, b: f64) -> f64 {
+    use statrs::distribution::ContinuousCDF;
+    statrs::distribution::Beta::new(a, b).map_or(f64::NAN, |d| d.inverse_cdf(0.5))
+}
+
 /// The registered `beta` family.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Beta;
@@ -115,7 +121,7 @@ impl ActionDistribution for Beta {
     }
 
     fn deterministic(&self, za: &[f64], zb: &[f64], kind: Deterministic, action: &mut [f64]) {
-        deterministic_ab(za, zb, kind, action, mean_x, mode_x)
+        deterministic_ab(za, zb, kind, action, [mean_x, mode_x, median_x])
     }
 }
 
@@ -242,5 +248,25 @@ mod tests {
         }
         assert_eq!(mode_x(2.0, 2.0), 0.5);
         assert!(mode_x(1.0, 1.0).is_nan());
+    }
+
+    #[test]
+    fn median_halves_the_mass() {
+        // Quadrature of the reference density up to the median gives one half; symmetric
+        // shapes have it at 1/2; scipy.stats.beta(2, 5).median() = 0.26444998329566.
+        for &(a, b) in &[(2.0, 5.0), (1.5, 1.5), (50.0, 1.5), (1.0, 3.0)] {
+            let m = median_x(a, b);
+            let below = |x: f64| {
+                if x < m {
+                    reference_ln_pdf(a, b, x).exp()
+                } else {
+                    0.0
+                }
+            };
+            let half = integrate_x(below, m);
+            assert_rel(half, 0.5, 1e-7);
+        }
+        assert_rel(median_x(2.0, 5.0), 0.26444998329566, 1e-9);
+        assert_rel(median_x(3.0, 3.0), 0.5, 1e-12);
     }
 }

@@ -140,7 +140,7 @@ impl ActionDistribution for Kumaraswamy {
     }
 
     fn deterministic(&self, za: &[f64], zb: &[f64], kind: Deterministic, action: &mut [f64]) {
-        deterministic_ab(za, zb, kind, action, mean_x, mode_x)
+        deterministic_ab(za, zb, kind, action, [mean_x, mode_x, median_x])
     }
 }
 

@@ -40,6 +40,20 @@ pub enum Deterministic {
     Mean,
     /// The mode of the action density (Kumaraswamy, Beta); for the squashed Gaussian `tanh(μ)`.
     Mode,
+    /// The median (Kumaraswamy in closed form, Beta by inverting its CDF); for the squashed
+    /// Gaussian `tanh(μ)`, which is its median exactly.
+    Median,
+}
+
+impl Deterministic {
+    /// The config's spelling: `mean`, `mode` or `median`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Deterministic::Mean => "mean",
+            Deterministic::Mode => "mode",
+            Deterministic::Median => "median",
+        }
+    }
 }
 
 /// One family of action distributions over [-1, 1]^d.
@@ -113,21 +127,21 @@ fn alpha_beta(za: f64, zb: f64) -> (f64, f64) {
     )
 }
 
-/// The deterministic action of an (α, β) family on x ∈ [0, 1], mapped to 2x - 1: its mean, or
-/// its mode (the uniform α = β = 1, which has none, gives the centre).
+/// The deterministic action of an (α, β) family on x ∈ [0, 1], mapped to 2x - 1: its mean, its
+/// mode (the uniform α = β = 1, which has none, gives the centre) or its median.
 fn deterministic_ab(
     za: &[f64],
     zb: &[f64],
     kind: Deterministic,
     action: &mut [f64],
-    mean: fn(f64, f64) -> f64,
-    mode: fn(f64, f64) -> f64,
+    [mean, mode, median]: [fn(f64, f64) -> f64; 3],
 ) {
     for ((out, &p0), &p1) in action.iter_mut().zip(za).zip(zb) {
         let (a, b) = alpha_beta(p0, p1);
         let x = match kind {
             Deterministic::Mean => mean(a, b),
             Deterministic::Mode => Some(mode(a, b)).filter(|m| !m.is_nan()).unwrap_or(0.5),
+            Deterministic::Median => median(a, b),
         };
         *out = 2.0 * x - 1.0;
     }

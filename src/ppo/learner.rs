@@ -23,6 +23,9 @@ pub struct UpdateStats {
     pub clip_fraction: f64,
     pub explained_variance: f64,
     pub grad_norm: f64,
+    /// Variance of the policy gradient across the update's minibatches: the per-coordinate
+    /// sample variance of the actor's (unclipped) gradient, averaged over its parameters.
+    pub grad_var: f64,
     pub epochs_done: usize,
     pub minibatches: usize,
 }
@@ -156,6 +159,7 @@ impl Ppo {
         let mut idx: Vec<usize> = (0..n).collect();
         let mut clip_fracs = Vec::new();
         let mut kls = Vec::new();
+        let mut grad_var = GradVariance::default();
         'epochs: for epoch in 0..h.n_epochs {
             rng.shuffle(&mut idx);
             for (mb_i, mb) in idx.chunks(h.batch_size).enumerate() {
@@ -262,6 +266,7 @@ impl Ppo {
                 if !norm.is_finite() {
                     return Err(nonfinite("gradient"));
                 }
+                grad_var.push(&g[..self.net.n_actor]);
                 let coef = (h.max_grad_norm / (norm + 1e-6)).min(1.0) as f32;
                 if coef < 1.0 {
                     g.iter_mut().flatten().for_each(|x| *x *= coef);
@@ -281,6 +286,7 @@ impl Ppo {
         stats.entropy /= m;
         stats.grad_norm /= m;
         stats.approx_kl = mean(&kls);
+        stats.grad_var = grad_var.mean_variance();
         stats.clip_fraction = mean(&clip_fracs);
         for (name, var) in &self.net.params.vars {
             let s = var.sqr()?.sum_all()?.to_scalar::<f32>()?;
@@ -297,5 +303,56 @@ fn mean(x: &[f64]) -> f64 {
         f64::NAN
     } else {
         x.iter().sum::<f64>() / x.len() as f64
+    }
+}
+
+/// Welford's running mean and variance of a flattened gradient, one coordinate at a time.
+#[derive(Default)]
+struct GradVariance {
+    n: usize,
+    mean: Vec<f64>,
+    m2: Vec<f64>,
+}
+
+impl GradVariance {
+    fn push(&mut self, grads: &[Vec<f32>]) {
+        let flat = grads.iter().flatten();
+        if self.mean.is_empty() {
+            let len = grads.iter().map(Vec::len).sum();
+            (self.mean, self.m2) = (vec![0.0; len], vec![0.0; len]);
+        }
+        self.n += 1;
+        let n = self.n as f64;
+        for ((m, m2), &x) in self.mean.iter_mut().zip(&mut self.m2).zip(flat) {
+            let d = x as f64 - *m;
+            *m += d / n;
+            *m2 += d * (x as f64 - *m);
+        }
+    }
+
+    /// Mean over coordinates of the unbiased variance; NaN with fewer than two minibatches.
+    fn mean_variance(&self) -> f64 {
+        if self.n < 2 || self.m2.is_empty() {
+            return f64::NAN;
+        }
+        self.m2.iter().sum::<f64>() / ((self.n - 1) as f64 * self.m2.len() as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::GradVariance;
+
+    #[test]
+    fn grad_variance_is_the_mean_per_coordinate_sample_variance() {
+        // Coordinate 0: 1, 3, 5 → variance 4; coordinate 1: 2, 2, 8 → variance 12. Mean 8.
+        let mut g = GradVariance::default();
+        for (a, b) in [(1.0, 2.0), (3.0, 2.0), (5.0, 8.0)] {
+            g.push(&[vec![a], vec![b]]);
+        }
+        assert!((g.mean_variance() - 8.0).abs() < 1e-12);
+        let mut one = GradVariance::default();
+        one.push(&[vec![1.0]]);
+        assert!(one.mean_variance().is_nan());
     }
 }

@@ -1,11 +1,13 @@
 //! One training run: its folder, logs, periodic evaluation, checkpoints and resume.
 //!
 //! A run folder holds `config.toml` (the resolved config, every default written out),
-//! `progress.csv` (one row per update), `eval.csv` (periodic deterministic evaluations on
-//! held-out seeds, and the final one), `final_episodes.csv` (the final evaluation's episodes),
-//! `checkpoint.safetensors` (everything needed to continue), `best_model.safetensors` (the
-//! weights that scored the best evaluation mean return so far) and, at the end,
-//! `model.safetensors` (the final weights and observation statistics).
+//! `progress.csv` (one row per update), `eval.csv` (periodic deterministic evaluations on the
+//! validation episodes, and the final one), `final_episodes.csv` (the final evaluation's
+//! episodes), `checkpoint.safetensors` (everything needed to continue), `best_model.safetensors`
+//! (the weights that scored the best periodic evaluation mean return so far; the untrained
+//! policy is never evaluated, as in SB3's EvalCallback) and, at the end, `model.safetensors`
+//! (the final weights and observation statistics). Test episodes are `crane-rl eval`'s alone
+//! ([`eval::SeedSet`]).
 //!
 //! Resume is exact: the checkpoint holds the weights, Adam's moments, the normalisers, the RNG
 //! state, the counters and each environment's replay cursor, and the logs are cut back to the
@@ -49,6 +51,7 @@ pub const PROGRESS_HEADER: &[&str] = &[
     "clip_fraction",
     "explained_variance",
     "grad_norm",
+    "grad_var",
     "epochs_done",
     "actor_lr",
     "critic_lr",
@@ -95,10 +98,20 @@ pub struct ProgressRow {
     pub wall_s: f64,
 }
 
-/// Where the run reports as it goes (the CLI's progress bar or plain lines).
+/// What an [`Observer`] tells the run after an evaluation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Control {
+    Continue,
+    /// Stop after this evaluation (a pruned trial): no further updates, no final evaluation.
+    Stop,
+}
+
+/// Where the run reports as it goes (the CLI's progress bar, plain lines, a tuner's pruner).
 pub trait Observer {
     fn on_update(&mut self, row: &ProgressRow);
-    fn on_eval(&mut self, timesteps: u64, summary: &EvalSummary, is_final: bool);
+    /// Called after every evaluation on the validation episodes; the answer after a periodic
+    /// one may stop the run.
+    fn on_eval(&mut self, timesteps: u64, summary: &EvalSummary, is_final: bool) -> Control;
 }
 
 /// What a finished run reports.
@@ -107,7 +120,10 @@ pub struct RunSummary {
     pub dir: PathBuf,
     pub updates: u64,
     pub timesteps: u64,
+    /// The final evaluation, or for a run stopped by its observer the last periodic one.
     pub final_eval: EvalSummary,
+    /// Set when the observer stopped the run after the evaluation at these timesteps.
+    pub stopped_at: Option<u64>,
     pub wall_s: f64,
 }
 
@@ -212,6 +228,18 @@ impl TrainedPolicy {
             ppo,
             obs_norm,
         })
+    }
+
+    /// Plays episodes of `set` on `env` (normalising observations as in training).
+    pub fn episodes(
+        &self,
+        env: &mut dyn Env,
+        mode: eval::Mode,
+        set: eval::SeedSet,
+        range: (u64, u64),
+        histogram: Option<&mut eval::ActionHistogram>,
+    ) -> Result<Vec<eval::EpisodeResult>> {
+        eval::run_episodes(&self.ppo, env, &self.obs_norm, mode, set, range, histogram)
     }
 
     /// The deterministic action for one observation.
@@ -572,16 +600,17 @@ impl Trainer {
         &mut self,
         episodes: u64,
         is_final: bool,
-        obs: &mut dyn Observer,
-    ) -> Result<EvalSummary> {
-        let kind = self.cfg.policy.deterministic;
+        observer: &mut dyn Observer,
+    ) -> Result<(EvalSummary, Control)> {
+        let mode = eval::Mode::Deterministic(self.cfg.policy.deterministic);
         let eps = eval::run_episodes(
             &self.ppo,
             self.eval_env.as_mut(),
             &self.obs_norm,
-            kind,
-            0,
-            episodes,
+            mode,
+            eval::SeedSet::Validation,
+            (0, episodes),
+            None,
         )?;
         let s = eval::summarize(&eps);
         self.evals.row(&[
@@ -611,12 +640,13 @@ impl Trainer {
             }
             write_atomic(&self.dir.join("final_episodes.csv"), text.as_bytes())?;
         }
+        // The final evaluation competes too: with eval_freq = 0 it is the only candidate.
         if self.best_eval.is_none_or(|b| s.return_mean > b) {
             self.best_eval = Some(s.return_mean);
             self.save_weights("best_model.safetensors", Some(&s))?;
         }
-        obs.on_eval(self.timesteps, &s, is_final);
-        Ok(s)
+        let control = observer.on_eval(self.timesteps, &s, is_final);
+        Ok((s, control))
     }
 
     fn lrs(&self) -> (f64, f64) {
@@ -631,14 +661,10 @@ impl Trainer {
     }
 
     /// Trains to `total_timesteps`, evaluating and checkpointing on the way.
-    pub fn run(&mut self, obs: &mut dyn Observer) -> Result<RunSummary> {
+    pub fn run(&mut self, observer: &mut dyn Observer) -> Result<RunSummary> {
         let total = self.cfg.train.total_timesteps;
         let eval_freq = self.cfg.train.eval_freq;
         let batch = (self.cfg.ppo.n_steps * self.cfg.ppo.n_envs) as u64;
-        if eval_freq > 0 && self.last_eval.is_none() {
-            self.evaluate(self.cfg.train.eval_episodes, false, obs)?;
-            self.last_eval = Some(0);
-        }
         while self.timesteps < total {
             let t0 = Instant::now();
             let next_update = self.updates + 1;
@@ -696,28 +722,42 @@ impl Trainer {
                 wall_s: self.wall_s(),
             };
             self.log_progress(&row)?;
-            obs.on_update(&row);
+            observer.on_update(&row);
+            let mut control = Control::Continue;
+            let mut last = None;
             if eval_freq > 0
                 && self.timesteps / eval_freq > self.last_eval.unwrap_or(0) / eval_freq
                 && self.timesteps < total
             {
-                self.evaluate(self.cfg.train.eval_episodes, false, obs)?;
+                let (s, c) = self.evaluate(self.cfg.train.eval_episodes, false, observer)?;
                 self.last_eval = Some(self.timesteps);
+                (control, last) = (c, Some(s));
             }
-            if self.updates % self.cfg.train.checkpoint_every == 0 || self.timesteps >= total {
+            if self.updates.is_multiple_of(self.cfg.train.checkpoint_every)
+                || self.timesteps >= total
+                || control == Control::Stop
+            {
                 self.checkpoint()?
                     .save(&self.dir.join("checkpoint.safetensors"))?;
             }
+            if let (Control::Stop, Some(s)) = (control, last) {
+                return Ok(self.summary(s, Some(self.timesteps)));
+            }
         }
-        let final_eval = self.evaluate(self.cfg.train.final_eval_episodes, true, obs)?;
+        let (final_eval, _) = self.evaluate(self.cfg.train.final_eval_episodes, true, observer)?;
         self.save_weights("model.safetensors", Some(&final_eval))?;
-        Ok(RunSummary {
+        Ok(self.summary(final_eval, None))
+    }
+
+    fn summary(&self, final_eval: EvalSummary, stopped_at: Option<u64>) -> RunSummary {
+        RunSummary {
             dir: self.dir.clone(),
             updates: self.updates,
             timesteps: self.timesteps,
             final_eval,
+            stopped_at,
             wall_s: self.wall_s(),
-        })
+        }
     }
 
     fn log_progress(&mut self, r: &ProgressRow) -> Result<()> {
@@ -736,6 +776,7 @@ impl Trainer {
             cell(s.clip_fraction),
             cell(s.explained_variance),
             cell(s.grad_norm),
+            cell(s.grad_var),
             s.epochs_done.to_string(),
             cell(r.lrs.0),
             cell(r.lrs.1),

@@ -345,6 +345,12 @@ impl CraneConfig {
         ] {
             positive(name, x)?;
         }
+        if self.pivot_height < self.turret_height {
+            return Err(bad(format!(
+                "pivot_height {} is below turret_height {}: the luff pivot must sit at or above the turret's top",
+                self.pivot_height, self.turret_height
+            )));
+        }
         interval("pen x", self.pen.x_min, self.pen.x_max)?;
         interval("pen y", self.pen.y_min, self.pen.y_max)?;
         finite("divider.azimuth", self.divider.azimuth)?;

@@ -51,6 +51,9 @@ struct Obstacle {
     hits: [bool; 3],
     /// Smallest full extent (m), for the tunnelling bound.
     thickness: f64,
+    /// A moving part counted as an obstacle for another one (the boom, for the hook): its
+    /// box is recomputed at every check instead of kept from construction.
+    moving: bool,
 }
 
 /// A moving part touching (distance ≤ 0) an obstacle.
@@ -92,6 +95,7 @@ impl World {
             aabb: Aabb::new(Vector::splat(-far), Vector::new(far, far, 0.0)),
             hits: [true; 3],
             thickness: f64::INFINITY,
+            moving: false,
         });
 
         let th = cfg.turret_height;
@@ -161,6 +165,16 @@ impl World {
             w.colliders
                 .insert(ColliderBuilder::ball(cfg.hook_radius as f32)),
         ];
+        // The hook can swing into the boom at high luff and short rope (spec: hook–boom
+        // contact is a collision); the rope leaving the boom tip is not.
+        w.obstacles.push(Obstacle {
+            handle: w.parts[Part::Boom as usize],
+            name: "boom".into(),
+            aabb: Aabb::new_invalid(),
+            hits: [false, false, true],
+            thickness: 2.0 * cfg.boom_radius,
+            moving: true,
+        });
         w.check_supported()?;
         Ok(w)
     }
@@ -175,6 +189,7 @@ impl World {
             aabb,
             hits,
             thickness,
+            moving: false,
         });
     }
 
@@ -220,14 +235,19 @@ impl World {
         self.obstacles.len()
     }
 
-    /// `ground`, `turret`, `pen_wall_north|south|east|west`, `divider`, `obstacle_<i>`.
+    /// `ground`, `turret`, `pen_wall_north|south|east|west`, `divider`, `obstacle_<i>`, and
+    /// `boom` (for the hook).
     pub fn obstacle_name(&self, index: usize) -> &str {
         self.obstacles.get(index).map_or("?", |o| o.name.as_str())
     }
 
-    /// The world-frame bounding box of obstacle `index` (the ground's reaches up to z = 0).
+    /// The world-frame bounding box of fixed obstacle `index` (the ground's reaches up to
+    /// z = 0); `None` for a moving part such as the boom.
     pub fn obstacle_aabb(&self, index: usize) -> Option<Aabb> {
-        self.obstacles.get(index).map(|o| o.aabb)
+        self.obstacles
+            .get(index)
+            .filter(|o| !o.moving)
+            .map(|o| o.aabb)
     }
 
     /// The smallest full extent (m) of any finite obstacle: a moving part that advances less
@@ -261,10 +281,14 @@ impl World {
             let pc = &self.colliders[self.parts[part as usize]];
             let aabb = pc.compute_aabb();
             for (index, o) in self.obstacles.iter().enumerate() {
-                if !o.hits[part as usize] || !o.aabb.intersects(&aabb) {
+                if !o.hits[part as usize] {
                     continue;
                 }
                 let oc = &self.colliders[o.handle];
+                let o_aabb = if o.moving { oc.compute_aabb() } else { o.aabb };
+                if !o_aabb.intersects(&aabb) {
+                    continue;
+                }
                 // `check_supported` made sure this pair has an answer.
                 let touching =
                     query::intersection_test(oc.position(), oc.shape(), pc.position(), pc.shape())
@@ -328,10 +352,34 @@ mod tests {
     }
 
     #[test]
+    fn crane_hook_touching_the_boom_is_a_collision() {
+        let w = World::new(&CraneConfig::default()).unwrap();
+        // q1 = 78°, L = 4.5 m, q3 = 0.2 m: the hook centre hangs 0.2 m below the tip, about
+        // 0.042 m from the boom's axis (spec: a collision).
+        let (l, q1): (f64, f64) = (4.5, 78f64.to_radians());
+        let tip = [l * q1.cos(), 0.0, 0.9 + l * q1.sin()];
+        let hook = [tip[0], 0.0, tip[2] - 0.2];
+        assert_eq!(names(&w, &pose(tip, hook)), ["hook-boom"]);
+        // The same boom with a 1 m rope: 0.208 m from the axis, clear of 0.08 + 0.1.
+        let hook = [tip[0], 0.0, tip[2] - 1.0];
+        assert!(names(&w, &pose(tip, hook)).is_empty());
+        // Shortest rope: 0.2 cos q1 from the axis, a contact above q1 ≈ 25.8°, clear below.
+        let q1: f64 = 30f64.to_radians();
+        let tip = [l * q1.cos(), 0.0, 0.9 + l * q1.sin()];
+        assert_eq!(
+            names(&w, &pose(tip, [tip[0], 0.0, tip[2] - 0.2])),
+            ["hook-boom"]
+        );
+        let q1: f64 = 20f64.to_radians();
+        let tip = [l * q1.cos(), 0.0, 0.9 + l * q1.sin()];
+        assert!(names(&w, &pose(tip, [tip[0], 0.0, tip[2] - 0.2])).is_empty());
+    }
+
+    #[test]
     fn crane_world_holds_every_collider() {
         let w = World::new(&CraneConfig::default()).unwrap();
-        // ground, turret, 4 walls, divider + boom, rope, hook.
-        assert_eq!(w.obstacle_count(), 7);
+        // ground, turret, 4 walls, divider, the boom (for the hook) + boom, rope, hook.
+        assert_eq!(w.obstacle_count(), 8);
         assert_eq!(w.colliders().len(), 10);
         assert!((w.thinnest_obstacle() - 0.1).abs() < 1e-9);
     }

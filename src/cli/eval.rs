@@ -1,0 +1,292 @@
+//! `crane-rl eval`: the seed sweeper. Trains a config on several seeds (and the swap test),
+//! scores every model on the test episodes, and writes the sweep's tables.
+
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::emit;
+use crate::error::{Error, Result};
+use crate::eval::summary;
+use crate::eval::sweep::{self, job_state, JobState, RunJob, Scoring, SweepProgress, SweepSpec};
+use crate::policy::Deterministic;
+
+#[derive(clap::Args, Debug)]
+pub struct EvalArgs {
+    /// The config to sweep (a training config, or a tuned trial's TOML).
+    #[arg(long, required_unless_present = "run", conflicts_with = "run")]
+    pub config: Option<PathBuf>,
+    /// Seeds: a count N (seeds 0..N-1) or a comma-separated list (3,5,7).
+    #[arg(long, default_value = "10")]
+    pub seeds: String,
+    /// Test episodes per model and mode.
+    #[arg(long, default_value_t = 25)]
+    pub episodes: u64,
+    /// Also retrain the same hyperparameters with this family (the swap test).
+    #[arg(long, value_name = "DIST")]
+    pub swap: Option<String>,
+    /// Trainings at once (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Sweep folder (default: sweeps/<config file stem>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Override a config value as in `train` (repeatable).
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Score run folders that exist already instead of training.
+    #[arg(long, num_args = 1.., value_name = "RUN_DIR")]
+    pub run: Vec<PathBuf>,
+    /// The deterministic test action: mean, mode or median (default: each run's
+    /// `[policy] deterministic`). Changing it rescores the runs.
+    #[arg(long, value_name = "KIND")]
+    pub deterministic: Option<String>,
+    /// Plain log lines even on a terminal.
+    #[arg(long)]
+    pub no_progress: bool,
+}
+
+fn parse_deterministic(text: &str) -> Result<Deterministic> {
+    match text {
+        "mean" => Ok(Deterministic::Mean),
+        "mode" => Ok(Deterministic::Mode),
+        "median" => Ok(Deterministic::Median),
+        _ => Err(Error::usage(format!(
+            "--deterministic {text}: one of mean, mode, median"
+        ))),
+    }
+}
+
+/// `10` → 0..9; `3,5,7` → [3, 5, 7].
+pub fn parse_seeds(text: &str) -> Result<Vec<u64>> {
+    let bad = || {
+        Error::usage(format!(
+            "--seeds {text}: give a count (10) or a comma-separated list of seeds (3,5,7)"
+        ))
+    };
+    if !text.contains(',') {
+        let n: u64 = text.trim().parse().map_err(|_| bad())?;
+        if n == 0 || n > 10_000 {
+            return Err(Error::usage(format!(
+                "--seeds {n}: between 1 and 10000 seeds"
+            )));
+        }
+        return Ok((0..n).collect());
+    }
+    let mut seeds = Vec::new();
+    for part in text.split(',') {
+        let s: u64 = part.trim().parse().map_err(|_| bad())?;
+        if seeds.contains(&s) {
+            return Err(Error::usage(format!("--seeds {text}: seed {s} twice")));
+        }
+        seeds.push(s);
+    }
+    Ok(seeds)
+}
+
+pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
+    if args.episodes == 0 || args.episodes > 100_000 {
+        return Err(Error::usage(format!(
+            "--episodes {}: between 1 and 100000",
+            args.episodes
+        )));
+    }
+    let jobs = args.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    if jobs == 0 {
+        return Err(Error::usage("--jobs 0: at least one training at a time"));
+    }
+    let scoring = Scoring {
+        episodes: args.episodes,
+        deterministic: args
+            .deterministic
+            .as_deref()
+            .map(parse_deterministic)
+            .transpose()?,
+    };
+    let (dir, runs) = match &args.config {
+        Some(config) => plan_sweep(args, config)?,
+        None => plan_runs(args)?,
+    };
+    let failures = train(&runs, jobs, scoring, args)?;
+    let written = summary::write_sweep(&dir, &runs)?;
+    emit(out, &written.markdown)?;
+    emit(
+        out,
+        &format!(
+            "\nwrote {}, {}, {} and {}\n",
+            dir.join("summary.md").display(),
+            dir.join("summary.csv").display(),
+            dir.join("runs.csv").display(),
+            dir.join("episodes.csv").display()
+        ),
+    )?;
+    if failures.is_empty() {
+        return Ok(());
+    }
+    let names: Vec<String> = failures
+        .iter()
+        .map(|f| format!("{} ({})", f.dir.display(), f.error))
+        .collect();
+    Err(Error::Runtime(format!(
+        "{} of {} runs failed and are left out of the summary: {}",
+        failures.len(),
+        runs.len(),
+        names.join("; ")
+    )))
+}
+
+/// The sweep folder and its jobs for `--config`.
+fn plan_sweep(args: &EvalArgs, config: &Path) -> Result<(PathBuf, Vec<RunJob>)> {
+    let seeds = parse_seeds(&args.seeds)?;
+    let cfg = crate::config::load(config, &args.set)?;
+    if let Some(family) = &args.swap {
+        if crate::policy::by_name(family).is_none() {
+            return Err(Error::usage(format!(
+                "--swap {family}: unknown distribution (gaussian, kumaraswamy or beta)"
+            )));
+        }
+        if *family == cfg.policy.distribution {
+            return Err(Error::usage(format!(
+                "--swap {family}: the config already uses {family}"
+            )));
+        }
+    }
+    let dir = args.out.clone().unwrap_or_else(|| {
+        let stem = config
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("sweep");
+        PathBuf::from("sweeps").join(stem)
+    });
+    let spec = SweepSpec {
+        seeds,
+        episodes: args.episodes,
+        swap: args.swap.clone(),
+        config: cfg.to_toml()?,
+    };
+    let spec = spec.write_or_check(&dir)?;
+    let jobs = spec.jobs(&cfg, &dir);
+    Ok((dir, jobs))
+}
+
+/// Existing run folders for `--run`: scored, never trained.
+fn plan_runs(args: &EvalArgs) -> Result<(PathBuf, Vec<RunJob>)> {
+    let mut jobs = Vec::new();
+    for d in &args.run {
+        if job_state(d) != JobState::Finished {
+            return Err(Error::usage(format!(
+                "{}: not a finished run folder (no model.safetensors)",
+                d.display()
+            )));
+        }
+        let cfg = crate::config::load(&d.join("config.toml"), &[])?;
+        jobs.push(RunJob {
+            variant: cfg.policy.distribution.clone(),
+            seed: cfg.train.seed,
+            cfg,
+            dir: d.clone(),
+        });
+    }
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("eval-runs"));
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    Ok((dir, jobs))
+}
+
+/// Trains and scores every job, with a progress display for the sweep as a whole.
+fn train(
+    runs: &[RunJob],
+    jobs: usize,
+    scoring: Scoring,
+    args: &EvalArgs,
+) -> Result<Vec<sweep::Failure>> {
+    let remaining: u64 = runs
+        .iter()
+        .filter(|j| job_state(&j.dir) != JobState::Finished)
+        .map(|j| j.cfg.train.total_timesteps)
+        .sum();
+    let progress = SweepProgress::default();
+    let bar = (!args.no_progress && std::io::stderr().is_terminal()).then(|| {
+        let b = ProgressBar::new(remaining.max(1));
+        if let Ok(style) = ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps  {per_sec}  eta {eta}  {msg}",
+        ) {
+            b.set_style(style.progress_chars("=> "));
+        }
+        b
+    });
+    let total = runs.len();
+    let started = Instant::now();
+    let log = |line: String| match &bar {
+        Some(b) => b.println(line),
+        None => eprintln!("{line}"),
+    };
+    let on_done = |job: &RunJob, result: &Result<()>| {
+        let done = progress.runs_done.load(Ordering::Relaxed)
+            + progress.runs_failed.load(Ordering::Relaxed);
+        let steps = progress.steps.load(Ordering::Relaxed);
+        let elapsed = started.elapsed().as_secs_f64();
+        let rate = steps as f64 / elapsed.max(1e-9);
+        let eta = (remaining.saturating_sub(steps)) as f64 / rate.max(1e-9);
+        let what = match result {
+            Ok(()) => "done".to_string(),
+            Err(e) => format!("FAILED: {e}"),
+        };
+        log(format!(
+            "[{done}/{total} runs] {} seed {} {what}  ({:.0} steps/s, eta {})",
+            job.variant,
+            job.seed,
+            rate,
+            hms(if steps >= remaining { 0.0 } else { eta })
+        ));
+    };
+    let failures = std::thread::scope(|s| {
+        let ticker = bar.as_ref().map(|b| {
+            let b = b.clone();
+            let p = &progress;
+            s.spawn(move || {
+                while !b.is_finished() {
+                    b.set_position(p.steps.load(Ordering::Relaxed));
+                    std::thread::sleep(Duration::from_millis(500));
+                }
+            })
+        });
+        let f = sweep::run_jobs(runs.to_vec(), jobs, scoring, &progress, &on_done);
+        if let Some(b) = &bar {
+            b.finish_and_clear();
+        }
+        if let Some(t) = ticker {
+            let _ = t.join();
+        }
+        f
+    });
+    Ok(failures)
+}
+
+fn hms(s: f64) -> String {
+    let s = s.max(0.0) as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_seeds;
+
+    #[test]
+    fn seeds_are_a_count_or_a_list() {
+        assert_eq!(parse_seeds("3").unwrap(), vec![0, 1, 2]);
+        assert_eq!(parse_seeds("3,5,7").unwrap(), vec![3, 5, 7]);
+        for bad in ["0", "x", "3,3", "1,,2", "-1"] {
+            assert!(parse_seeds(bad).is_err(), "{bad}");
+        }
+    }
+}

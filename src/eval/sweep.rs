@@ -1,0 +1,349 @@
+//! The seed sweeper behind `crane-rl eval`: one config trained on several seeds (and, for the
+//! swap test, the same hyperparameters with another family), each a normal run folder, then
+//! every final and best model scored on the test episodes, deterministically and by sampling.
+//!
+//! A sweep folder holds `sweep.toml` (what it trains), `<variant>/seed<k>/` run folders
+//! (variant `base`, or `swap-<family>`), and each run's `test_episodes.csv`. Rerun on the same
+//! folder, a sweep skips finished runs, resumes unfinished ones from their checkpoints and
+//! reuses scores that are newer than the model they scored, so no seed is trained twice.
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+
+use serde::{Deserialize, Serialize};
+
+use super::{ActionHistogram, EpisodeResult, Mode, SeedSet};
+use crate::config::Config;
+use crate::error::{Error, Result};
+use crate::policy::Deterministic;
+use crate::run::files::write_atomic;
+use crate::run::{Control, Observer, ProgressRow, TrainedPolicy, Trainer};
+
+/// What a sweep folder trains, as stored in its `sweep.toml`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepSpec {
+    pub seeds: Vec<u64>,
+    /// Test episodes per model and mode.
+    pub episodes: u64,
+    /// The family of the swap test, if any.
+    pub swap: Option<String>,
+    /// The resolved base config (TOML text), every default written out.
+    pub config: String,
+}
+
+/// One run of a sweep.
+#[derive(Clone, Debug)]
+pub struct RunJob {
+    /// `base` or `swap-<family>`.
+    pub variant: String,
+    pub seed: u64,
+    pub cfg: Config,
+    pub dir: PathBuf,
+}
+
+/// The models of a run that are scored, by file.
+pub const MODELS: [(&str, &str); 2] = [
+    ("final", "model.safetensors"),
+    ("best", "best_model.safetensors"),
+];
+
+pub const TEST_EPISODES_HEADER: &str =
+    "model,mode,action,episode,episode_seed,return,length,success,collision,wall_s";
+
+/// Bins of the per-action histograms of the test episodes (`test_actions.csv`).
+pub const ACTION_BINS: usize = 40;
+
+pub const TEST_ACTIONS_HEADER: &str = "model,mode,action,dim,bin,low,high,count";
+
+impl SweepSpec {
+    /// The runs of the sweep in `dir`, base variant first.
+    pub fn jobs(&self, base: &Config, dir: &Path) -> Vec<RunJob> {
+        let mut variants = vec![("base".to_string(), base.clone())];
+        if let Some(family) = &self.swap {
+            let mut cfg = base.clone();
+            cfg.policy.distribution = family.clone();
+            variants.push((format!("swap-{family}"), cfg));
+        }
+        let mut jobs = Vec::new();
+        for (variant, cfg) in variants {
+            for &seed in &self.seeds {
+                let mut cfg = cfg.clone();
+                cfg.train.seed = seed;
+                jobs.push(RunJob {
+                    dir: dir.join(&variant).join(format!("seed{seed}")),
+                    variant: variant.clone(),
+                    seed,
+                    cfg,
+                });
+            }
+        }
+        jobs
+    }
+
+    /// Writes `sweep.toml`, or checks that the folder's existing one trains the same config
+    /// (its seeds may differ: a rerun with more seeds extends the sweep).
+    pub fn write_or_check(&self, dir: &Path) -> Result<SweepSpec> {
+        let path = dir.join("sweep.toml");
+        let mut spec = self.clone();
+        if path.exists() {
+            let old = read_spec(&path)?;
+            if old.config != self.config || old.swap != self.swap || old.episodes != self.episodes {
+                return Err(Error::usage(format!(
+                    "{} holds a sweep of another config, swap or episode count; \
+                     choose another --out or rerun with the same flags",
+                    dir.display()
+                )));
+            }
+            for s in old.seeds {
+                if !spec.seeds.contains(&s) {
+                    spec.seeds.push(s);
+                }
+            }
+        }
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let text = toml::to_string(&spec)
+            .map_err(|e| Error::Runtime(format!("cannot write sweep.toml: {e}")))?;
+        write_atomic(&path, text.as_bytes())?;
+        Ok(spec)
+    }
+}
+
+/// Reads a sweep folder's `sweep.toml`.
+pub fn read_spec(path: &Path) -> Result<SweepSpec> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    toml::from_str(&text).map_err(|e| Error::BadFile {
+        path: path.into(),
+        message: format!("not a sweep description: {}", e.message()),
+    })
+}
+
+/// Where a job stands before the sweep touches it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JobState {
+    Finished,
+    Resumable,
+    New,
+}
+
+pub fn job_state(dir: &Path) -> JobState {
+    if dir.join("model.safetensors").exists() {
+        JobState::Finished
+    } else if dir.join("config.toml").exists() {
+        JobState::Resumable
+    } else {
+        JobState::New
+    }
+}
+
+/// Steps trained so far across the sweep, for its progress display.
+#[derive(Default)]
+pub struct SweepProgress {
+    pub steps: AtomicU64,
+    pub runs_done: AtomicU64,
+    pub runs_failed: AtomicU64,
+}
+
+struct JobObserver<'a> {
+    progress: &'a SweepProgress,
+    last: u64,
+}
+
+impl Observer for JobObserver<'_> {
+    fn on_update(&mut self, row: &ProgressRow) {
+        let delta = row.timesteps.saturating_sub(self.last);
+        self.last = row.timesteps;
+        self.progress.steps.fetch_add(delta, Ordering::Relaxed);
+    }
+
+    fn on_eval(&mut self, _: u64, _: &crate::eval::EvalSummary, _: bool) -> Control {
+        Control::Continue
+    }
+}
+
+/// How test episodes are scored.
+#[derive(Clone, Copy, Debug)]
+pub struct Scoring {
+    pub episodes: u64,
+    /// The deterministic action; `None`: the run's `[policy] deterministic`.
+    pub deterministic: Option<Deterministic>,
+}
+
+/// Trains one job to the end (starting, resuming or skipping it) and scores its models.
+pub fn train_and_score(job: &RunJob, scoring: Scoring, progress: &SweepProgress) -> Result<()> {
+    let state = job_state(&job.dir);
+    if state != JobState::Finished {
+        let mut trainer = match state {
+            JobState::Resumable => Trainer::resume(&job.dir)?,
+            _ => Trainer::start(job.cfg.clone(), &job.dir)?,
+        };
+        let mut observer = JobObserver {
+            progress,
+            last: trainer.timesteps(),
+        };
+        trainer.run(&mut observer)?;
+    }
+    score_run(&job.dir, scoring)
+}
+
+/// Scores a finished run's final and best models on `episodes` test episodes in both modes,
+/// into `test_episodes.csv` and the histograms of their actions into `test_actions.csv` (both
+/// kept if newer than both models and of the same size).
+pub fn score_run(dir: &Path, scoring: Scoring) -> Result<()> {
+    let out = dir.join("test_episodes.csv");
+    let out_actions = dir.join("test_actions.csv");
+    let kind = match scoring.deterministic {
+        Some(k) => k,
+        None => {
+            TrainedPolicy::load(&dir.join(MODELS[0].1))?
+                .config
+                .policy
+                .deterministic
+        }
+    };
+    let modes = [Mode::Deterministic(kind), Mode::Stochastic];
+    let episodes = scoring.episodes;
+    if scores_are_fresh(dir, &out, episodes, &modes) && out_actions.exists() {
+        return Ok(());
+    }
+    let mut text = format!("{TEST_EPISODES_HEADER}\n");
+    let mut actions = format!("{TEST_ACTIONS_HEADER}\n");
+    for (model, file) in MODELS {
+        let path = dir.join(file);
+        let policy = TrainedPolicy::load(&path)?;
+        let mut env = policy.config.env.make()?;
+        for mode in modes {
+            let mut h = ActionHistogram::new(env.action_space().dim(), ACTION_BINS);
+            let eps = policy.episodes(
+                env.as_mut(),
+                mode,
+                SeedSet::Test,
+                (0, episodes),
+                Some(&mut h),
+            )?;
+            for (j, e) in eps.iter().enumerate() {
+                text += &test_row(model, mode, j, e);
+            }
+            actions += &histogram_rows(model, mode, &h);
+        }
+    }
+    write_atomic(&out_actions, actions.as_bytes())?;
+    write_atomic(&out, text.as_bytes())
+}
+
+fn histogram_rows(model: &str, mode: Mode, h: &ActionHistogram) -> String {
+    let width = 2.0 / h.bins as f64;
+    let mut s = String::new();
+    for (i, c) in h.counts.iter().enumerate() {
+        let (dim, bin) = (i / h.bins, i % h.bins);
+        let low = -1.0 + bin as f64 * width;
+        s += &format!(
+            "{model},{},{},{dim},{bin},{low},{},{c}\n",
+            mode.name(),
+            mode.action(),
+            low + width
+        );
+    }
+    s
+}
+
+fn test_row(model: &str, mode: Mode, j: usize, e: &EpisodeResult) -> String {
+    let flag = |x: f64| {
+        if x.is_nan() {
+            String::new()
+        } else {
+            x.to_string()
+        }
+    };
+    format!(
+        "{model},{},{},{j},{},{},{},{},{},{:.6}\n",
+        mode.name(),
+        mode.action(),
+        e.seed,
+        e.episode_return,
+        e.length,
+        flag(e.success),
+        flag(e.collision),
+        e.wall_s
+    )
+}
+
+/// Whether `out` holds `episodes` episodes per model of exactly `modes`, written after both
+/// models.
+fn scores_are_fresh(dir: &Path, out: &Path, episodes: u64, modes: &[Mode]) -> bool {
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    let Some(t) = modified(out) else {
+        return false;
+    };
+    let newer = MODELS
+        .iter()
+        .all(|(_, f)| modified(&dir.join(f)).is_some_and(|m| m <= t));
+    let text = std::fs::read_to_string(out).unwrap_or_default();
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    let same_modes = rows.iter().all(|r| {
+        let mut f = r.split(',').skip(1);
+        let (mode, action) = (f.next(), f.next());
+        modes
+            .iter()
+            .any(|m| Some(m.name()) == mode && Some(m.action()) == action)
+    });
+    newer && same_modes && rows.len() as u64 == (MODELS.len() * modes.len()) as u64 * episodes
+}
+
+/// A job that failed, by name.
+#[derive(Debug)]
+pub struct Failure {
+    pub variant: String,
+    pub seed: u64,
+    pub dir: PathBuf,
+    pub error: String,
+}
+
+/// Runs `jobs` on `threads` worker threads, one training per thread (each keeps its network
+/// math on its own thread). A job that fails is recorded and the others go on.
+pub fn run_jobs(
+    jobs: Vec<RunJob>,
+    threads: usize,
+    scoring: Scoring,
+    progress: &SweepProgress,
+    on_done: &(dyn Fn(&RunJob, &Result<()>) + Sync),
+) -> Vec<Failure> {
+    let queue = Mutex::new(jobs.into_iter().collect::<VecDeque<_>>());
+    let failures = Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..threads.max(1) {
+            s.spawn(|| {
+                // The guard is dropped inside `pop`, so no worker holds the queue while training.
+                while let Some(job) = pop(&queue) {
+                    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        train_and_score(&job, scoring, progress)
+                    }))
+                    .unwrap_or_else(|_| Err(Error::Runtime("the run panicked".into())));
+                    let counter = match &result {
+                        Ok(()) => &progress.runs_done,
+                        Err(_) => &progress.runs_failed,
+                    };
+                    counter.fetch_add(1, Ordering::Relaxed);
+                    on_done(&job, &result);
+                    if let Err(e) = result {
+                        if let Ok(mut f) = failures.lock() {
+                            f.push(Failure {
+                                variant: job.variant.clone(),
+                                seed: job.seed,
+                                dir: job.dir.clone(),
+                                error: e.to_string(),
+                            });
+                        }
+                    }
+                }
+            });
+        }
+    });
+    failures.into_inner().unwrap_or_default()
+}
+
+fn pop(queue: &Mutex<VecDeque<RunJob>>) -> Option<RunJob> {
+    queue.lock().ok()?.pop_front()
+}
