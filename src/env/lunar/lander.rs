@@ -377,11 +377,8 @@ mod tests {
     type GoldenEpisode = (String, Vec<f64>, Vec<[f32; 2]>, Vec<[f32; 8]>);
 
     fn golden() -> Vec<GoldenEpisode> {
-        let path = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../shared/data/lunar_golden.json"
-        );
-        let text = std::fs::read_to_string(path).expect("shared/data/lunar_golden.json");
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/lunar_golden.json");
+        let text = std::fs::read_to_string(path).expect("tests/data/lunar_golden.json");
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
         let nums = |x: &serde_json::Value| -> Vec<f64> {
             x.as_array()
