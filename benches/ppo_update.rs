@@ -4,7 +4,7 @@
 use std::time::Duration;
 
 use candle_core::{DType, Device, Tensor, Var};
-use crane_rl::policy::network::{Activation, ActorCritic, LogStd, NetSpec};
+use crane_rl::nn::network::{Activation, ActorCritic, LogStd, NetSpec};
 use crane_rl::policy::{by_name, ActionDistribution};
 use crane_rl::ppo::Adam;
 use crane_rl::rng::Rng;
@@ -109,17 +109,17 @@ fn ops(c: &mut Criterion) {
     g.bench_function("matmul_64x8x64", |x| x.iter(|| x8.matmul(&w8).unwrap()));
     g.bench_function("matmul_64x64x2", |x| x.iter(|| a.matmul(&w2).unwrap()));
     g.bench_function("small_matmul_64x64x64", |x| {
-        x.iter(|| crane_rl::policy::matmul::matmul(&a, &w).unwrap())
+        x.iter(|| crane_rl::nn::matmul::matmul(&a, &w).unwrap())
     });
     g.bench_function("small_matmul_64x8x64", |x| {
-        x.iter(|| crane_rl::policy::matmul::matmul(&x8, &w8).unwrap())
+        x.iter(|| crane_rl::nn::matmul::matmul(&x8, &w8).unwrap())
     });
     g.bench_function("matmul_var", |x| {
         x.iter(|| a.matmul(wv.as_tensor()).unwrap())
     });
     g.bench_function("broadcast_add", |x| x.iter(|| a.broadcast_add(&b).unwrap()));
     g.bench_function("fast_tanh", |x| {
-        x.iter(|| crane_rl::policy::ops::tanh(&a).unwrap())
+        x.iter(|| crane_rl::nn::ops::tanh(&a).unwrap())
     });
     g.bench_function("to_f64", |x| x.iter(|| a.to_dtype(DType::F64).unwrap()));
     g.bench_function("add", |x| x.iter(|| (&a + &w).unwrap()));

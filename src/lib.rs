@@ -1,8 +1,9 @@
 //! crane-rl: PPO with squashed-Gaussian, Kumaraswamy and Beta policies on a mini-crane
 //! simulator (rapier3d) and a LunarLanderContinuous port (rapier2d).
 //!
-//! Layers, bottom up: [`rng`], [`env`] and [`policy`] know nothing of each other; `ppo` knows
-//! the Env and distribution traits; [`cli`] maps commands onto the library. `main.rs` only calls
+//! Layers, bottom up: [`rng`], [`env`], [`nn`] (ops, layers, MLPs) and [`policy`] (the
+//! distributions, on `nn`'s ops) know nothing of the layers above; `ppo` knows the Env and
+//! distribution traits; [`cli`] maps commands onto the library. `main.rs` only calls
 //! [`cli::main`].
 
 pub mod cli;
@@ -10,6 +11,7 @@ pub mod config;
 pub mod env;
 pub mod error;
 pub mod eval;
+pub mod nn;
 pub mod policy;
 pub mod ppo;
 pub mod rng;

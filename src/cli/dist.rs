@@ -7,7 +7,7 @@ use candle_core::{Device, Tensor};
 
 use super::emit;
 use crate::error::{Error, Result};
-use crate::policy::ops::LN_2;
+use crate::nn::ops::LN_2;
 use crate::policy::{beta, gaussian, kumaraswamy, ActionDistribution, SquashedGaussian};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]

@@ -12,8 +12,8 @@
 
 use candle_core::{Result, Tensor};
 
-use super::ops::{self, LN_2};
 use super::{alpha_beta, deterministic_ab, sum_dims, ActionDistribution, Deterministic};
+use crate::nn::ops::{self, LN_2};
 use crate::rng::Rng;
 
 /// ln B(a, b) = lnΓ(a) + lnΓ(b) - lnΓ(a + b).
@@ -124,7 +124,7 @@ impl ActionDistribution for Beta {
 #[allow(clippy::excessive_precision)]
 mod tests {
     use super::*;
-    use crate::policy::ops::scalar;
+    use crate::nn::ops::scalar;
     use crate::policy::testutil::*;
     use statrs::distribution::ContinuousCDF;
 

@@ -10,10 +10,10 @@
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, D};
 
-use super::ops::scalar::{
+use crate::nn::ops::scalar::{
     digamma_trigamma, ln_gamma_digamma_trigamma, log1mexp_with_slope, log1p, softplus_sigmoid,
 };
-use super::ops::{EULER_GAMMA, HALF_LN_2PI, LN_2};
+use crate::nn::ops::{EULER_GAMMA, HALF_LN_2PI, LN_2};
 
 /// Log-prob and entropy of one element, with their partials with respect to the two raw heads.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

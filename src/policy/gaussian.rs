@@ -19,9 +19,9 @@
 
 use candle_core::{Result, Tensor};
 
-use super::ops::{self, scalar, HALF_LN_2PI, LN_2};
 use super::quadrature::integrate;
 use super::{sum_dims, ActionDistribution, Deterministic};
+use crate::nn::ops::{self, scalar, HALF_LN_2PI, LN_2};
 use crate::rng::Rng;
 
 /// `ln(1 - tanh² u) = 2 (ln 2 - u - softplus(-2u))`, exact for every u.

@@ -17,8 +17,8 @@
 
 use candle_core::{Result, Tensor};
 
-use super::ops::{self, scalar, EULER_GAMMA, LN_2};
 use super::{alpha_beta, deterministic_ab, sum_dims, ActionDistribution, Deterministic};
+use crate::nn::ops::{self, scalar, EULER_GAMMA, LN_2};
 use crate::rng::Rng;
 
 /// ln f(x) on (0, 1) with `sa = a - 1`, `sb = b - 1`, `lx = ln x` (all `[batch, d]`):

@@ -1,4 +1,4 @@
-//! Action distributions (and, later, the networks that parameterise them).
+//! The action distributions, behind one trait: the paper's subject.
 //!
 //! Actions live in [-1, 1]. A policy network emits two raw heads per action dimension; an
 //! [`ActionDistribution`] turns them into a distribution, samples from it with the project's
@@ -10,22 +10,23 @@
 //! precision at the ends of [-1, 1] (in f32, tanh(9.1) is exactly 1).
 //!
 //! Adding a family is one file implementing the trait plus one line in [`by_name`]. The math is
-//! in ../shared/specs/distributions.md; the special functions are in [`ops`]. This module
-//! depends only on [`crate::rng`].
+//! in ../shared/specs/distributions.md; the special functions are in [`crate::nn::ops`]. This
+//! module depends only on [`crate::rng`] and [`crate::nn::ops`]; the networks that emit the
+//! heads are in [`crate::nn`].
 
 use candle_core::{Result, Tensor};
 
+use crate::nn::ops;
 use crate::rng::Rng;
 
 pub mod beta;
-pub mod dense;
 pub mod fused;
 pub mod gaussian;
 pub mod kumaraswamy;
-pub mod matmul;
-pub mod network;
-pub mod ops;
 pub mod quadrature;
+
+/// Kept so that `crate::config` builds until it imports from [`crate::nn::network`] itself.
+pub(crate) use crate::nn::network;
 
 pub use beta::Beta;
 pub use gaussian::SquashedGaussian;

@@ -9,7 +9,7 @@ use candle_core::{DType, Device, Tensor, Var};
 use super::adam::Adam;
 use super::buffer::RolloutBuffer;
 use crate::config::PpoConfig;
-use crate::policy::network::{ActorCritic, NetSpec};
+use crate::nn::network::{ActorCritic, NetSpec};
 use crate::policy::{ActionDistribution, Deterministic};
 use crate::rng::Rng;
 

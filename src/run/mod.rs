@@ -27,7 +27,7 @@ use crate::env::vec_env::EnvCursor;
 use crate::env::{Env, VecEnv};
 use crate::error::{Error, Result};
 use crate::eval::{self, EvalSummary};
-use crate::policy::network::NetSpec;
+use crate::nn::network::NetSpec;
 use crate::ppo::rollout::RolloutState;
 use crate::ppo::{
     collect_rollout, ObsNormalizer, Ppo, RewardScaler, RolloutBuffer, RunningMeanStd, UpdateError,

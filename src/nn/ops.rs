@@ -6,7 +6,7 @@
 //!
 //! ```
 //! use candle_core::{Device, Tensor};
-//! use crane_rl::policy::ops;
+//! use crane_rl::nn::ops;
 //! let x = Tensor::new(&[1.0f64, 2.0, 5.0], &Device::Cpu).unwrap();
 //! let lg = ops::lgamma(&x).unwrap().to_vec1::<f64>().unwrap();
 //! assert!((lg[2] - 24f64.ln()).abs() < 1e-14);
