@@ -49,7 +49,10 @@ fn bench(c: &mut Criterion) {
 
 /// The per-element kernels alone, without candle: what a fused op costs per element.
 fn kernels(c: &mut Criterion) {
-    use crane_rl::policy::fused::{BetaKernel, GaussianKernel, Kernel, KumaraswamyKernel};
+    use crane_rl::policy::beta::BetaKernel;
+    use crane_rl::policy::fused::Kernel;
+    use crane_rl::policy::gaussian::GaussianKernel;
+    use crane_rl::policy::kumaraswamy::KumaraswamyKernel;
     let n = 2048 * DIM;
     let mut rng = Rng::seed_from(2);
     let p0: Vec<f64> = (0..n).map(|_| rng.uniform_range(-2.0, 2.0)).collect();

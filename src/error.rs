@@ -52,4 +52,10 @@ impl Error {
     }
 }
 
+impl From<crate::policy::UnknownFamily> for Error {
+    fn from(e: crate::policy::UnknownFamily) -> Self {
+        Error::Usage(e.to_string())
+    }
+}
+
 pub type Result<T, E = Error> = std::result::Result<T, E>;

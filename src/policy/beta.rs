@@ -12,7 +12,9 @@
 
 use candle_core::{Result, Tensor};
 
+use super::fused::{self, Elem, Kernel};
 use super::{alpha_beta, deterministic_ab, sum_dims, ActionDistribution, Deterministic};
+use crate::nn::ops::scalar::{ln_gamma_digamma_trigamma, softplus_sigmoid};
 use crate::nn::ops::{self, LN_2};
 use crate::rng::Rng;
 
@@ -111,11 +113,43 @@ impl ActionDistribution for Beta {
         p1: &Tensor,
         latent: &Tensor,
     ) -> Result<(Tensor, Tensor)> {
-        super::fused::log_prob_and_entropy(super::fused::BetaKernel, p0, p1, latent)
+        fused::log_prob_and_entropy(BetaKernel, p0, p1, latent)
     }
 
     fn deterministic(&self, za: &[f64], zb: &[f64], kind: Deterministic, action: &mut [f64]) {
         deterministic_ab(za, zb, kind, action, mean_x, mode_x)
+    }
+}
+
+/// Beta with heads z_a, z_b (a, b = 1 + softplus) and latent logit t; action space.
+#[derive(Clone, Copy, Debug)]
+pub struct BetaKernel;
+
+impl Kernel for BetaKernel {
+    const NAME: &'static str = "beta_logp_entropy";
+    #[inline]
+    fn eval(za: f64, zb: f64, t: f64) -> Elem {
+        let (sa, dsa) = softplus_sigmoid(za);
+        let (sb, dsb) = softplus_sigmoid(zb);
+        let (a, b) = (1.0 + sa, 1.0 + sb);
+        let ln_x = -softplus_sigmoid(-t).0;
+        let ln_1mx = -softplus_sigmoid(t).0;
+        let (lg_a, psi_a, psi1_a) = ln_gamma_digamma_trigamma(a);
+        let (lg_b, psi_b, psi1_b) = ln_gamma_digamma_trigamma(b);
+        let (lg_ab, psi_ab, psi1_ab) = ln_gamma_digamma_trigamma(a + b);
+        let ln_beta = lg_a + lg_b - lg_ab;
+        Elem {
+            log_prob: sa * ln_x + sb * ln_1mx - ln_beta - LN_2,
+            entropy: ln_beta - sa * psi_a - sb * psi_b + (sa + sb) * psi_ab + LN_2,
+            d_log_prob: [
+                (ln_x - psi_a + psi_ab) * dsa,
+                (ln_1mx - psi_b + psi_ab) * dsb,
+            ],
+            d_entropy: [
+                (-sa * psi1_a + (sa + sb) * psi1_ab) * dsa,
+                (-sb * psi1_b + (sa + sb) * psi1_ab) * dsb,
+            ],
+        }
     }
 }
 

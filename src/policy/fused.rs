@@ -3,17 +3,15 @@
 //!
 //! The families' tensor formulas (`log_prob`, `entropy`) compose a dozen candle ops each, and
 //! every op walks the whole batch and allocates; PPO evaluates log-prob and entropy together on
-//! every minibatch, so [`ActionDistribution::log_prob_and_entropy`] runs these kernels instead.
-//! The composed formulas stay as the readable reference the kernels are tested against.
+//! every minibatch, so a family's [`ActionDistribution::log_prob_and_entropy`] may run a
+//! [`Kernel`] instead. A family's kernel lives in the family's own file (`KumaraswamyKernel` in
+//! `kumaraswamy.rs`); this file holds only the op that runs any kernel. A family without one
+//! keeps the trait's default, its composed formulas, which stay the readable reference the
+//! kernels are tested against.
 //!
 //! [`ActionDistribution::log_prob_and_entropy`]: super::ActionDistribution::log_prob_and_entropy
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, D};
-
-use crate::nn::ops::scalar::{
-    digamma_trigamma, ln_gamma_digamma_trigamma, log1mexp_with_slope, log1p, softplus_sigmoid,
-};
-use crate::nn::ops::{EULER_GAMMA, HALF_LN_2PI, LN_2};
 
 /// Log-prob and entropy of one element, with their partials with respect to the two raw heads.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -28,89 +26,6 @@ pub struct Elem {
 pub trait Kernel: Copy + Send + Sync + 'static {
     const NAME: &'static str;
     fn eval(p0: f64, p1: f64, latent: f64) -> Elem;
-}
-
-/// The squashed Gaussian with heads (μ, ln σ) and latent u; entropy of u.
-#[derive(Clone, Copy, Debug)]
-pub struct GaussianKernel;
-
-impl Kernel for GaussianKernel {
-    const NAME: &'static str = "gaussian_logp_entropy";
-    #[inline]
-    fn eval(mu: f64, log_std: f64, u: f64) -> Elem {
-        let inv_std = (-log_std).exp();
-        let z = (u - mu) * inv_std;
-        let (sp, _) = softplus_sigmoid(-2.0 * u);
-        let jac = 2.0 * (LN_2 - u - sp);
-        Elem {
-            log_prob: -0.5 * z * z - log_std - HALF_LN_2PI - jac,
-            entropy: log_std + 0.5 + HALF_LN_2PI,
-            d_log_prob: [z * inv_std, z * z - 1.0],
-            d_entropy: [0.0, 1.0],
-        }
-    }
-}
-
-/// Kumaraswamy with heads z_a, z_b (a, b = 1 + softplus) and latent ln x; action space.
-#[derive(Clone, Copy, Debug)]
-pub struct KumaraswamyKernel;
-
-impl Kernel for KumaraswamyKernel {
-    const NAME: &'static str = "kumaraswamy_logp_entropy";
-    #[inline]
-    fn eval(za: f64, zb: f64, lx: f64) -> Elem {
-        let (sa, dsa) = softplus_sigmoid(za);
-        let (sb, dsb) = softplus_sigmoid(zb);
-        let (a, b) = (1.0 + sa, 1.0 + sb);
-        let (ln_a, ln_b) = (log1p(sa), log1p(sb));
-        let (inv_a, inv_b) = (1.0 / a, 1.0 / b);
-        let (tail, slope) = log1mexp_with_slope(a * lx);
-        let (psi, psi1) = digamma_trigamma(b + 1.0);
-        let psi_g = psi + EULER_GAMMA;
-        let log_prob = ln_a + ln_b + sa * lx + sb * tail - LN_2;
-        let entropy = sb * inv_b + sa * inv_a * psi_g - ln_a - ln_b + LN_2;
-        Elem {
-            log_prob,
-            entropy,
-            d_log_prob: [(inv_a + lx + sb * slope * lx) * dsa, (inv_b + tail) * dsb],
-            d_entropy: [
-                (inv_a * inv_a * psi_g - inv_a) * dsa,
-                (inv_b * inv_b + sa * inv_a * psi1 - inv_b) * dsb,
-            ],
-        }
-    }
-}
-
-/// Beta with heads z_a, z_b (a, b = 1 + softplus) and latent logit t; action space.
-#[derive(Clone, Copy, Debug)]
-pub struct BetaKernel;
-
-impl Kernel for BetaKernel {
-    const NAME: &'static str = "beta_logp_entropy";
-    #[inline]
-    fn eval(za: f64, zb: f64, t: f64) -> Elem {
-        let (sa, dsa) = softplus_sigmoid(za);
-        let (sb, dsb) = softplus_sigmoid(zb);
-        let (a, b) = (1.0 + sa, 1.0 + sb);
-        let ln_x = -softplus_sigmoid(-t).0;
-        let ln_1mx = -softplus_sigmoid(t).0;
-        let (lg_a, psi_a, psi1_a) = ln_gamma_digamma_trigamma(a);
-        let (lg_b, psi_b, psi1_b) = ln_gamma_digamma_trigamma(b);
-        let (lg_ab, psi_ab, psi1_ab) = ln_gamma_digamma_trigamma(a + b);
-        let ln_beta = lg_a + lg_b - lg_ab;
-        Elem {
-            log_prob: sa * ln_x + sb * ln_1mx - ln_beta - LN_2,
-            entropy: ln_beta - sa * psi_a - sb * psi_b + (sa + sb) * psi_ab + LN_2,
-            d_log_prob: [
-                (ln_x - psi_a + psi_ab) * dsa,
-                (ln_1mx - psi_b + psi_ab) * dsb,
-            ],
-            d_entropy: [
-                (-sa * psi1_a + (sa + sb) * psi1_ab) * dsa,
-                (-sb * psi1_b + (sa + sb) * psi1_ab) * dsb,
-            ],
-        }
-    }
 }
 
 /// The fused op: inputs (p0, p1, latent) of one shape, output `[2, ...shape]` holding the
@@ -215,7 +130,7 @@ pub fn log_prob_and_entropy<K: Kernel>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::{by_name, FAMILIES};
+    use crate::policy::REGISTRY;
     use crate::rng::Rng;
     use candle_core::{Device, Var};
 
@@ -224,8 +139,8 @@ mod tests {
     fn fused_matches_composed_values_and_gradients() {
         let dev = Device::Cpu;
         let mut rng = Rng::seed_from(4);
-        for name in FAMILIES {
-            let d = by_name(name).unwrap();
+        for family in REGISTRY {
+            let (name, d) = (family.name, (family.make)());
             let (b, k) = (37, 3);
             let n = b * k;
             let p0: Vec<f64> = (0..n).map(|_| rng.uniform_range(-6.0, 6.0)).collect();

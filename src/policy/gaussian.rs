@@ -19,8 +19,10 @@
 
 use candle_core::{Result, Tensor};
 
+use super::fused::{Elem, Kernel};
 use super::quadrature::integrate;
 use super::{sum_dims, ActionDistribution, Deterministic};
+use crate::nn::ops::scalar::softplus_sigmoid;
 use crate::nn::ops::{self, scalar, HALF_LN_2PI, LN_2};
 use crate::rng::Rng;
 
@@ -152,6 +154,29 @@ impl ActionDistribution for SquashedGaussian {
     ) {
         for (a, m) in action.iter_mut().zip(mu) {
             *a = m.tanh();
+        }
+    }
+}
+
+/// The squashed Gaussian with heads (μ, ln σ) and latent u; entropy of u. Training does not run
+/// it: [`SquashedGaussian`] keeps the trait's default, the composed formulas (whose entropy is
+/// one add); the `kernel` group of `benches/distributions.rs` measures it beside the others.
+#[derive(Clone, Copy, Debug)]
+pub struct GaussianKernel;
+
+impl Kernel for GaussianKernel {
+    const NAME: &'static str = "gaussian_logp_entropy";
+    #[inline]
+    fn eval(mu: f64, log_std: f64, u: f64) -> Elem {
+        let inv_std = (-log_std).exp();
+        let z = (u - mu) * inv_std;
+        let (sp, _) = softplus_sigmoid(-2.0 * u);
+        let jac = 2.0 * (LN_2 - u - sp);
+        Elem {
+            log_prob: -0.5 * z * z - log_std - HALF_LN_2PI - jac,
+            entropy: log_std + 0.5 + HALF_LN_2PI,
+            d_log_prob: [z * inv_std, z * z - 1.0],
+            d_entropy: [0.0, 1.0],
         }
     }
 }

@@ -17,7 +17,9 @@
 
 use candle_core::{Result, Tensor};
 
+use super::fused::{self, Elem, Kernel};
 use super::{alpha_beta, deterministic_ab, sum_dims, ActionDistribution, Deterministic};
+use crate::nn::ops::scalar::{digamma_trigamma, log1mexp_with_slope, log1p, softplus_sigmoid};
 use crate::nn::ops::{self, scalar, EULER_GAMMA, LN_2};
 use crate::rng::Rng;
 
@@ -136,11 +138,41 @@ impl ActionDistribution for Kumaraswamy {
         p1: &Tensor,
         latent: &Tensor,
     ) -> Result<(Tensor, Tensor)> {
-        super::fused::log_prob_and_entropy(super::fused::KumaraswamyKernel, p0, p1, latent)
+        fused::log_prob_and_entropy(KumaraswamyKernel, p0, p1, latent)
     }
 
     fn deterministic(&self, za: &[f64], zb: &[f64], kind: Deterministic, action: &mut [f64]) {
         deterministic_ab(za, zb, kind, action, mean_x, mode_x)
+    }
+}
+
+/// Kumaraswamy with heads z_a, z_b (a, b = 1 + softplus) and latent ln x; action space.
+#[derive(Clone, Copy, Debug)]
+pub struct KumaraswamyKernel;
+
+impl Kernel for KumaraswamyKernel {
+    const NAME: &'static str = "kumaraswamy_logp_entropy";
+    #[inline]
+    fn eval(za: f64, zb: f64, lx: f64) -> Elem {
+        let (sa, dsa) = softplus_sigmoid(za);
+        let (sb, dsb) = softplus_sigmoid(zb);
+        let (a, b) = (1.0 + sa, 1.0 + sb);
+        let (ln_a, ln_b) = (log1p(sa), log1p(sb));
+        let (inv_a, inv_b) = (1.0 / a, 1.0 / b);
+        let (tail, slope) = log1mexp_with_slope(a * lx);
+        let (psi, psi1) = digamma_trigamma(b + 1.0);
+        let psi_g = psi + EULER_GAMMA;
+        let log_prob = ln_a + ln_b + sa * lx + sb * tail - LN_2;
+        let entropy = sb * inv_b + sa * inv_a * psi_g - ln_a - ln_b + LN_2;
+        Elem {
+            log_prob,
+            entropy,
+            d_log_prob: [(inv_a + lx + sb * slope * lx) * dsa, (inv_b + tail) * dsb],
+            d_entropy: [
+                (inv_a * inv_a * psi_g - inv_a) * dsa,
+                (inv_b * inv_b + sa * inv_a * psi1 - inv_b) * dsb,
+            ],
+        }
     }
 }
 

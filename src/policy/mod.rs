@@ -9,10 +9,12 @@
 //! squashed Gaussian, ln x for Kumaraswamy, the logit for Beta), because the action itself loses
 //! precision at the ends of [-1, 1] (in f32, tanh(9.1) is exactly 1).
 //!
-//! Adding a family is one file implementing the trait plus one line in [`by_name`]. The math is
-//! in ../shared/specs/distributions.md; the special functions are in [`crate::nn::ops`]. This
-//! module depends only on [`crate::rng`] and [`crate::nn::ops`]; the networks that emit the
-//! heads are in [`crate::nn`].
+//! Adding a family is one file implementing the trait (with, if it wants one, its fused
+//! [`Kernel`](fused::Kernel)) plus its line in [`REGISTRY`]; configs, `crane-rl dist`'s
+//! messages, the runs and the tests all look families up there. The math is in
+//! docs/distributions.md; the special functions are in [`crate::nn::ops`]. This module depends
+//! only on [`crate::rng`] and [`crate::nn::ops`]; the networks that emit the heads are in
+//! [`crate::nn`].
 
 use candle_core::{Result, Tensor};
 
@@ -87,17 +89,48 @@ pub trait ActionDistribution: Send + Sync {
     fn deterministic(&self, p0: &[f64], p1: &[f64], kind: Deterministic, action: &mut [f64]);
 }
 
-/// The registered family names, for messages and configs.
-pub const FAMILIES: [&str; 3] = ["gaussian", "kumaraswamy", "beta"];
+/// A registered family: the name configs use, and how to make one.
+pub struct Family {
+    pub name: &'static str,
+    pub make: fn() -> Box<dyn ActionDistribution>,
+}
 
-/// Looks a family up by its config name.
-pub fn by_name(name: &str) -> Option<Box<dyn ActionDistribution>> {
-    match name {
-        "gaussian" => Some(Box::new(SquashedGaussian)),
-        "kumaraswamy" => Some(Box::new(Kumaraswamy)),
-        "beta" => Some(Box::new(Beta)),
-        _ => None,
+impl Family {
+    pub const fn new(name: &'static str, make: fn() -> Box<dyn ActionDistribution>) -> Self {
+        Family { name, make }
     }
+}
+
+/// Every family a config may name, in the order messages list them: one line per family.
+pub const REGISTRY: &[Family] = &[
+    Family::new("gaussian", || Box::new(SquashedGaussian)),
+    Family::new("kumaraswamy", || Box::new(Kumaraswamy)),
+    Family::new("beta", || Box::new(Beta)),
+];
+
+/// The registered names, read off [`REGISTRY`] at compile time.
+pub const FAMILIES: [&str; REGISTRY.len()] = {
+    let mut names = [""; REGISTRY.len()];
+    let mut i = 0;
+    while i < REGISTRY.len() {
+        names[i] = REGISTRY[i].name;
+        i += 1;
+    }
+    names
+};
+
+/// A name that is not in [`REGISTRY`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown distribution `{0}` (known: {known})", known = FAMILIES.join(", "))]
+pub struct UnknownFamily(pub String);
+
+/// Makes the family a config names.
+pub fn by_name(name: &str) -> std::result::Result<Box<dyn ActionDistribution>, UnknownFamily> {
+    REGISTRY
+        .iter()
+        .find(|f| f.name == name)
+        .map(|f| (f.make)())
+        .ok_or_else(|| UnknownFamily(name.to_string()))
 }
 
 /// Sums `[batch, d]` per-dimension values to `[batch]`.
@@ -136,3 +169,23 @@ fn deterministic_ab(
 
 #[cfg(test)]
 pub(crate) mod testutil;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each registered name makes the family that answers to it, and names are unique.
+    #[test]
+    fn registry_names_match_families() {
+        for (i, f) in REGISTRY.iter().enumerate() {
+            assert_eq!((f.make)().name(), f.name);
+            assert_eq!(FAMILIES[i], f.name);
+            assert!(REGISTRY[..i].iter().all(|g| g.name != f.name));
+        }
+        let e = by_name("cauchy").err().unwrap();
+        assert_eq!(
+            e.to_string(),
+            "unknown distribution `cauchy` (known: gaussian, kumaraswamy, beta)"
+        );
+    }
+}

@@ -188,12 +188,8 @@ impl TrainedPolicy {
         let config = crate::config::parse(path, text, &[])?;
         let env = config.env.make()?;
         let (od, ad) = (env.observation_space().dim(), env.action_space().dim());
-        let dist = crate::policy::by_name(&config.policy.distribution).ok_or_else(|| {
-            bad(format!(
-                "unknown distribution {}",
-                config.policy.distribution
-            ))
-        })?;
+        let dist =
+            crate::policy::by_name(&config.policy.distribution).map_err(|e| bad(e.to_string()))?;
         let mut rng = Rng::seed_from(0);
         let ppo = Ppo::new(
             net_spec(&config, od, ad),
@@ -269,9 +265,7 @@ impl Trainer {
         let venv = VecEnv::new(envs, cfg.train.seed, cfg.train.env_threads)?;
         let (od, ad) = (venv.obs_dim(), venv.act_dim());
         let mut rng = Rng::seed_from(derive_seed(cfg.train.seed, 0x005E_ED0F_A6E7));
-        let dist = crate::policy::by_name(&cfg.policy.distribution).ok_or_else(|| {
-            Error::usage(format!("unknown distribution {}", cfg.policy.distribution))
-        })?;
+        let dist = crate::policy::by_name(&cfg.policy.distribution)?;
         let ppo = Ppo::new(net_spec(&cfg, od, ad), dist, cfg.ppo.clone(), &mut rng)?;
         Ok(Trainer {
             eval_env: cfg.env.make()?,
@@ -309,12 +303,7 @@ impl Trainer {
         }
         // Everything that can refuse the config does so before a file is written.
         cfg.env.make()?;
-        if crate::policy::by_name(&cfg.policy.distribution).is_none() {
-            return Err(Error::usage(format!(
-                "unknown distribution {}",
-                cfg.policy.distribution
-            )));
-        }
+        crate::policy::by_name(&cfg.policy.distribution)?;
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         write_atomic(&dir.join("config.toml"), cfg.to_toml()?.as_bytes())?;
         Self::from_scratch(cfg, dir)
