@@ -24,8 +24,10 @@ pub mod scalar {
     /// ½ ln 2π.
     pub const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
 
-    /// Below this the recurrences shift the argument up before the asymptotic series; at 10 the
-    /// first omitted term of each series is below 1e-16 relative.
+    /// Below this the recurrences shift the argument up before the asymptotic series. At 10 the
+    /// first omitted term (B₁₄) is, relative to the value, 5e-17 of lnΓ, 4e-16 of ψ and 1.1e-14
+    /// of ψ′: ψ′ is the least accurate of the three, still far inside the 1e-10 the
+    /// distributions need.
     const ASYMPTOTIC_FROM: f64 = 10.0;
 
     /// (lnΓ(x), ψ(x), ψ'(x)) for x > 0 (NaN otherwise), sharing one recurrence: the argument
@@ -210,7 +212,8 @@ pub mod scalar {
 
     /// tanh in f32 as a branch-free rational function (the form Eigen uses), which the compiler
     /// vectorises (plain multiply-adds: `mul_add` without an FMA target is a libm call);
-    /// absolute error below 4e-7 (a few ulp) against libm, within an ulp of ±1 beyond |x| ≈ 8.
+    /// absolute error below 4e-7 (a few ulp) against libm. Beyond |x| ≈ 8 it is clamped to
+    /// ±(1 - 2⁻²³), two f32 ulps inside ±1 (libm gives ±1 there).
     #[inline]
     pub fn fast_tanh_f32(x: f32) -> f32 {
         const CLAMP: f32 = 7.998_811_7;

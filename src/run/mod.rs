@@ -561,7 +561,7 @@ impl Trainer {
         &mut self,
         episodes: u64,
         is_final: bool,
-        obs: &mut dyn Observer,
+        observer: &mut dyn Observer,
     ) -> Result<EvalSummary> {
         let kind = self.cfg.policy.deterministic;
         let eps = eval::run_episodes(
@@ -604,7 +604,7 @@ impl Trainer {
             self.best_eval = Some(s.return_mean);
             self.save_weights("best_model.safetensors", Some(&s))?;
         }
-        obs.on_eval(self.timesteps, &s, is_final);
+        observer.on_eval(self.timesteps, &s, is_final);
         Ok(s)
     }
 
@@ -620,12 +620,12 @@ impl Trainer {
     }
 
     /// Trains to `total_timesteps`, evaluating and checkpointing on the way.
-    pub fn run(&mut self, obs: &mut dyn Observer) -> Result<RunSummary> {
+    pub fn run(&mut self, observer: &mut dyn Observer) -> Result<RunSummary> {
         let total = self.cfg.train.total_timesteps;
         let eval_freq = self.cfg.train.eval_freq;
         let batch = (self.cfg.ppo.n_steps * self.cfg.ppo.n_envs) as u64;
         if eval_freq > 0 && self.last_eval.is_none() {
-            self.evaluate(self.cfg.train.eval_episodes, false, obs)?;
+            self.evaluate(self.cfg.train.eval_episodes, false, observer)?;
             self.last_eval = Some(0);
         }
         while self.timesteps < total {
@@ -685,12 +685,12 @@ impl Trainer {
                 wall_s: self.wall_s(),
             };
             self.log_progress(&row)?;
-            obs.on_update(&row);
+            observer.on_update(&row);
             if eval_freq > 0
                 && self.timesteps / eval_freq > self.last_eval.unwrap_or(0) / eval_freq
                 && self.timesteps < total
             {
-                self.evaluate(self.cfg.train.eval_episodes, false, obs)?;
+                self.evaluate(self.cfg.train.eval_episodes, false, observer)?;
                 self.last_eval = Some(self.timesteps);
             }
             if self.updates % self.cfg.train.checkpoint_every == 0 || self.timesteps >= total {
@@ -698,7 +698,7 @@ impl Trainer {
                     .save(&self.dir.join("checkpoint.safetensors"))?;
             }
         }
-        let final_eval = self.evaluate(self.cfg.train.final_eval_episodes, true, obs)?;
+        let final_eval = self.evaluate(self.cfg.train.final_eval_episodes, true, observer)?;
         self.save_weights("model.safetensors", Some(&final_eval))?;
         Ok(RunSummary {
             dir: self.dir.clone(),
