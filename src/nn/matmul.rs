@@ -1,10 +1,10 @@
 //! A small-matrix f32 matmul op for the policy networks.
 //!
-//! candle's CPU matmul goes through the `gemm` crate, whose per-call set-up costs about 15 µs
-//! here (measured: a 64×8·8×64 product takes 17 µs, a 64×64·64×64 one 24 µs), which dominates
-//! PPO's minibatches of 64 rows. This op computes `A·B` with a register-tiled loop (4 rows ×
-//! 16 columns of C kept in registers while k runs) that the compiler vectorises, using AVX2
-//! when the processor has it. Its backward pass is two more products with this op.
+//! candle's CPU matmul goes through the `gemm` crate, whose per-call set-up cost dominates
+//! PPO's minibatches of 64 rows (`cargo bench --bench ppo_update -- ops/` measures candle's
+//! `matmul_64x8x64` and `matmul_64x64x64` beside this op's `small_matmul_*`). This op computes
+//! `A·B` with a register-tiled loop (4 rows × 16 columns of C kept in registers while k runs)
+//! that the compiler vectorises, using AVX2 when the processor has it. Its backward pass is two more products with this op.
 
 use candle_core::{CpuStorage, CustomOp2, DType, Layout, Result, Shape, Tensor};
 

@@ -1,4 +1,4 @@
-//! Every number of the crane spec (`/work/shared/specs/crane.md`) that a TOML `[env]` table may
+//! Every number of the crane spec (`docs/crane.md`) that a TOML `[env]` table may
 //! override, with the spec's values as defaults. Angles are radians, lengths metres, times
 //! seconds.
 

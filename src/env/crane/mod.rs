@@ -1,6 +1,6 @@
 //! The 4-DOF mini crawler crane (`crane`): move the hook from a start in the start zone to a
-//! goal inside a walled pen without touching walls or ground. The spec is
-//! `/work/shared/specs/crane.md`; every number in it is a [`CraneConfig`] field.
+//! goal inside a walled pen without touching walls or ground. The task is described in
+//! `docs/crane.md`; every number in it is a [`CraneConfig`] field.
 //!
 //! `kinematics` (actuators, forward kinematics) and `geometry` (the rapier3d collision world)
 //! know nothing of episodes; this module turns them into an [`Env`]; `scripted` is the

@@ -455,13 +455,11 @@ mod tests {
             flight_steps > 2000,
             "only {flight_steps} free-flight steps compared"
         );
-        // Measured on 30 episodes (3004 steps): first 10 steps <= 0.0024, whole flights
-        // [0.0145, 0.0090, 0.019, 0.0053, 0.013, 0.0076] (x, y, vx, vy, angle, angular
-        // velocity, observation units; the rigid-leg port had [0.0088, 0.0057, 0.020, 0.0059,
-        // 0.016, 0.0077]). What is left comes from Box2D's first-step leg snap (its lift and
-        // turn are modelled, not replayed; its legs then close from ±0.54 rad, ours start at
-        // ±0.4) and f32 rounding, amplified by the open-loop replay of actions over up to
-        // 200 steps. The bounds are 1.3 to 2.4 times that.
+        // The bounds are 1.3 to 2.4 times the deviations this test prints (recorded in
+        // docs/lunar-lander.md). What is left comes from Box2D's first-step leg snap (its lift
+        // and turn are modelled, not replayed; its legs then close from ±0.54 rad, ours start
+        // at ±0.4) and f32 rounding, amplified by the open-loop replay of actions over up to
+        // 200 steps.
         assert!(early.iter().all(|&e| e < 0.005), "first 10 steps {early:?}");
         let bound = [0.02, 0.012, 0.04, 0.012, 0.032, 0.016];
         for d in 0..6 {

@@ -6,7 +6,7 @@
 //! episodes), `world` builds and steps the rapier scene with Box2D's semantics (impulses,
 //! touching contacts, sleep), `lander` is the [`Env`](super::Env), `heuristic` Gymnasium's
 //! scripted controller plus the random and zero baselines. Depends only on [`super`] and
-//! [`crate::rng`]. The spec is `shared/specs/lunar-lander.md`.
+//! [`crate::rng`]. The port and how faithful it is: `docs/lunar-lander.md`.
 
 mod config;
 mod draws;

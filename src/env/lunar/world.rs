@@ -1,5 +1,5 @@
 //! The rapier2d scene: moon (ground edges) and the lander, stepped with Box2D's semantics where
-//! rapier's differ (see the spec's porting pitfalls).
+//! rapier's differ (`docs/lunar-lander.md` lists where and what the port does about it).
 //!
 //! # The legs: a multibody (reduced-coordinate) articulation
 //!
@@ -10,22 +10,19 @@
 //!
 //! Here the hull is the root of a rapier multibody and each leg a link on a revolute
 //! multibody joint with the same limits and a rigid velocity motor (target 0.3·i rad/s, max
-//! 40 N·m). Alternatives measured first, on the heuristic's 100 landings:
+//! 40 N·m). Why not the alternatives:
 //! - Impulse joints (the same joint in maximal coordinates): PGS cannot carry the hull's
-//!   load through the 0.071 kg leg. A landed leg's motor delivers only ~21 N·m of its 40 and
-//!   the leg keeps yielding at ~0.8 rad/s, so all 100 heuristic landings crash, with 4, 50 or
-//!   200 PGS iterations, 4 or 10 substeps, joint warm-starting, 0.5 or 2 kg of extra leg mass
-//!   or a 10⁵ N·m motor. 2000 iterations hold the lander, but it jitters and is far too slow.
-//! - Rigid legs (the previous port): heuristic fine, but 89 of 100 zero-action falls "land".
+//!   load through the 0.071 kg leg. A landed leg's motor delivers only part of its torque
+//!   and the leg keeps yielding, so every heuristic landing crashed, whatever the iteration
+//!   count, substeps, warm-starting, extra leg mass or motor strength tried; enough
+//!   iterations to hold the lander make it jitter and run far too slowly.
+//! - Rigid legs (an earlier version of this port) land the heuristic but also most
+//!   zero-action falls, which Box2D crashes.
 //! - Multibody: the joint is exact, so a leg's contact impulse reaches the hull in one solve,
 //!   and the motor saturates at 40 N·m and yields as Box2D's does.
 //!
-//! Result (`crane-rl play --env lunar --policy P --episodes 100`, seeds 0..99; Gymnasium
-//! 1.4.0 / Box2D on its seeds 0..99 in brackets): heuristic mean 283.2 (280.3), 100 (99)
-//! above 200, mean length 207.3 (207.2); zero actions 100 (100) crash, mean length 69.1
-//! (70.4); random actions 71 (71) crash, 29 (29) leave the screen, mean length 108.2
-//! (109.1). The 20 recorded zero/random golden episodes all end at -100 within 1 step of
-//! Box2D's end but one (6). One env steps ~120 000 times a second (`cargo bench`).
+//! How close the result comes to Gymnasium, with the commands that measure it, is in
+//! `docs/lunar-lander.md`.
 //!
 //! rapier multibody pitfalls met on the way:
 //! - a link's `RigidBody` velocity is overwritten from the generalized velocities at the
