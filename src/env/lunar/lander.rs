@@ -377,8 +377,14 @@ mod tests {
     type GoldenEpisode = (String, Vec<f64>, Vec<[f32; 2]>, Vec<[f32; 8]>);
 
     fn golden() -> Vec<GoldenEpisode> {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/lunar_golden.json");
-        let text = std::fs::read_to_string(path).expect("tests/data/lunar_golden.json");
+        golden_file("lunar_golden.json")
+    }
+
+    /// The episodes of one recorded file in `tests/data/`, with the wind and torque indices
+    /// among the draws when the file has them (wind on).
+    fn golden_file(name: &str) -> Vec<GoldenEpisode> {
+        let path = format!("{}/tests/data/{name}", env!("CARGO_MANIFEST_DIR"));
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
         let nums = |x: &serde_json::Value| -> Vec<f64> {
             x.as_array()
@@ -394,6 +400,9 @@ mod tests {
             .map(|e| {
                 let mut draws = nums(&e["terrain_heights"]);
                 draws.extend(nums(&e["initial_force"]));
+                if !e["wind_indices"].is_null() {
+                    draws.extend(nums(&e["wind_indices"]));
+                }
                 draws.extend(nums(&e["reset_dispersion"]));
                 let mut actions = Vec::new();
                 let mut obs = vec![std::array::from_fn(|i| nums(&e["reset_obs"])[i] as f32)];
@@ -414,18 +423,18 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn lunar_golden_free_flight_tracks_box2d() {
-        // Worst |ours - Box2D| per observation dimension over the first 10 free-flight steps
-        // and over the whole free flight.
+    /// Worst |ours - Box2D| per observation dimension (x, y, vx, vy, angle, angular velocity)
+    /// over the first 10 free-flight steps and over the whole free flight, and the number of
+    /// free-flight steps compared.
+    fn free_flight_deviation(
+        config: &LunarConfig,
+        episodes: Vec<GoldenEpisode>,
+    ) -> ([f32; 6], [f32; 6], usize) {
         let mut early = [0.0f32; 6];
         let mut worst = [0.0f32; 6];
         let mut flight_steps = 0;
-        let mut policy = String::new();
-        for (p, draws, actions, obs) in golden() {
-            policy = p;
-            let mut env =
-                LunarLander::with_draws(LunarConfig::default(), Draws::recorded(draws)).unwrap();
+        for (_, draws, actions, obs) in episodes {
+            let mut env = LunarLander::with_draws(config.clone(), Draws::recorded(draws)).unwrap();
             let mut ours = vec![env.reset(None, &ResetOptions::default()).unwrap()];
             for a in &actions {
                 let s = env.step(a).unwrap();
@@ -440,6 +449,7 @@ mod tests {
                 if g[6] + g[7] + o[6] + o[7] > 0.0 {
                     break;
                 }
+
                 for d in 0..6 {
                     let err = (g[d] - o[d]).abs();
                     worst[d] = worst[d].max(err);
@@ -450,7 +460,13 @@ mod tests {
                 flight_steps += 1;
             }
         }
-        eprintln!("{policy}: first 10 steps {early:?}, all {flight_steps} steps {worst:?}");
+        (early, worst, flight_steps)
+    }
+
+    #[test]
+    fn lunar_golden_free_flight_tracks_box2d() {
+        let (early, worst, flight_steps) = free_flight_deviation(&LunarConfig::default(), golden());
+        eprintln!("first 10 steps {early:?}, all {flight_steps} steps {worst:?}");
         assert!(
             flight_steps > 2000,
             "only {flight_steps} free-flight steps compared"
@@ -465,6 +481,30 @@ mod tests {
         for d in 0..6 {
             assert!(worst[d] < bound[d], "dim {d}: {} >= {}", worst[d], bound[d]);
         }
+    }
+
+    /// The same replay with Gymnasium's wind on (wind_power 15, turbulence_power 1.5, the
+    /// defaults), the wind and torque indices taken from the recording. Over the first 10
+    /// steps the wind alone (up to 3 m/s² sideways) would move vx by up to 0.12 in observation
+    /// units, so a wrong wave, sign, index step or point of application fails the bound.
+    /// Whole flights are printed, not bounded: the heuristic's actions replayed open-loop while
+    /// hovering against the wind drift for hundreds of steps (its episodes run to 739), and
+    /// the hull's crash step, which the leg-contact filter does not exclude, is not free
+    /// flight (random episodes jump there by up to 3.3 in 0.4·ω).
+    #[test]
+    fn lunar_golden_wind_early_flight_tracks_box2d() {
+        let config = LunarConfig {
+            enable_wind: true,
+            ..LunarConfig::default()
+        };
+        let (early, worst, flight_steps) =
+            free_flight_deviation(&config, golden_file("lunar_golden_wind.json"));
+        eprintln!("wind: first 10 steps {early:?}, all {flight_steps} steps {worst:?}");
+        assert!(
+            flight_steps > 2000,
+            "only {flight_steps} free-flight steps compared"
+        );
+        assert!(early.iter().all(|&e| e < 0.005), "first 10 steps {early:?}");
     }
 
     fn shaping(s: &[f32]) -> f64 {
