@@ -147,11 +147,8 @@ fn plan_sweep(args: &EvalArgs, config: &Path) -> Result<(PathBuf, Vec<RunJob>)> 
     let seeds = parse_seeds(&args.seeds)?;
     let cfg = crate::config::load(config, &args.set)?;
     if let Some(family) = &args.swap {
-        if crate::policy::by_name(family).is_none() {
-            return Err(Error::usage(format!(
-                "--swap {family}: unknown distribution (gaussian, kumaraswamy or beta)"
-            )));
-        }
+        crate::policy::by_name(family)
+            .map_err(|e| Error::usage(format!("--swap {family}: {e}")))?;
         if *family == cfg.policy.distribution {
             return Err(Error::usage(format!(
                 "--swap {family}: the config already uses {family}"
