@@ -23,6 +23,8 @@ pub enum Error {
     },
     #[error(transparent)]
     Env(#[from] EnvError),
+    #[error("rendering: {0}")]
+    Render(#[from] crate::render::RenderError),
     #[error("tensor error: {0}")]
     Tensor(#[from] candle_core::Error),
     /// Training diverged or another run-time failure that is not the user's input.
@@ -36,7 +38,7 @@ impl Error {
         match self {
             Error::Usage(_) | Error::BadFile { .. } | Error::Env(_) => 2,
             Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => 2,
-            Error::Io { .. } | Error::Tensor(_) | Error::Runtime(_) => 1,
+            Error::Io { .. } | Error::Tensor(_) | Error::Render(_) | Error::Runtime(_) => 1,
         }
     }
 

@@ -225,6 +225,11 @@ impl World {
         self.obstacles.get(index).map_or("?", |o| o.name.as_str())
     }
 
+    /// The collider of obstacle `index` (its shape and pose), for drawing the scene.
+    pub fn obstacle_collider(&self, index: usize) -> Option<&rapier3d::prelude::Collider> {
+        self.obstacles.get(index).map(|o| &self.colliders[o.handle])
+    }
+
     /// The world-frame bounding box of obstacle `index` (the ground's reaches up to z = 0).
     pub fn obstacle_aabb(&self, index: usize) -> Option<Aabb> {
         self.obstacles.get(index).map(|o| o.aabb)

@@ -48,6 +48,24 @@ struct Episode {
     torque_idx: i64,
     steps: u32,
     outcome: Option<Outcome>,
+    /// Terrain heights at the chunk x positions (m).
+    terrain_y: [f64; CHUNKS],
+    /// The last step's main-engine power (0 or 0.5..1) and side power (signed, 0 or 0.5..1).
+    engines: [f64; 2],
+}
+
+/// What the current episode looks like: the bodies as the world holds them, for drawing.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LanderView {
+    /// Hull origin (m) and its unwrapped angle (rad).
+    pub hull: ([f64; 2], f64),
+    /// Each leg's centre (m) and angle (rad).
+    pub legs: [([f64; 2], f64); 2],
+    pub leg_contact: [bool; 2],
+    /// Terrain heights (m) at x = 0, 2, …, 20 m.
+    pub terrain_y: Vec<f64>,
+    /// Main-engine power (0 when off) and side-engine power, signed by direction (0 when off).
+    pub engines: [f64; 2],
 }
 
 /// Gymnasium's `LunarLanderContinuous-v3` on rapier2d.
@@ -103,6 +121,20 @@ impl LunarLander {
     /// Steps taken in the current episode (the reset step not counted).
     pub fn elapsed_steps(&self) -> u32 {
         self.episode.as_ref().map_or(0, |e| e.steps)
+    }
+
+    /// The bodies, terrain and engines of the current episode.
+    pub fn view(&self) -> Option<LanderView> {
+        let e = self.episode.as_ref()?;
+        let [hull, l0, l1] = e.world.body_poses();
+        let xy = |p: Vec2| [f64::from(p.x), f64::from(p.y)];
+        Some(LanderView {
+            hull: (xy(hull.0), e.angle_rad),
+            legs: [(xy(l0.0), f64::from(l0.1)), (xy(l1.0), f64::from(l1.1))],
+            leg_contact: e.leg_contact,
+            terrain_y: e.terrain_y.to_vec(),
+            engines: e.engines,
+        })
     }
 
     /// The hull's and legs' masses (kg) and the hull's centre of mass in its own frame (m):
@@ -164,9 +196,11 @@ impl LunarLander {
         let d0 = draws.uniform(-1.0, 1.0)? / SCALE;
         let d1 = draws.uniform(-1.0, 1.0)? / SCALE;
 
+        e.engines = [0.0; 2];
         let mut m_power = 0.0;
         if a[0] > 0.0 {
             m_power = (a[0].clamp(0.0, 1.0) + 1.0) * 0.5;
+            e.engines[0] = m_power;
             let reach = MAIN_ENGINE_Y_LOCATION_PX / SCALE + 2.0 * d0;
             let ox = tip.0 * reach + side.0 * d1;
             let oy = -tip.1 * reach - side.1 * d1;
@@ -180,6 +214,7 @@ impl LunarLander {
         if a[1].abs() > 0.5 {
             let direction = a[1].signum();
             s_power = a[1].abs().clamp(0.5, 1.0);
+            e.engines[1] = direction * s_power;
             let lever = 3.0 * d1 + direction * SIDE_ENGINE_AWAY_PX / SCALE;
             let ox = tip.0 * d0 + side.0 * lever;
             let oy = -tip.1 * d0 - side.1 * lever;
@@ -283,6 +318,8 @@ impl Env for LunarLander {
     }
 
     fn reset(&mut self, seed: Option<u64>, options: &ResetOptions) -> Result<Vec<f32>, EnvError> {
+        // A refused reset ends the previous episode too: stepping it on would be a surprise.
+        self.episode = None;
         if let Some(name) = options.values.keys().next() {
             return Err(EnvError::BadOption {
                 name: name.clone(),
@@ -317,6 +354,8 @@ impl Env for LunarLander {
             torque_idx,
             steps: 0,
             outcome: None,
+            terrain_y: smooth_y,
+            engines: [0.0; 2],
         });
         // Gymnasium returns the observation of one zero-action step taken inside reset.
         let (step, _) = self.advance([0.0, 0.0])?;
@@ -692,18 +731,25 @@ mod tests {
         );
     }
 
-    /// Runs `policy` on seeds 0..100 (`Controller` reseeded per episode as `play` does) and
-    /// returns the outcomes and the mean length.
+    /// Runs `policy` (`heuristic`, `random` or `zero`; random from a generator seeded with
+    /// the episode's seed) on seeds 0..100 and returns the outcomes and the mean length.
     fn outcomes(policy: &str) -> (std::collections::BTreeMap<&'static str, u32>, f64) {
         let mut env = lander();
-        let mut c = crate::env::lunar::Controller::from_name(policy).unwrap();
         let mut counts = std::collections::BTreeMap::new();
         let mut steps = 0;
         for seed in 0..100 {
-            c.reseed(seed);
+            let mut rng = Rng::seed_from(seed);
+            let mut act = |obs: &[f32]| match policy {
+                "heuristic" => heuristic(obs),
+                "random" => [
+                    rng.uniform_range(-1.0, 1.0) as f32,
+                    rng.uniform_range(-1.0, 1.0) as f32,
+                ],
+                _ => [0.0, 0.0],
+            };
             let mut obs = reset(&mut env, seed);
             loop {
-                let s = env.step(&c.act(&obs)).unwrap();
+                let s = env.step(&act(&obs)).unwrap();
                 steps += 1;
                 if s.done() {
                     break;

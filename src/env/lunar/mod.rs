@@ -17,7 +17,7 @@ mod world;
 pub use config::LunarConfig;
 pub use draws::Draws;
 pub use heuristic::{heuristic, Controller};
-pub use lander::{LunarLander, Outcome};
+pub use lander::{LanderView, LunarLander, Outcome};
 
 /// Gymnasium's constants, in its units (pixels where it uses pixels).
 pub(crate) mod consts {

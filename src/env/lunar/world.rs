@@ -316,6 +316,15 @@ impl LunarWorld {
         }
     }
 
+    /// Origin (m) and angle (rad, in (-π, π]) of the hull, leg 0 and leg 1: what is drawn.
+    pub fn body_poses(&self) -> [(Vec2, f32); 3] {
+        let pose = |h: RigidBodyHandle| {
+            let b = &self.w.bodies[h];
+            (b.translation(), b.rotation().angle())
+        };
+        [pose(self.lander), pose(self.legs[0]), pose(self.legs[1])]
+    }
+
     /// Masses (kg) of the hull and of one leg, and the hull's centre of mass in its frame.
     pub fn part_masses(&self) -> (f32, f32, Vec2) {
         let hull = self.w.colliders[self.hull_collider].mass_properties();
