@@ -38,6 +38,14 @@ pub fn derive_seed(parent: u64, index: u64) -> u64 {
     splitmix64(&mut s)
 }
 
+/// Named stream indices for [`derive_seed`]: each consumer of an episode's seed draws from
+/// its own stream, so adding one never shifts another's numbers.
+pub mod streams {
+    /// `play --policy random`: the random controller's actions, apart from the environment's
+    /// own draws (seeding it with the episode's seed would tie its actions to the terrain).
+    pub const PLAY_RANDOM_POLICY: u64 = 1;
+}
+
 impl Rng {
     /// A generator whose whole stream is fixed by `seed`.
     pub fn seed_from(seed: u64) -> Self {

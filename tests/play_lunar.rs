@@ -61,12 +61,15 @@ fn lunar_play_refuses_bad_input_with_exit_2() {
     let dir = std::env::temp_dir().join(format!("lunar-actions-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     for (text, needle) in [
-        ("0.1,0.2\n0.3\n", "row 2: 1 columns"),
-        ("0.1,abc\n", "row 1: `abc` is not a number"),
-        ("0.1,NaN\n", "row 1: column 2 is NaN"),
+        (
+            "0.1,0.2\n0.3\n",
+            "row 2: expected 2 values (main, lateral), got 1",
+        ),
+        ("0.1,abc\n", "row 1, column 2: `abc` is not a number"),
+        ("0.1,NaN\n", "row 1, column 2: NaN is not a finite number"),
         (
             "0.1,0.2\n1.5,0\n",
-            "row 2: column 1 is 1.5, outside [-1, 1]",
+            "row 2, column 1: 1.5 is outside [-1, 1]",
         ),
     ] {
         let f = dir.join("a.csv");

@@ -1,13 +1,31 @@
-//! `crane-rl play`: run a built-in controller (or replay logged actions) on an environment and
-//! print one line per episode and a summary.
+//! `crane-rl play`: run a built-in controller, a trained model or a replay of logged actions
+//! on either environment and print one line per episode and a summary; optionally write a
+//! per-step trace and a picture of one episode.
+//!
+//! One shape for both environments: everything the user gave is checked first (flags,
+//! config, action file, model, output paths), the episodes run with nothing written, and
+//! only then do the trace, the picture and the table appear. `controller` holds who acts,
+//! `actions` the one action-file reader, `episode` the one episode loop, `crane` and `lunar`
+//! their tables and traces.
 
-use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
+use crate::cli::emit;
+use crate::config::EnvConfig;
+use crate::env::crane::Crane;
+use crate::env::lunar::LunarLander;
+use crate::env::ResetOptions;
 use crate::error::{Error, Result};
+use crate::render::{self, Recording};
 
+mod actions;
+mod controller;
 mod crane;
+mod episode;
 mod lunar;
+
+use controller::Choice;
+use episode::{Played, Recorder};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
@@ -19,13 +37,19 @@ pub enum Format {
 
 #[derive(clap::Args, Debug)]
 pub struct PlayArgs {
-    /// Environment: `lunar` or `crane`.
+    /// Environment: `lunar` or `crane` (default: the one --config or a trained --policy names).
     #[arg(long)]
-    pub env: String,
-    /// Controller: `heuristic` (lunar), `scripted` (crane), `random`, `zero`, or a trained
-    /// model: the path of a run's `model.safetensors` or `best_model.safetensors`.
-    #[arg(long, default_value = "random")]
-    pub policy: String,
+    pub env: Option<String>,
+    /// Controller: `heuristic` (lunar), `scripted` (crane), `random` (the default), `zero`, or
+    /// a trained model: the path of a run's `model.safetensors` or `best_model.safetensors`.
+    #[arg(long, conflicts_with = "actions")]
+    pub policy: Option<String>,
+    /// A TOML config whose [env] table sets the environment (e.g. a training config).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override a config value, e.g. --set env.enable_wind=true (repeatable).
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+    pub set: Vec<String>,
     /// Number of episodes; episode i uses seed `seed + i`.
     #[arg(long, default_value_t = 10)]
     pub episodes: u64,
@@ -43,36 +67,258 @@ pub struct PlayArgs {
     /// Replay logged commands from a CSV file, one row of action values per step.
     #[arg(long)]
     pub actions: Option<PathBuf>,
-    /// Write a per-step trace CSV of the (first) episode.
+    /// Write a per-step trace CSV of the shown episode (the first unless --render-episode).
     #[arg(long)]
     pub trace: Option<PathBuf>,
+    /// Draw the shown episode: `.gif` animates it, `.svg` or `.png` is a still of the whole
+    /// trajectory.
+    #[arg(long)]
+    pub render: Option<PathBuf>,
+    /// Keep every K-th step in the animation (the last step is always kept).
+    #[arg(long, value_name = "K", default_value_t = 1, requires = "render")]
+    pub render_every: u64,
+    /// Which episode --render and --trace show, counting from 0 (default 0, the first).
+    #[arg(long, value_name = "J")]
+    pub render_episode: Option<u64>,
 }
 
-/// The trained model `--policy` names, if it names a file, checked against `--env`.
-fn trained(args: &PlayArgs) -> Result<Option<crate::run::TrainedPolicy>> {
-    if !args.policy.ends_with(".safetensors") {
-        return Ok(None);
-    }
-    let p = crate::run::TrainedPolicy::load(std::path::Path::new(&args.policy))?;
-    let id = p.config.env.id();
-    if id != args.env {
+/// A file the run will write: refused now if it cannot be, so nothing else is written.
+fn check_output(flag: &str, path: &Path) -> Result<()> {
+    if path.is_dir() {
         return Err(Error::usage(format!(
-            "--policy {} was trained on --env {id}, not {}",
-            args.policy, args.env
+            "{flag} {}: is a folder",
+            path.display()
         )));
     }
-    Ok(Some(p))
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        return Err(Error::usage(format!(
+            "{flag} {}: no folder {}",
+            path.display(),
+            dir.display()
+        )));
+    }
+    Ok(())
 }
 
-pub fn run(args: &PlayArgs, out: &mut dyn Write) -> Result<()> {
+/// Writes an output the user named; failing to is the user's to fix (exit 2).
+fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
+    crate::run::files::write_atomic(path, bytes).map_err(|e| match e {
+        Error::Io { path, source } => Error::BadFile {
+            path,
+            message: format!("cannot write: {source}"),
+        },
+        other => other,
+    })
+}
+
+/// The trained model `--policy` names, if it names a file.
+fn trained(args: &PlayArgs) -> Result<Option<crate::run::TrainedPolicy>> {
+    match &args.policy {
+        Some(p) if p.ends_with(".safetensors") => {
+            Ok(Some(crate::run::TrainedPolicy::load(Path::new(p))?))
+        }
+        _ => Ok(None),
+    }
+}
+
+/// The environment's settings: --config (with --set), else the trained model's, else the
+/// defaults of --env, with --set applied by the config loader in every case.
+fn env_config(args: &PlayArgs, model: Option<&crate::run::TrainedPolicy>) -> Result<EnvConfig> {
+    if let Some(path) = &args.config {
+        return Ok(crate::config::load(path, &args.set)?.env);
+    }
+    if let Some(m) = model {
+        if args.set.is_empty() {
+            return Ok(m.config.env.clone());
+        }
+        let text = m.config.to_toml()?;
+        let path = Path::new(args.policy.as_deref().unwrap_or("--policy"));
+        return Ok(crate::config::parse(path, &text, &args.set)?.env);
+    }
+    let env = match args.env.as_deref() {
+        Some(e @ ("lunar" | "crane")) => e,
+        Some(other) => {
+            return Err(Error::usage(format!(
+                "--env: unknown environment `{other}` (known: lunar, crane)"
+            )))
+        }
+        None => {
+            return Err(Error::usage(
+                "give --env lunar|crane, --config FILE or a trained --policy",
+            ))
+        }
+    };
+    let text = format!("[env]\nid = \"{env}\"\n");
+    Ok(crate::config::parse(Path::new("--env"), &text, &args.set)?.env)
+}
+
+/// Everything checked before the first episode.
+struct Plan {
+    env: EnvConfig,
+    choice: Choice,
+    options: ResetOptions,
+    /// The episode the trace and the picture show.
+    shown: u64,
+    picture: Option<(PathBuf, render::Format)>,
+}
+
+fn plan(args: &PlayArgs) -> Result<Plan> {
     if args.episodes == 0 {
         return Err(Error::usage("--episodes must be at least 1"));
     }
-    match args.env.as_str() {
-        "lunar" => lunar::run(args, out),
-        "crane" => crane::run(args, out),
-        other => Err(Error::usage(format!(
-            "--env: unknown environment `{other}` (known: lunar, crane)"
-        ))),
+    if args.render_every == 0 {
+        return Err(Error::usage("--render-every must be at least 1"));
     }
+    let shown = args.render_episode.unwrap_or(0);
+    if shown >= args.episodes {
+        return Err(Error::usage(format!(
+            "--render-episode {shown}: there are only {} episodes (0 to {})",
+            args.episodes,
+            args.episodes - 1
+        )));
+    }
+    let picture = match &args.render {
+        Some(path) => {
+            let format = render::Format::from_path(path).ok_or_else(|| {
+                Error::usage(format!(
+                    "--render {}: unknown picture format (known: {})",
+                    path.display(),
+                    render::Format::EXTENSIONS
+                ))
+            })?;
+            check_output("--render", path)?;
+            Some((path.clone(), format))
+        }
+        None => None,
+    };
+    if let Some(path) = &args.trace {
+        check_output("--trace", path)?;
+    }
+    let model = trained(args)?;
+    let env = env_config(args, model.as_ref())?;
+    let id = env.id();
+    if let Some(given) = args.env.as_deref().filter(|e| *e != id) {
+        return Err(Error::usage(format!(
+            "--env {given}, but the config or model is for --env {id}"
+        )));
+    }
+    if id == "lunar" && (args.start.is_some() || args.goal.is_some()) {
+        return Err(Error::usage(
+            "--start and --goal pin the crane's start joints and goal; --env lunar has neither",
+        ));
+    }
+    let choice = match (&args.actions, model) {
+        (Some(path), _) => {
+            let names: &[&str] = if id == "crane" {
+                &crane::ACTIONS
+            } else {
+                &lunar::ACTIONS
+            };
+            Choice::Replay(actions::read(path, names)?)
+        }
+        (None, Some(m)) => {
+            let trained_on = m.config.env.make()?.observation_space().dim();
+            let here = env.make()?.observation_space().dim();
+            if m.config.env.id() != id || trained_on != here {
+                return Err(Error::usage(format!(
+                    "--policy {}: trained on --env {} with {trained_on} observations; this {id} has {here}",
+                    args.policy.as_deref().unwrap_or(""),
+                    m.config.env.id()
+                )));
+            }
+            Choice::Model(Box::new(m))
+        }
+        (None, None) => {
+            let name = args.policy.as_deref().unwrap_or("random");
+            Choice::named(name, id).ok_or_else(|| {
+                Error::usage(format!(
+                    "--policy: unknown {id} policy `{name}` (known: {}, or a model's .safetensors file)",
+                    Choice::names(id)
+                ))
+            })?
+        }
+    };
+    let mut options = ResetOptions::default();
+    if let Some(q) = &args.start {
+        options.values.insert("start".into(), q.clone());
+    }
+    if let Some(g) = &args.goal {
+        options.values.insert("goal".into(), g.clone());
+    }
+    Ok(Plan {
+        env,
+        choice,
+        options,
+        shown,
+        picture,
+    })
+}
+
+/// Every episode, the shown one recorded if anything is to be written of it.
+fn episodes<E: crate::env::Env, R: Recorder<E>>(
+    args: &PlayArgs,
+    plan: &Plan,
+    env: &mut E,
+    crane_cfg: Option<&crate::env::crane::CraneConfig>,
+) -> Result<Vec<Played<R>>> {
+    let record = args.trace.is_some() || plan.picture.is_some();
+    let mut played = Vec::new();
+    for i in 0..args.episodes {
+        let seed = args.seed.wrapping_add(i);
+        let controller = plan.choice.controller(seed, crane_cfg);
+        let shown = record && i == plan.shown;
+        played.push(episode::play(env, seed, &plan.options, controller, shown)?);
+    }
+    Ok(played)
+}
+
+pub fn run(args: &PlayArgs, out: &mut dyn std::io::Write) -> Result<()> {
+    let plan = plan(args)?;
+    let (text, trace, recording) = match &plan.env {
+        EnvConfig::Crane(c) => {
+            let mut env = Crane::new(c.clone())?;
+            let mut played = episodes(args, &plan, &mut env, Some(c))?;
+            let rec = played
+                .get_mut(plan.shown as usize)
+                .and_then(|p| p.recording.take());
+            let trace = rec.as_ref().map(crane::trace);
+            (
+                crane::report(&played, args.format),
+                trace,
+                rec.map(Recording::Crane),
+            )
+        }
+        EnvConfig::Lunar(c) => {
+            let mut env = LunarLander::new(c.clone())?;
+            let mut played = episodes(args, &plan, &mut env, None)?;
+            let rec = played
+                .get_mut(plan.shown as usize)
+                .and_then(|p| p.recording.take());
+            let trace = rec.as_ref().map(lunar::trace);
+            (
+                lunar::report(&played, args.format),
+                trace,
+                rec.map(Recording::Lunar),
+            )
+        }
+    };
+    // Everything is computed; only now does anything appear.
+    let picture = match (&plan.picture, &recording) {
+        (Some((path, format)), Some(rec)) => {
+            let every = usize::try_from(args.render_every).unwrap_or(usize::MAX);
+            Some((path, render::render_episode(rec, *format, every)?))
+        }
+        _ => None,
+    };
+    if let (Some(path), Some(t)) = (&args.trace, &trace) {
+        write_output(path, t.as_bytes())?;
+    }
+    if let Some((path, bytes)) = picture {
+        write_output(path, &bytes)?;
+    }
+    emit(out, &text)
 }

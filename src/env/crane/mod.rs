@@ -293,7 +293,13 @@ impl Crane {
             .try_into()
             .map_err(|_| bad(format!("needs 4 values q0,q1,q2,q3, got {}", q.len())))?;
         for (i, (x, j)) in q.iter().zip(self.cfg.joints()).enumerate() {
-            if !x.is_finite() || *x < j.min || *x > j.max {
+            if x.is_nan() {
+                return Err(bad(format!("q{i} is not a number")));
+            }
+            if x.is_infinite() {
+                return Err(bad(format!("q{i} = {x} is not finite")));
+            }
+            if *x < j.min || *x > j.max {
                 return Err(bad(format!(
                     "q{i} = {x} is outside its limits [{}, {}]",
                     j.min, j.max
@@ -318,6 +324,9 @@ impl Crane {
             .try_into()
             .map_err(|_| bad(format!("needs 3 values x,y,z, got {}", g.len())))?;
         let h = OBS_XY_HALF_WIDTH;
+        if let Some(i) = g.iter().position(|x| x.is_nan()) {
+            return Err(bad(format!("{} is not a number", ["x", "y", "z"][i])));
+        }
         if !g.iter().all(|x| x.is_finite())
             || g[0].abs() > h
             || g[1].abs() > h
@@ -349,6 +358,9 @@ impl Env for Crane {
     /// Goal first, then start, and both are always drawn, so pinning one through `options`
     /// leaves the other as the seed would have drawn it.
     fn reset(&mut self, seed: Option<u64>, options: &ResetOptions) -> Result<Vec<f32>, EnvError> {
+        // A refused reset (unknown option, bad goal or start) leaves the environment needing a
+        // reset, never still in the previous episode or half way into a new one.
+        self.phase = Phase::NotReset;
         if let Some(name) = options
             .values
             .keys()
@@ -366,9 +378,6 @@ impl Env for Crane {
         if let Some(seed) = seed {
             self.rng = Rng::seed_from(seed);
         }
-        // A refused start leaves the environment needing a reset, never half way into an
-        // episode.
-        self.phase = Phase::NotReset;
         let drawn_goal = self.draw_goal();
         let q = match options.values.get("start") {
             Some(q) => self.pinned_start(q)?,

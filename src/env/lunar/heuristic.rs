@@ -1,7 +1,5 @@
-//! Built-in lunar controllers: Gymnasium's scripted `heuristic` (the fidelity yardstick:
-//! it scores 280 on Box2D), a uniform random policy and the zero action.
-
-use crate::rng::Rng;
+//! Gymnasium's scripted `heuristic` for the lander (the fidelity yardstick: it scores 280 on
+//! Box2D).
 
 /// Gymnasium's `heuristic(env, s)` for the continuous lander: steer the angle towards the
 /// pad, hover at a height proportional to the horizontal offset, and once a leg touches only
@@ -21,45 +19,4 @@ pub fn heuristic(s: &[f32]) -> [f32; 2] {
         (hover_todo * 20.0 - 1.0).clamp(-1.0, 1.0) as f32,
         (-angle_todo * 20.0).clamp(-1.0, 1.0) as f32,
     ]
-}
-
-/// A controller `crane-rl play --env lunar` can run.
-#[derive(Clone, Debug)]
-pub enum Controller {
-    Heuristic,
-    /// Uniform in [-1, 1]² from its own generator (reseeded per episode by the caller).
-    Random(Rng),
-    Zero,
-}
-
-impl Controller {
-    /// The controller named on the command line; `None` for an unknown name.
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "heuristic" => Some(Controller::Heuristic),
-            "random" => Some(Controller::Random(Rng::seed_from(0))),
-            "zero" => Some(Controller::Zero),
-            _ => None,
-        }
-    }
-
-    pub const NAMES: &'static str = "heuristic, random, zero";
-
-    /// Restarts the controller's own randomness for the episode with this seed.
-    pub fn reseed(&mut self, seed: u64) {
-        if let Controller::Random(rng) = self {
-            *rng = Rng::seed_from(seed);
-        }
-    }
-
-    pub fn act(&mut self, obs: &[f32]) -> [f32; 2] {
-        match self {
-            Controller::Heuristic => heuristic(obs),
-            Controller::Random(rng) => [
-                rng.uniform_range(-1.0, 1.0) as f32,
-                rng.uniform_range(-1.0, 1.0) as f32,
-            ],
-            Controller::Zero => [0.0, 0.0],
-        }
-    }
 }

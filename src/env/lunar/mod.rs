@@ -5,7 +5,7 @@
 //! come from (a seeded [`crate::rng::Rng`] or a recorded list, for replaying Gymnasium
 //! episodes), `world` builds and steps the rapier scene with Box2D's semantics (impulses,
 //! touching contacts, sleep), `lander` is the [`Env`](super::Env), `heuristic` Gymnasium's
-//! scripted controller plus the random and zero baselines. Depends only on [`super`] and
+//! scripted controller. Depends only on [`super`] and
 //! [`crate::rng`]. The spec is `shared/specs/lunar-lander.md`.
 
 mod config;
@@ -16,7 +16,7 @@ mod world;
 
 pub use config::LunarConfig;
 pub use draws::Draws;
-pub use heuristic::{heuristic, Controller};
+pub use heuristic::heuristic;
 pub use lander::{LanderView, LunarLander, Outcome};
 
 /// Gymnasium's constants, in its units (pixels where it uses pixels).
