@@ -302,9 +302,10 @@ fn cut(corners: &[[f64; 2]; 4], u: [f64; 2]) -> Option<[f64; 2]> {
 
 impl CraneRecording {
     fn draw_top(&self, s: &mut Scene, f: &CraneFrame, hit: &Collided, k: usize) {
+        // A 1 px line on pixel centres covers whole pixels: no blended edge.
         s.rect(
-            TOP_LEFT,
-            VIEW_TOP,
+            TOP_LEFT - 0.5,
+            VIEW_TOP - 0.5,
             VIEW_PX,
             VIEW_PX,
             None,
@@ -369,9 +370,10 @@ impl CraneRecording {
     }
 
     fn draw_side(&self, s: &mut Scene, f: &CraneFrame, hit: &Collided, k: usize) {
+        // A 1 px line on pixel centres covers whole pixels: no blended edge.
         s.rect(
-            SIDE_LEFT,
-            VIEW_TOP,
+            SIDE_LEFT - 0.5,
+            VIEW_TOP - 0.5,
             VIEW_PX,
             VIEW_PX,
             None,
@@ -411,7 +413,13 @@ impl CraneRecording {
                                 r.iter().copied().fold(f64::NEG_INFINITY, f64::max),
                             ])
                         };
-                        let Some([r0, r1]) = span else { continue };
+                        // Only what falls inside the view's r range is drawn.
+                        let Some([r0, r1]) = span
+                            .map(|[a, b]| [a.max(SIDE_R_MIN_M), b.min(SIDE_R_MIN_M + SIDE_SPAN_M)])
+                            .filter(|[a, b]| a < b)
+                        else {
+                            continue;
+                        };
                         let colour = match (red, pass) {
                             (true, _) => COLLISION,
                             (false, true) => WALL,
