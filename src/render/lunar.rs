@@ -126,7 +126,7 @@ impl LunarRecording {
                         None,
                     );
                 }
-                lander(&mut s, &f.view, true);
+                lander(&mut s, &f.view);
                 flags(&mut s);
                 caption(&mut s, f);
                 out.push(s);
@@ -136,19 +136,20 @@ impl LunarRecording {
     }
 
     /// The whole episode in one picture: the last frame, the hull's path and a faint
-    /// outline of the hull every `every` steps.
+    /// outline of the hull every `every` steps (at most about a dozen outlines).
     pub fn still(&self, every: usize) -> Scene {
+        let every = every.max(self.frames.len().div_ceil(12));
         let Some(last) = self.frames.last() else {
             return Scene::new(WIDTH, HEIGHT, SKY);
         };
         let mut s = background(&last.view);
         let path: Vec<_> = self.frames.iter().map(|f| px(f.view.hull.0)).collect();
         s.polyline(&path, PATH, 1.0);
-        for f in self.frames.iter().step_by(every.max(1)) {
+        for f in self.frames.iter().step_by(every) {
             let pts = hull_points(&f.view);
             s.polygon(&pts, None, Some((PATH, 1.0)));
         }
-        lander(&mut s, &last.view, false);
+        lander(&mut s, &last.view);
         flags(&mut s);
         caption(&mut s, last);
         s
@@ -195,7 +196,7 @@ fn hull_points(v: &LanderView) -> Vec<(f32, f32)> {
         .collect()
 }
 
-fn lander(s: &mut Scene, v: &LanderView, outline: bool) {
+fn lander(s: &mut Scene, v: &LanderView) {
     for (i, ([x, y], angle)) in v.legs.iter().enumerate() {
         let (w, h) = (LEG_W_PX / SCALE, LEG_H_PX / SCALE);
         let pts: Vec<_> = [[-w, -h], [w, -h], [w, h], [-w, h]]
@@ -206,13 +207,9 @@ fn lander(s: &mut Scene, v: &LanderView, outline: bool) {
             })
             .collect();
         let fill = if v.leg_contact[i] { LEG_TOUCHING } else { HULL };
-        s.polygon(&pts, Some(fill), outline.then_some((HULL_EDGE, 1.0)));
+        s.polygon(&pts, Some(fill), Some((HULL_EDGE, 1.0)));
     }
-    s.polygon(
-        &hull_points(v),
-        Some(HULL),
-        outline.then_some((HULL_EDGE, 1.0)),
-    );
+    s.polygon(&hull_points(v), Some(HULL), Some((HULL_EDGE, 1.0)));
 }
 
 fn flags(s: &mut Scene) {
