@@ -233,8 +233,9 @@ impl Collided {
         c
     }
 
+    /// A moving part is red when it touched, or was touched (the hook hits the boom).
     fn colour(&self, part: &str, normal: Rgb) -> Rgb {
-        if self.parts.iter().any(|p| p == part) {
+        if self.parts.iter().chain(&self.obstacles).any(|p| p == part) {
             COLLISION
         } else {
             normal
