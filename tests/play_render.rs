@@ -87,7 +87,7 @@ fn lunar_heuristic_renders_a_600_by_400_gif_the_same_twice() {
     let states = length + 1;
     assert_eq!(
         frames,
-        states.div_ceil(10) + usize::from((states - 1) % 10 != 0)
+        states.div_ceil(10) + usize::from(!(states - 1).is_multiple_of(10))
     );
 }
 
