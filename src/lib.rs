@@ -14,6 +14,7 @@ pub mod eval;
 pub mod nn;
 pub mod policy;
 pub mod ppo;
+pub mod render;
 pub mod rng;
 pub mod run;
 

@@ -241,6 +241,15 @@ impl World {
         self.obstacles.get(index).map_or("?", |o| o.name.as_str())
     }
 
+    /// The collider of fixed obstacle `index` (its shape and pose), for drawing the scene;
+    /// `None` for a moving part such as the boom.
+    pub fn obstacle_collider(&self, index: usize) -> Option<&rapier3d::prelude::Collider> {
+        self.obstacles
+            .get(index)
+            .filter(|o| !o.moving)
+            .map(|o| &self.colliders[o.handle])
+    }
+
     /// The world-frame bounding box of fixed obstacle `index` (the ground's reaches up to
     /// z = 0); `None` for a moving part such as the boom.
     pub fn obstacle_aabb(&self, index: usize) -> Option<Aabb> {
