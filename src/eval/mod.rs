@@ -7,6 +7,8 @@
 //!
 //! [`episode_seed`]: crate::env::vec_env::episode_seed
 
+pub mod stats;
+
 use crate::env::{Env, ResetOptions};
 use crate::error::Result;
 use crate::policy::Deterministic;
