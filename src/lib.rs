@@ -12,6 +12,7 @@ pub mod error;
 pub mod eval;
 pub mod policy;
 pub mod ppo;
+pub mod report;
 pub mod rng;
 pub mod run;
 

@@ -10,6 +10,7 @@ use crate::error::{Error, Result};
 
 mod dist;
 mod play;
+mod report;
 mod train;
 
 /// PPO with squashed-Gaussian, Kumaraswamy and Beta policies on a mini-crane and
@@ -27,6 +28,8 @@ enum Command {
     Dist(dist::DistArgs),
     /// Run a built-in controller on an environment and print per-episode results.
     Play(play::PlayArgs),
+    /// Tables and figures (PNG, SVG) of one or more sweeps, with an index.md.
+    Report(report::ReportArgs),
     /// Train a PPO agent from a TOML config (or continue a run with --resume).
     Train(train::TrainArgs),
 }
@@ -71,6 +74,7 @@ fn run(cli: Cli, out: &mut dyn Write) -> Result<()> {
     match cli.command {
         Command::Dist(args) => dist::run(&args, out),
         Command::Play(args) => play::run(&args, out),
+        Command::Report(args) => report::run(&args, out),
         Command::Train(args) => train::run(&args, out),
     }
 }

@@ -1,0 +1,369 @@
+//! Reading a sweep folder as `crane-rl eval` writes it: sweep.toml, runs.csv, episodes.csv,
+//! summary.csv (optional, used to cross-check) and each run's eval.csv and progress.csv.
+//!
+//! Every problem is an [`Error::BadFile`] or [`Error::Io`] naming the file (and the line):
+//! the report reads everything before it writes anything.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// The numeric columns of runs.csv, in its order.
+pub const RUN_METRICS: [&str; 14] = [
+    "episodes",
+    "return_mean",
+    "return_std",
+    "success_rate",
+    "collision_rate",
+    "completion_steps",
+    "completion_s",
+    "length_mean",
+    "auc",
+    "approx_kl_mean",
+    "approx_kl_max",
+    "grad_var_mean",
+    "train_wall_s",
+    "episode_wall_s",
+];
+
+/// Which model of a run and how it acts at test time.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Cond {
+    /// `final` or `best`.
+    pub model: String,
+    /// `deterministic` or `stochastic`.
+    pub mode: String,
+}
+
+/// One row of runs.csv: a (variant, seed, model, mode) scored on the test episodes.
+#[derive(Clone, Debug)]
+pub struct RunRow {
+    pub variant: String,
+    pub distribution: String,
+    pub env: String,
+    pub seed: u64,
+    pub cond: Cond,
+    pub metrics: BTreeMap<&'static str, f64>,
+}
+
+impl RunRow {
+    /// A runs.csv metric; NaN where the column was empty.
+    pub fn metric(&self, name: &str) -> f64 {
+        self.metrics.get(name).copied().unwrap_or(f64::NAN)
+    }
+}
+
+/// One test episode of episodes.csv (the columns the report uses).
+#[derive(Clone, Debug)]
+pub struct EpisodeRow {
+    pub variant: String,
+    pub seed: u64,
+    pub cond: Cond,
+    pub length: f64,
+}
+
+/// One row of summary.csv.
+#[derive(Clone, Debug)]
+pub struct SummaryRow {
+    pub variant: String,
+    pub cond: Cond,
+    pub metric: String,
+    pub values: BTreeMap<&'static str, f64>,
+}
+
+/// The columns of summary.csv after the keys.
+pub const SUMMARY_VALUES: [&str; 8] = [
+    "n",
+    "mean",
+    "std",
+    "ci95_low",
+    "ci95_high",
+    "iqm",
+    "iqm_low",
+    "iqm_high",
+];
+
+/// A run's validation curve (eval.csv, periodic rows only) and its per-update diagnostics
+/// (progress.csv).
+#[derive(Clone, Debug, Default)]
+pub struct RunCurves {
+    /// (timesteps, return_mean, success_rate) of rows with final = 0.
+    pub eval: Vec<(f64, f64, f64)>,
+    /// (update, timesteps, approx_kl, grad_var).
+    pub progress: Vec<(f64, f64, f64, f64)>,
+}
+
+/// One sweep folder.
+#[derive(Clone, Debug)]
+pub struct Sweep {
+    pub dir: PathBuf,
+    /// The folder's name, the label of its rows.
+    pub name: String,
+    /// Seeds and test episodes per model as sweep.toml gives them (for the index page).
+    pub seeds: String,
+    pub episodes: String,
+    pub runs: Vec<RunRow>,
+    pub test_episodes: Vec<EpisodeRow>,
+    /// Empty when the sweep has no summary.csv.
+    pub summary: Vec<SummaryRow>,
+    /// Keyed by (variant, seed).
+    pub curves: BTreeMap<(String, u64), RunCurves>,
+}
+
+/// A CSV file read into rows of strings, with its header's column positions.
+struct Table {
+    path: PathBuf,
+    cols: BTreeMap<String, usize>,
+    /// (line number, fields)
+    rows: Vec<(usize, Vec<String>)>,
+}
+
+impl Table {
+    fn read(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let bad = |message: String| Error::BadFile {
+            path: path.into(),
+            message,
+        };
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(true)
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let header = reader
+            .headers()
+            .map_err(|e| bad(format!("header: {e}")))?
+            .clone();
+        if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
+            return Err(bad("empty file, expected a CSV header".into()));
+        }
+        let cols = header
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (c.to_string(), i))
+            .collect();
+        let mut rows = Vec::new();
+        for (i, rec) in reader.records().enumerate() {
+            let rec = rec.map_err(|e| bad(format!("line {}: {e}", i + 2)))?;
+            rows.push((i + 2, rec.iter().map(str::to_string).collect()));
+        }
+        Ok(Table {
+            path: path.into(),
+            cols,
+            rows,
+        })
+    }
+
+    fn bad(&self, line: usize, message: String) -> Error {
+        Error::BadFile {
+            path: self.path.clone(),
+            message: format!("line {line}: {message}"),
+        }
+    }
+
+    /// Column index, or an error naming the missing column.
+    fn col(&self, name: &str) -> Result<usize> {
+        self.cols.get(name).copied().ok_or_else(|| Error::BadFile {
+            path: self.path.clone(),
+            message: format!("no `{name}` column in the header"),
+        })
+    }
+
+    fn text<'a>(&self, row: &'a [String], col: usize) -> &'a str {
+        row.get(col).map(String::as_str).unwrap_or("")
+    }
+
+    /// A number; an empty field is NaN, anything else unparsable is an error.
+    fn num(&self, line: usize, row: &[String], name: &str) -> Result<f64> {
+        let s = self.text(row, self.col(name)?);
+        if s.is_empty() {
+            return Ok(f64::NAN);
+        }
+        s.parse::<f64>()
+            .map_err(|_| self.bad(line, format!("`{name}` is not a number: {s:?}")))
+    }
+
+    fn word(&self, line: usize, row: &[String], name: &str) -> Result<String> {
+        let s = self.text(row, self.col(name)?);
+        if s.is_empty() {
+            return Err(self.bad(line, format!("`{name}` is empty")));
+        }
+        Ok(s.to_string())
+    }
+
+    fn seed(&self, line: usize, row: &[String]) -> Result<u64> {
+        let s = self.text(row, self.col("seed")?);
+        s.parse::<u64>()
+            .map_err(|_| self.bad(line, format!("`seed` is not a whole number: {s:?}")))
+    }
+
+    fn cond(&self, line: usize, row: &[String]) -> Result<Cond> {
+        let model = self.word(line, row, "model")?;
+        let mode = self.word(line, row, "mode")?;
+        if !matches!(model.as_str(), "final" | "best") {
+            return Err(self.bad(
+                line,
+                format!("`model` must be final or best, not {model:?}"),
+            ));
+        }
+        if !matches!(mode.as_str(), "deterministic" | "stochastic") {
+            return Err(self.bad(
+                line,
+                format!("`mode` must be deterministic or stochastic, not {mode:?}"),
+            ));
+        }
+        Ok(Cond { model, mode })
+    }
+}
+
+fn read_runs(path: &Path) -> Result<Vec<RunRow>> {
+    let t = Table::read(path)?;
+    let mut out = Vec::new();
+    for (line, row) in &t.rows {
+        let mut metrics = BTreeMap::new();
+        for m in RUN_METRICS {
+            metrics.insert(m, t.num(*line, row, m)?);
+        }
+        out.push(RunRow {
+            variant: t.word(*line, row, "variant")?,
+            distribution: t.word(*line, row, "distribution")?,
+            env: t.word(*line, row, "env")?,
+            seed: t.seed(*line, row)?,
+            cond: t.cond(*line, row)?,
+            metrics,
+        });
+    }
+    if out.is_empty() {
+        return Err(Error::BadFile {
+            path: path.into(),
+            message: "no runs (the file has a header and nothing else)".into(),
+        });
+    }
+    Ok(out)
+}
+
+fn read_episodes(path: &Path) -> Result<Vec<EpisodeRow>> {
+    let t = Table::read(path)?;
+    t.col("return")?;
+    let mut out = Vec::new();
+    for (line, row) in &t.rows {
+        out.push(EpisodeRow {
+            variant: t.word(*line, row, "variant")?,
+            seed: t.seed(*line, row)?,
+            cond: t.cond(*line, row)?,
+            length: t.num(*line, row, "length")?,
+        });
+    }
+    Ok(out)
+}
+
+fn read_summary(path: &Path) -> Result<Vec<SummaryRow>> {
+    let t = Table::read(path)?;
+    let mut out = Vec::new();
+    for (line, row) in &t.rows {
+        let mut values = BTreeMap::new();
+        for v in SUMMARY_VALUES {
+            values.insert(v, t.num(*line, row, v)?);
+        }
+        out.push(SummaryRow {
+            variant: t.word(*line, row, "variant")?,
+            cond: t.cond(*line, row)?,
+            metric: t.word(*line, row, "metric")?,
+            values,
+        });
+    }
+    Ok(out)
+}
+
+fn read_curves(run_dir: &Path) -> Result<RunCurves> {
+    let ev = Table::read(&run_dir.join("eval.csv"))?;
+    let mut eval = Vec::new();
+    for (line, row) in &ev.rows {
+        if ev.num(*line, row, "final")? == 1.0 {
+            continue;
+        }
+        eval.push((
+            ev.num(*line, row, "timesteps")?,
+            ev.num(*line, row, "return_mean")?,
+            ev.num(*line, row, "success_rate")?,
+        ));
+    }
+    let pr = Table::read(&run_dir.join("progress.csv"))?;
+    let mut progress = Vec::new();
+    for (line, row) in &pr.rows {
+        progress.push((
+            pr.num(*line, row, "update")?,
+            pr.num(*line, row, "timesteps")?,
+            pr.num(*line, row, "approx_kl")?,
+            pr.num(*line, row, "grad_var")?,
+        ));
+    }
+    Ok(RunCurves { eval, progress })
+}
+
+/// A scalar or list of sweep.toml as text, "?" when absent.
+fn toml_text(v: Option<&toml::Value>) -> String {
+    match v {
+        Some(toml::Value::Array(a)) => a
+            .iter()
+            .map(|x| x.to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+        Some(toml::Value::String(s)) => s.clone(),
+        Some(x) => x.to_string(),
+        None => "?".into(),
+    }
+}
+
+/// Reads the sweep folder `dir`. A folder without sweep.toml is not a sweep.
+pub fn read_sweep(dir: &Path) -> Result<Sweep> {
+    let meta_path = dir.join("sweep.toml");
+    if !dir.is_dir() {
+        return Err(Error::BadFile {
+            path: dir.into(),
+            message: "not a folder (expected a sweep written by `crane-rl eval`)".into(),
+        });
+    }
+    if !meta_path.is_file() {
+        return Err(Error::BadFile {
+            path: dir.into(),
+            message: "not a sweep: no sweep.toml (expected a folder written by `crane-rl eval`)"
+                .into(),
+        });
+    }
+    let text = std::fs::read_to_string(&meta_path).map_err(|e| Error::io(&meta_path, e))?;
+    let meta: toml::Table = toml::from_str(&text).map_err(|e| Error::BadFile {
+        path: meta_path.clone(),
+        message: e.message().to_string(),
+    })?;
+    let runs = read_runs(&dir.join("runs.csv"))?;
+    let test_episodes = read_episodes(&dir.join("episodes.csv"))?;
+    let summary_path = dir.join("summary.csv");
+    let summary = if summary_path.exists() {
+        read_summary(&summary_path)?
+    } else {
+        Vec::new()
+    };
+    let mut curves = BTreeMap::new();
+    for r in &runs {
+        let key = (r.variant.clone(), r.seed);
+        if !curves.contains_key(&key) {
+            let run_dir = dir.join(&r.variant).join(format!("seed{}", r.seed));
+            curves.insert(key, read_curves(&run_dir)?);
+        }
+    }
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| dir.display().to_string());
+    Ok(Sweep {
+        dir: dir.into(),
+        name,
+        seeds: toml_text(meta.get("seeds")),
+        episodes: toml_text(meta.get("episodes")),
+        runs,
+        test_episodes,
+        summary,
+        curves,
+    })
+}

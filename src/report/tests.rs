@@ -1,0 +1,336 @@
+use std::path::{Path, PathBuf};
+
+use super::fixture::{write_sweep, Spec};
+use super::*;
+use crate::eval::stats;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("crane-rl-report-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn lunar(dir: &Path) {
+    write_sweep(
+        dir,
+        &Spec {
+            env: "lunar",
+            base: "gaussian",
+            swap: Some("kumaraswamy"),
+            seeds: &[0, 1, 2],
+            episodes: 4,
+            seed: 11,
+        },
+    )
+    .unwrap();
+}
+
+fn crane(dir: &Path) {
+    write_sweep(
+        dir,
+        &Spec {
+            env: "crane",
+            base: "kumaraswamy",
+            swap: Some("gaussian"),
+            seeds: &[3, 5],
+            episodes: 5,
+            seed: 12,
+        },
+    )
+    .unwrap();
+}
+
+/// Reads a CSV into (header, rows).
+fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let head = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    (head, rows)
+}
+
+fn field(head: &[String], row: &[String], name: &str) -> f64 {
+    let i = head
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("{name}"));
+    if row[i].is_empty() {
+        f64::NAN
+    } else {
+        row[i].parse().unwrap()
+    }
+}
+
+fn same(a: f64, b: f64) -> bool {
+    (a.is_nan() && b.is_nan()) || a == b
+}
+
+#[test]
+fn report_writes_every_table_and_figure_and_they_parse() {
+    let root = tmp("all");
+    let (a, b, c) = (
+        root.join("lunar-a"),
+        root.join("lunar-b"),
+        root.join("crane-a"),
+    );
+    lunar(&a);
+    write_sweep(
+        &b,
+        &Spec {
+            env: "lunar",
+            base: "beta",
+            swap: None,
+            seeds: &[0, 1],
+            episodes: 3,
+            seed: 13,
+        },
+    )
+    .unwrap();
+    crane(&c);
+    let out = root.join("out");
+    let written = write_report(&[a, b, c], &out).unwrap();
+    let mut expected: Vec<String> = vec!["index.md".into()];
+    for env in ["lunar", "crane"] {
+        for t in [".md", ".csv", "-diagnostics.csv"] {
+            expected.push(format!("tables/{env}{t}"));
+        }
+        for f in [
+            "learning-curves",
+            "kl-grad-var",
+            "episode-length",
+            "iqm-improvement",
+        ] {
+            expected.push(format!("figures/{env}-{f}.png"));
+            expected.push(format!("figures/{env}-{f}.svg"));
+        }
+    }
+    expected.push("figures/action-densities.png".into());
+    expected.push("figures/action-densities.svg".into());
+    for e in &expected {
+        assert!(written.contains(&out.join(e)), "{e} not written");
+    }
+    assert_eq!(written.len(), expected.len());
+    for p in &written {
+        let bytes = std::fs::read(p).unwrap();
+        match p.extension().and_then(|e| e.to_str()) {
+            Some("png") => {
+                let dec = png::Decoder::new(std::io::Cursor::new(bytes));
+                let mut reader = dec.read_info().unwrap();
+                let mut buf = vec![0; reader.output_buffer_size()];
+                let info = reader.next_frame(&mut buf).unwrap();
+                assert!(info.width >= 800 && info.height >= 280, "{p:?}");
+                // Not a blank page: a good share of pixels are not white.
+                let ink = buf
+                    .chunks(3)
+                    .filter(|px| px.iter().any(|c| *c < 200))
+                    .count();
+                assert!(ink > 2000, "{p:?} nearly blank ({ink} dark pixels)");
+            }
+            Some("svg") => {
+                let text = String::from_utf8(bytes).unwrap();
+                let doc = roxmltree::Document::parse(&text).unwrap();
+                let texts = doc.descendants().filter(|n| n.has_tag_name("text")).count();
+                assert!(texts >= 8, "{p:?} has {texts} <text> elements");
+            }
+            _ => {}
+        }
+    }
+    let index = std::fs::read_to_string(out.join("index.md")).unwrap();
+    for e in expected.iter().filter(|e| e.ends_with(".png")) {
+        assert!(index.contains(e.as_str()), "index.md does not show {e}");
+    }
+    assert!(index.contains("Table 5") && index.contains("Table 6"));
+    assert!(index.contains("agree with it") && !index.contains("differ from summary.csv"));
+    assert!(index.contains("Per-action histograms"));
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// The table CSV equals stats.rs on the fixture's per-seed values and equals summary.csv.
+#[test]
+fn table_numbers_equal_stats_and_summary() {
+    let root = tmp("numbers");
+    let c = root.join("crane-a");
+    crane(&c);
+    let out = root.join("out");
+    write_report(std::slice::from_ref(&c), &out).unwrap();
+    let (th, trows) = read_csv(&out.join("tables/crane.csv"));
+    let (rh, rrows) = read_csv(&c.join("runs.csv"));
+    let (sh, srows) = read_csv(&c.join("summary.csv"));
+    // 2 variants x 2 models x 2 modes.
+    assert_eq!(trows.len(), 8);
+    let mut checked = 0;
+    for t in &trows {
+        let key = |h: &[String], r: &[String]| -> Vec<String> {
+            ["variant", "model", "mode"]
+                .iter()
+                .map(|k| r[h.iter().position(|x| x == k).unwrap()].clone())
+                .collect()
+        };
+        let k = key(&th, t);
+        for c in tables::TABLE6 {
+            let per_seed: Vec<f64> = rrows
+                .iter()
+                .filter(|r| key(&rh, r) == k)
+                .map(|r| field(&rh, r, c.metric))
+                .collect();
+            assert_eq!(per_seed.len(), 2);
+            let want = stats::summarize(&per_seed);
+            let srow = srows
+                .iter()
+                .find(|r| {
+                    key(&sh, r) == k
+                        && r[sh.iter().position(|x| x == "metric").unwrap()] == c.metric
+                })
+                .unwrap();
+            for (name, v) in data::SUMMARY_VALUES
+                .iter()
+                .zip(tables::summary_values(&want))
+            {
+                let got = field(&th, t, &format!("{}_{name}", c.metric));
+                assert!(
+                    same(got, v),
+                    "{k:?} {} {name}: table {got} vs stats {v}",
+                    c.metric
+                );
+                let sv = field(&sh, srow, name);
+                assert!(
+                    same(got, sv),
+                    "{k:?} {} {name}: table {got} vs summary {sv}",
+                    c.metric
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 8 * 5 * 8);
+    // The seed that never succeeded is left out of the completion time.
+    let swap_final = trows
+        .iter()
+        .find(|r| r[1] == "swap-gaussian" && r[4] == "final" && r[5] == "deterministic")
+        .unwrap();
+    assert_eq!(field(&th, swap_final, "completion_steps_n"), 1.0);
+    assert_eq!(field(&th, swap_final, "success_rate_n"), 2.0);
+    let md = std::fs::read_to_string(out.join("tables/crane.md")).unwrap();
+    assert!(md.contains("(n = 1)") && md.contains("stochastic") && md.contains("swap-gaussian"));
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_changed_summary_is_reported_not_hidden() {
+    let root = tmp("mismatch");
+    let c = root.join("lunar-a");
+    lunar(&c);
+    let path = c.join("summary.csv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    // Change the first return_mean mean of the summary.
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let i = lines
+        .iter()
+        .position(|l| l.contains(",return_mean,"))
+        .unwrap();
+    let mut f: Vec<String> = lines[i].split(',').map(String::from).collect();
+    f[7] = "12345".into();
+    lines[i] = f.join(",");
+    std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+    let out = root.join("out");
+    write_report(&[c], &out).unwrap();
+    let index = std::fs::read_to_string(out.join("index.md")).unwrap();
+    assert!(
+        index.contains("1 of") && index.contains("summary 12345"),
+        "{index}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+fn refused(dirs: &[PathBuf], out: &Path, names: &str) {
+    let err = write_report(dirs, out).unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains(names), "{msg} should name {names}");
+    assert!(!msg.contains('\n'), "one line: {msg}");
+    assert_eq!(err.exit_code(), 2, "{msg}");
+    assert!(!out.exists(), "{out:?} written on bad input");
+}
+
+#[test]
+fn bad_input_names_the_path_and_writes_nothing() {
+    let root = tmp("bad");
+    let good = root.join("good");
+    lunar(&good);
+    let out = root.join("out");
+    // Not a sweep: a folder without sweep.toml, and a path that does not exist.
+    let plain = root.join("plain");
+    std::fs::create_dir_all(&plain).unwrap();
+    refused(&[good.clone(), plain.clone()], &out, "plain");
+    refused(&[root.join("nowhere")], &out, "nowhere");
+    // A missing file.
+    let missing = root.join("missing");
+    lunar(&missing);
+    std::fs::remove_file(missing.join("episodes.csv")).unwrap();
+    refused(&[good.clone(), missing.clone()], &out, "episodes.csv");
+    let no_run = root.join("no-run");
+    lunar(&no_run);
+    std::fs::remove_file(no_run.join("base/seed1/eval.csv")).unwrap();
+    refused(&[no_run], &out, "seed1/eval.csv");
+    // Malformed CSVs: a word where a number goes, a ragged row, a missing column.
+    let bad_num = root.join("bad-num");
+    lunar(&bad_num);
+    let runs = bad_num.join("runs.csv");
+    let t = std::fs::read_to_string(&runs).unwrap();
+    let mut lines: Vec<&str> = t.lines().collect();
+    let broken = lines[2].replacen(",final,deterministic,", ",final,deterministic,abc", 1);
+    lines[2] = &broken;
+    std::fs::write(&runs, lines.join("\n")).unwrap();
+    refused(&[bad_num], &out, "runs.csv: line 3");
+    let ragged = root.join("ragged");
+    lunar(&ragged);
+    let p = ragged.join("base/seed0/progress.csv");
+    let t = std::fs::read_to_string(&p).unwrap();
+    std::fs::write(&p, t + "1,2,3\n").unwrap();
+    refused(&[ragged], &out, "progress.csv");
+    let nocol = root.join("nocol");
+    lunar(&nocol);
+    let p = nocol.join("episodes.csv");
+    let t = std::fs::read_to_string(&p).unwrap();
+    std::fs::write(&p, t.replacen("length", "len", 1)).unwrap();
+    refused(&[nocol], &out, "`length`");
+    let bad_toml = root.join("bad-toml");
+    lunar(&bad_toml);
+    std::fs::write(bad_toml.join("sweep.toml"), "seeds = [").unwrap();
+    refused(&[bad_toml], &out, "sweep.toml");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn densities_are_the_families_pdfs_in_action_space() {
+    use statrs::distribution::{Beta, Continuous, Normal};
+    // Beta(2, 5) on x = (a + 1)/2: π(a) = pdf(x)/2 (statrs as the reference).
+    let a = [-0.9, -0.3, 0.0, 0.4, 0.95];
+    let got = plots::action_density("beta", 2.0, 5.0, &a).unwrap();
+    let beta = Beta::new(2.0, 5.0).unwrap();
+    for (ai, g) in a.iter().zip(got) {
+        let want = beta.pdf((ai + 1.0) / 2.0) / 2.0;
+        assert!(
+            (g - want).abs() < 1e-10 * want.max(1.0),
+            "beta at {ai}: {g} vs {want}"
+        );
+    }
+    // Kumaraswamy(2, 5): pdf(x) = a b x^(a-1) (1 - x^a)^(b-1).
+    let got = plots::action_density("kumaraswamy", 2.0, 5.0, &a).unwrap();
+    for (ai, g) in a.iter().zip(got) {
+        let x: f64 = (ai + 1.0) / 2.0;
+        let want = 10.0 * x * (1.0 - x * x).powi(4) / 2.0;
+        assert!(
+            (g - want).abs() < 1e-10 * want.max(1.0),
+            "kumaraswamy at {ai}"
+        );
+    }
+    // Squashed Gaussian: N(u; μ, σ) / (1 - a²) at u = atanh(a).
+    let got = plots::action_density("gaussian", 0.8, 0.5, &a).unwrap();
+    let n = Normal::new(0.8, 0.5).unwrap();
+    for (ai, g) in a.iter().zip(got) {
+        let want: f64 = n.pdf(f64::atanh(*ai)) / (1.0 - ai * ai);
+        assert!((g - want).abs() < 1e-10 * want.max(1.0), "gaussian at {ai}");
+    }
+}
