@@ -79,6 +79,9 @@ fn episode(rng: &mut Rng, crane: bool, skill: f64, stochastic: bool) -> (f64, f6
     }
 }
 
+/// (variant, distribution, model, mode).
+type CondKey = (String, String, String, String);
+
 /// Writes the sweep into `dir` (created; files in it replaced).
 pub fn write_sweep(dir: &Path, spec: &Spec) -> Result<()> {
     let crane = spec.env == "crane";
@@ -106,7 +109,7 @@ pub fn write_sweep(dir: &Path, spec: &Spec) -> Result<()> {
         RUN_METRICS.join(",")
     );
     // (variant, distribution, model, mode) -> per-seed metric rows, for summary.csv.
-    let mut per_cond: Vec<((String, String, String, String), Vec<Vec<f64>>)> = Vec::new();
+    let mut per_cond: Vec<(CondKey, Vec<Vec<f64>>)> = Vec::new();
     for (vi, (variant, dist)) in variants.iter().enumerate() {
         for &seed in spec.seeds {
             let skill = (0.55 + 0.3 * rng.uniform() - 0.15 * vi as f64).clamp(0.0, 1.0);

@@ -142,7 +142,7 @@ fn cell_texts(s: &Summary, c: &Column) -> Vec<String> {
 
 /// A Markdown table of `rows` (all of one condition or mixed; the condition is a column).
 pub fn markdown(rows: &[Row], columns: &[Column]) -> String {
-    let mut head = vec![
+    let mut head = [
         "Sweep",
         "Variant",
         "Distribution",

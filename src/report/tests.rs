@@ -262,13 +262,13 @@ fn bad_input_names_the_path_and_writes_nothing() {
     // Not a sweep: a folder without sweep.toml, and a path that does not exist.
     let plain = root.join("plain");
     std::fs::create_dir_all(&plain).unwrap();
-    refused(&[good.clone(), plain.clone()], &out, "plain");
+    refused(&[good.clone(), plain], &out, "plain");
     refused(&[root.join("nowhere")], &out, "nowhere");
     // A missing file.
     let missing = root.join("missing");
     lunar(&missing);
     std::fs::remove_file(missing.join("episodes.csv")).unwrap();
-    refused(&[good.clone(), missing.clone()], &out, "episodes.csv");
+    refused(&[good, missing], &out, "episodes.csv");
     let no_run = root.join("no-run");
     lunar(&no_run);
     std::fs::remove_file(no_run.join("base/seed1/eval.csv")).unwrap();
