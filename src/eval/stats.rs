@@ -388,13 +388,16 @@ mod tests {
         }
     }
 
+    /// A 95% interval from strata and a bootstrap seed.
+    type IntervalOf = dyn Fn(&[Vec<f64>], u64) -> (f64, f64);
+
     /// Fraction of `reps` samples of size `n` whose 95% interval contains `truth`.
     fn coverage(
         reps: usize,
         n: usize,
         truth: f64,
         draw: &dyn Fn(&mut Rng) -> f64,
-        interval: &dyn Fn(&[Vec<f64>], u64) -> (f64, f64),
+        interval: &IntervalOf,
     ) -> f64 {
         let mut rng = Rng::seed_from(2021);
         let mut hit = 0;

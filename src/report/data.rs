@@ -347,9 +347,9 @@ pub fn read_sweep(dir: &Path) -> Result<Sweep> {
     let mut curves = BTreeMap::new();
     for r in &runs {
         let key = (r.variant.clone(), r.seed);
-        if !curves.contains_key(&key) {
+        if let std::collections::btree_map::Entry::Vacant(slot) = curves.entry(key) {
             let run_dir = dir.join(&r.variant).join(format!("seed{}", r.seed));
-            curves.insert(key, read_curves(&run_dir)?);
+            slot.insert(read_curves(&run_dir)?);
         }
     }
     let name = dir

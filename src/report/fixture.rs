@@ -79,6 +79,9 @@ fn episode(rng: &mut Rng, crane: bool, skill: f64, stochastic: bool) -> (f64, f6
     }
 }
 
+/// A drawn test episode: ((return, length, success, collision), wall seconds).
+type Drawn = ((f64, f64, f64, f64), f64);
+
 /// (variant, distribution, model, mode).
 type CondKey = (String, String, String, String);
 
@@ -144,9 +147,8 @@ pub fn write_sweep(dir: &Path, spec: &Spec) -> Result<()> {
                         );
                         eps.push((e, wall));
                     }
-                    let col = |f: &dyn Fn(&((f64, f64, f64, f64), f64)) -> f64| -> Vec<f64> {
-                        eps.iter().map(f).collect()
-                    };
+                    let col =
+                        |f: &dyn Fn(&Drawn) -> f64| -> Vec<f64> { eps.iter().map(f).collect() };
                     let returns = col(&|e| e.0 .0);
                     let ok: Vec<f64> = eps
                         .iter()

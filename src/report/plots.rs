@@ -75,6 +75,10 @@ pub struct Grid<P> {
 
 fn si(x: f64) -> String {
     let a = x.abs();
+    // A tick at zero computed as -2e-16 is zero.
+    if a < 1e-12 {
+        return "0".into();
+    }
     if a >= 1e6 {
         format!("{:.1}M", x / 1e6)
     } else if a >= 1e3 {
@@ -614,7 +618,7 @@ fn iqm_and_improvement(env: &EnvReport) -> Result<Figure> {
             if v.is_empty() {
                 continue;
             }
-            let (low, high) = stats::iqm_ci95(&[v.clone()], b, seed);
+            let (low, high) = stats::iqm_ci95(std::slice::from_ref(&v), b, seed);
             iqm_rows.push(IntervalRow {
                 label: format!("{} · {mode}", g.label()),
                 colour: *colour,
@@ -631,7 +635,12 @@ fn iqm_and_improvement(env: &EnvReport) -> Result<Figure> {
                 if x.is_empty() || y.is_empty() {
                     continue;
                 }
-                let (low, high) = stats::prob_improvement_ci95(&[x.clone()], &[y.clone()], b, seed);
+                let (low, high) = stats::prob_improvement_ci95(
+                    std::slice::from_ref(&x),
+                    std::slice::from_ref(&y),
+                    b,
+                    seed,
+                );
                 poi_rows.push(IntervalRow {
                     label: format!("P({} > {}) · {mode}", gi.label(), gj.label()),
                     colour: *ci,

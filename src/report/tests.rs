@@ -279,7 +279,10 @@ fn bad_input_names_the_path_and_writes_nothing() {
     let runs = bad_num.join("runs.csv");
     let t = std::fs::read_to_string(&runs).unwrap();
     let mut lines: Vec<&str> = t.lines().collect();
-    let broken = lines[2].replacen(",final,deterministic,", ",final,deterministic,abc", 1);
+    // Line 3's `episodes` field (the 7th) becomes a word.
+    let mut fields: Vec<&str> = lines[2].split(',').collect();
+    fields[6] = "abc";
+    let broken = fields.join(",");
     lines[2] = &broken;
     std::fs::write(&runs, lines.join("\n")).unwrap();
     refused(&[bad_num], &out, "runs.csv: line 3");
