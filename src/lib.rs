@@ -15,6 +15,7 @@ pub mod nn;
 pub mod policy;
 pub mod ppo;
 pub mod render;
+pub mod report;
 pub mod rng;
 pub mod run;
 

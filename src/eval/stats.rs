@@ -388,8 +388,8 @@ mod tests {
         }
     }
 
-    /// A 95% interval of stratified samples from a bootstrap seed.
-    type Interval = dyn Fn(&[Vec<f64>], u64) -> (f64, f64);
+    /// A 95% interval from strata and a bootstrap seed.
+    type IntervalOf = dyn Fn(&[Vec<f64>], u64) -> (f64, f64);
 
     /// Fraction of `reps` samples of size `n` whose 95% interval contains `truth`.
     fn coverage(
@@ -397,7 +397,7 @@ mod tests {
         n: usize,
         truth: f64,
         draw: &dyn Fn(&mut Rng) -> f64,
-        interval: &Interval,
+        interval: &IntervalOf,
     ) -> f64 {
         let mut rng = Rng::seed_from(2021);
         let mut hit = 0;
