@@ -14,5 +14,6 @@ pub mod policy;
 pub mod ppo;
 pub mod rng;
 pub mod run;
+pub mod tune;
 
 pub use error::Error;

@@ -1,0 +1,9 @@
+//! Hyperparameter tuning: the search space of a config's `[tune]` table, the TPE and random
+//! samplers, the median pruner, and the study stored in Optuna's RDB schema.
+//!
+//! `space` reads the `[tune]` table; `parzen`, `tpe` and `random` propose points and know
+//! nothing of training; `pruner` decides from intermediate values; `storage` is the SQLite
+//! study that many worker processes share and that Optuna and optuna-dashboard open; `study`
+//! runs trials through [`crate::run::Trainer`]. Nothing here prints: progress goes through
+//! the caller's callback.
+pub mod space;
