@@ -10,4 +10,5 @@ pub mod parzen;
 pub mod pruner;
 pub mod random;
 pub mod space;
+pub mod storage;
 pub mod tpe;
