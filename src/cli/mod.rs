@@ -11,6 +11,7 @@ use crate::error::{Error, Result};
 mod dist;
 mod play;
 mod train;
+mod tune;
 
 /// PPO with squashed-Gaussian, Kumaraswamy and Beta policies on a mini-crane and
 /// LunarLanderContinuous.
@@ -29,6 +30,8 @@ enum Command {
     Play(play::PlayArgs),
     /// Train a PPO agent from a TOML config (or continue a run with --resume).
     Train(train::TrainArgs),
+    /// Tune a config's [tune] search space with TPE, in an Optuna-compatible study file.
+    Tune(tune::TuneArgs),
 }
 
 /// Parses the process arguments, runs the command, and maps errors to one line and an exit
@@ -72,6 +75,7 @@ fn run(cli: Cli, out: &mut dyn Write) -> Result<()> {
         Command::Dist(args) => dist::run(&args, out),
         Command::Play(args) => play::run(&args, out),
         Command::Train(args) => train::run(&args, out),
+        Command::Tune(args) => tune::run(&args, out),
     }
 }
 

@@ -6,9 +6,11 @@
 //! study that many worker processes share and that Optuna and optuna-dashboard open; `study`
 //! runs trials through [`crate::run::Trainer`]. Nothing here prints: progress goes through
 //! the caller's callback.
+
 pub mod parzen;
 pub mod pruner;
 pub mod random;
 pub mod space;
 pub mod storage;
+pub mod study;
 pub mod tpe;
