@@ -28,7 +28,7 @@ use crate::error::{Error, Result};
 use crate::eval::EvalSummary;
 use crate::rng::{derive_seed, Rng};
 use crate::run::files::write_atomic;
-use crate::run::{Observer, ProgressRow, Trainer};
+use crate::run::{Control, Observer, ProgressRow, Trainer};
 
 /// Where and how a study runs.
 #[derive(Clone, Debug)]
@@ -598,9 +598,11 @@ impl TrialObserver<'_> {
 impl Observer for TrialObserver<'_> {
     fn on_update(&mut self, _row: &ProgressRow) {}
 
-    fn on_eval(&mut self, timesteps: u64, summary: &EvalSummary, is_final: bool) {
-        if !is_final {
-            self.report(timesteps, summary);
+    fn on_eval(&mut self, timesteps: u64, summary: &EvalSummary, is_final: bool) -> Control {
+        if !is_final && self.report(timesteps, summary) {
+            Control::Stop
+        } else {
+            Control::Continue
         }
     }
 }
