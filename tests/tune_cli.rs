@@ -1,0 +1,194 @@
+//! `crane-rl tune` as a user runs it, on tiny budgets: bad spaces and storage files refused
+//! before any trial, a study killed with SIGKILL mid-trial and run again, and workers sharing
+//! one study.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use crane_rl::tune::space::Direction;
+use crane_rl::tune::storage::{Storage, TrialState};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_crane-rl"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("crane-rl-tune-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// A tiny lunar study: 8 updates of 512 steps per trial, an evaluation every 1024 steps.
+fn tiny(dir: &Path, params: &str) -> PathBuf {
+    let p = dir.join("tiny.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "[env]\nid = \"lunar\"\n\n[policy]\ndistribution = \"gaussian\"\nactor_hidden = [16, 16]\ncritic_hidden = [16, 16]\n\n\
+             [ppo]\nn_envs = 4\nn_steps = 128\nbatch_size = 64\nn_epochs = 1\n\n\
+             [train]\ntotal_timesteps = 100000\neval_freq = 1024\neval_episodes = 1\nfinal_eval_episodes = 1\ncheckpoint_every = 4\n\n\
+             [tune]\nmetric = \"return_mean\"\ntotal_timesteps = 4096\nn_startup_trials = 2\nheartbeat_interval_s = 1\ngrace_period_s = 2\n\n\
+             [tune.params]\n{params}"
+        ),
+    )
+    .unwrap();
+    p
+}
+
+const SPACE: &str =
+    "\"ppo.actor_lr\" = { type = \"float\", low = 1e-5, high = 1e-3, log = true }\n\
+                     \"ppo.batch_size\" = { type = \"categorical\", choices = [64, 128] }\n";
+
+/// (finished, numbers in order, states) of the study in `db`.
+fn study(db: &Path, name: &str) -> (usize, Vec<u64>, Vec<TrialState>) {
+    let mut s = Storage::open(db).unwrap();
+    let id = s.study(name, Direction::Maximize).unwrap();
+    let t = s.trials(id).unwrap();
+    let finished = t.iter().filter(|t| t.state.is_finished_ok()).count();
+    (
+        finished,
+        t.iter().map(|t| t.number).collect(),
+        t.iter().map(|t| t.state).collect(),
+    )
+}
+
+#[test]
+fn bad_spaces_and_storage_files_are_refused_before_any_trial() {
+    let dir = tmp("bad");
+    let cases = [
+        ("\"ppo.gamma\" = { type = \"float\", low = 0.99, high = 0.9 }\n", "must be below high"),
+        ("\"ppo.ent_coef\" = { type = \"float\", low = 0.0, high = 0.1, log = true }\n", "low > 0"),
+        ("\"ppo.n_epochs\" = { type = \"int\", low = 1, high = 10, step = 4 }\n", "does not divide"),
+        ("\"ppo.no_such_key\" = { type = \"float\", low = 0.1, high = 0.2 }\n", "no_such_key"),
+        ("\"ppo.gamma\" = { type = \"float\", low = 0.9, high = 0.99 }\nppo.gamma = { type = \"float\", low = 0.9, high = 0.99 }\n", "duplicated key"),
+        ("\"policy.actor_hidden\" = { type = \"categorical\", choices = [] }\n", "choices is empty"),
+    ];
+    for (i, (params, want)) in cases.iter().enumerate() {
+        let out_dir = dir.join(format!("study{i}"));
+        let o = bin()
+            .args(["tune", "--trials", "2", "--config"])
+            .arg(tiny(&dir, params))
+            .arg("--out")
+            .arg(&out_dir)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert_eq!(o.status.code(), Some(2), "{params}: {}", text(&o));
+        assert!(err.contains(want), "{params}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(!out_dir.exists(), "{params}: something was written");
+    }
+    let junk = dir.join("junk.db");
+    std::fs::write(
+        &junk,
+        "this is not an SQLite database, it is a text file of some length",
+    )
+    .unwrap();
+    let o = bin()
+        .args(["tune", "--trials", "2", "--config"])
+        .arg(tiny(&dir, SPACE))
+        .arg("--storage")
+        .arg(&junk)
+        .arg("--out")
+        .arg(dir.join("junk-study"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(err.contains("not an Optuna study"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(!dir.join("junk-study").exists());
+}
+
+#[test]
+fn a_killed_study_run_again_reaches_exactly_the_requested_trials() {
+    let dir = tmp("kill");
+    let cfg = tiny(&dir, SPACE);
+    let out = dir.join("study");
+    let cmd = |trials: &str| {
+        let mut c = bin();
+        c.args(["tune", "--trials", trials, "--study", "s", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out);
+        c
+    };
+    let mut child = cmd("4")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it while trial 1 trains.
+    let t0 = Instant::now();
+    while !out.join("trials/0001/progress.csv").exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "trial 1 never started"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let (done, _, states) = study(&out.join("study.db"), "s");
+    assert_eq!(states.last(), Some(&TrialState::Running), "{states:?}");
+    assert!(done < 4);
+    let o = cmd("4").output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("marked FAIL and re-queued"), "{stdout}");
+    let (done, numbers, states) = study(&out.join("study.db"), "s");
+    assert_eq!(done, 4, "{states:?}");
+    assert_eq!(numbers, (0..numbers.len() as u64).collect::<Vec<_>>());
+    assert_eq!(states.iter().filter(|s| **s == TrialState::Fail).count(), 1);
+    assert!(!states.contains(&TrialState::Running));
+    // The same command again adds nothing.
+    let o = cmd("4").output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(study(&out.join("study.db"), "s").1, numbers);
+    for f in ["trials.csv", "best-1.toml", "best-2.toml", "best-3.toml"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let csv = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    assert_eq!(csv.lines().count(), numbers.len() + 1);
+    assert!(csv.starts_with("number,state,value,ppo.actor_lr,ppo.batch_size,"));
+    // A best trial is a ready-to-train config with the file's own budget.
+    let best = std::fs::read_to_string(out.join("best-1.toml")).unwrap();
+    assert!(best.contains("total_timesteps = 100000"), "{best}");
+    assert!(!best.contains("[tune]"));
+}
+
+#[test]
+fn workers_share_one_study() {
+    let dir = tmp("jobs");
+    let cfg = tiny(&dir, SPACE);
+    let out = dir.join("study");
+    let o = bin()
+        .args([
+            "tune", "--trials", "5", "--jobs", "2", "--study", "j", "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let (done, numbers, states) = study(&out.join("study.db"), "j");
+    assert_eq!(done, 5, "{states:?}");
+    assert_eq!(numbers, (0..5).collect::<Vec<_>>());
+    let lines = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter(|l| l.starts_with("trial "))
+        .count();
+    assert_eq!(lines, 5);
+}
