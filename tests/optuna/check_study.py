@@ -12,6 +12,8 @@ import optuna
 
 
 def same(a, b):
+    if a == b:
+        return True
     if isinstance(a, float) or isinstance(b, float):
         if a is None or b is None:
             return a is b
