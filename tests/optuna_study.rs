@@ -71,6 +71,9 @@ fn space() -> Vec<(&'static str, Distribution)> {
     ]
 }
 
+/// A trial to write: internal values, final state, value, intermediate values.
+type Planned = (Vec<f64>, TrialState, Option<f64>, Vec<(u64, f64)>);
+
 #[test]
 fn optuna_loads_a_study_crane_rl_wrote() {
     let Some(py) = python() else { return };
@@ -80,7 +83,7 @@ fn optuna_loads_a_study_crane_rl_wrote() {
     let id = s.study("interop", Direction::Maximize).unwrap();
     let sp = space();
     // (internal values, final state, value, intermediate values)
-    let plan: Vec<(Vec<f64>, TrialState, Option<f64>, Vec<(u64, f64)>)> = vec![
+    let plan: Vec<Planned> = vec![
         (
             vec![3e-4, 10.0, 1.0, 0.0],
             TrialState::Complete,
