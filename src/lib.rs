@@ -18,5 +18,6 @@ pub mod render;
 pub mod report;
 pub mod rng;
 pub mod run;
+pub mod tune;
 
 pub use error::Error;

@@ -13,6 +13,7 @@ mod eval;
 mod play;
 mod report;
 mod train;
+mod tune;
 
 /// PPO with squashed-Gaussian, Kumaraswamy and Beta policies on a mini-crane and
 /// LunarLanderContinuous.
@@ -36,6 +37,8 @@ enum Command {
     Report(report::ReportArgs),
     /// Train a PPO agent from a TOML config (or continue a run with --resume).
     Train(train::TrainArgs),
+    /// Tune a config's [tune] search space with TPE, in an Optuna-compatible study file.
+    Tune(tune::TuneArgs),
 }
 
 /// Parses the process arguments, runs the command, and maps errors to one line and an exit
@@ -81,6 +84,7 @@ fn run(cli: Cli, out: &mut dyn Write) -> Result<()> {
         Command::Play(args) => play::run(&args, out),
         Command::Report(args) => report::run(&args, out),
         Command::Train(args) => train::run(&args, out),
+        Command::Tune(args) => tune::run(&args, out),
     }
 }
 
