@@ -3,8 +3,10 @@
 //!
 //! Every key, its default and its allowed range is a field below (this is the one place the
 //! defaults are written). Unknown keys, wrong types and out-of-range values are refused with
-//! the file, line, key and what is allowed. `--set table.key=value` overrides are applied on
-//! top and checked the same way.
+//! the file, line, key and what is allowed. `--set table.key=value` overrides are all applied
+//! to the file's settings before anything is checked, so their order does not matter and a bad
+//! value in the file can be fixed by one; `--set ppo.target_kl=none` switches an optional key
+//! off ([`OPTIONAL`]). `parse` turns text into a config, `rules` holds the range checks.
 //!
 //! The `[env]` table holds `id` (`lunar` or `crane`) and that environment's own settings
 //! ([`LunarConfig`], [`CraneConfig`]).
@@ -18,6 +20,12 @@ use crate::env::lunar::LunarConfig;
 use crate::error::{Error, Result};
 use crate::policy::network::{Activation, LogStd};
 use crate::policy::Deterministic;
+
+mod parse;
+mod rules;
+
+pub use parse::{parse, OPTIONAL};
+pub use rules::MAX_ROLLOUT;
 
 /// `[policy]`: the action distribution and the networks.
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -184,397 +192,10 @@ pub struct Config {
     pub train: TrainConfig,
 }
 
-/// The file as serde sees it: `[env]` stays a raw table until its `id` is known.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawConfig {
-    env: toml::Table,
-    #[serde(default)]
-    policy: PolicyConfig,
-    #[serde(default)]
-    ppo: PpoConfig,
-    #[serde(default)]
-    train: TrainConfig,
-}
-
-/// Where a message points: a file (and line), or a `--set` override.
-#[derive(Clone, Debug)]
-enum Origin<'a> {
-    File { path: &'a Path, text: &'a str },
-    Override(&'a str),
-}
-
-impl Origin<'_> {
-    fn error(&self, line: Option<usize>, message: String) -> Error {
-        match self {
-            Origin::File { path, .. } => Error::BadFile {
-                path: path.to_path_buf(),
-                message: match line {
-                    Some(l) => format!("line {l}: {message}"),
-                    None => message,
-                },
-            },
-            Origin::Override(o) => Error::Usage(format!("--set {o}: {message}")),
-        }
-    }
-
-    /// The line of `key` inside `[table]` (or a sub-table of it) in the file, if written there.
-    fn line_of(&self, table: &str, key: &str) -> Option<usize> {
-        let Origin::File { text, .. } = self else {
-            return None;
-        };
-        let mut current = String::new();
-        for (i, raw) in text.lines().enumerate() {
-            let l = raw.trim();
-            if l.starts_with('[') {
-                current = l.trim_matches(|c| c == '[' || c == ']').trim().to_string();
-                continue;
-            }
-            let in_table = current == table || current.starts_with(&format!("{table}."));
-            if in_table {
-                if let Some((k, _)) = l.split_once('=') {
-                    if k.trim().trim_matches('"') == key {
-                        return Some(i + 1);
-                    }
-                }
-            }
-        }
-        None
-    }
-}
-
-fn line_of_offset(text: &str, offset: usize) -> usize {
-    text[..offset.min(text.len())].matches('\n').count() + 1
-}
-
-/// The key a serde message is about: the last `field` in backticks after "unknown field".
-fn key_in_message(msg: &str) -> Option<String> {
-    let rest = msg.split("unknown field `").nth(1)?;
-    Some(rest.split('`').next()?.to_string())
-}
-
 /// Parses, checks and resolves a config file with `--set` overrides.
 pub fn load(path: &Path, overrides: &[String]) -> Result<Config> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::error::read_text(path)?;
     parse(path, &text, overrides)
-}
-
-/// [`load`] on text already read.
-pub fn parse(path: &Path, text: &str, overrides: &[String]) -> Result<Config> {
-    let origin = Origin::File { path, text };
-    // First the file alone, so every message about it can name its line.
-    let raw: RawConfig = toml::from_str(text).map_err(|e| toml_error(&origin, text, &e))?;
-    let mut cfg = resolve(raw, &origin)?;
-    if overrides.is_empty() {
-        return Ok(cfg);
-    }
-    let mut table: toml::Table = toml::from_str(text).map_err(|e| toml_error(&origin, text, &e))?;
-    for o in overrides {
-        apply_override(&mut table, o)?;
-        let origin = Origin::Override(o);
-        let raw: RawConfig = toml::Value::Table(table.clone())
-            .try_into()
-            .map_err(|e: toml::de::Error| origin.error(None, e.message().to_string()))?;
-        cfg = resolve(raw, &origin)?;
-    }
-    Ok(cfg)
-}
-
-fn toml_error(origin: &Origin, text: &str, e: &toml::de::Error) -> Error {
-    let line = e.span().map(|s| line_of_offset(text, s.start));
-    let mut msg = e.message().trim().to_string();
-    if let Some(line) = line {
-        // Name the key written on that line when the message does not.
-        let l = text.lines().nth(line - 1).unwrap_or("");
-        if let Some((k, _)) = l.split_once('=') {
-            let k = k.trim();
-            if !msg.contains(k) {
-                msg = format!("`{k}`: {msg}");
-            }
-        }
-    }
-    origin.error(line, msg)
-}
-
-fn apply_override(table: &mut toml::Table, o: &str) -> Result<()> {
-    let bad = |m: &str| Error::Usage(format!("--set {o}: {m}"));
-    let (path, value) = o
-        .split_once('=')
-        .ok_or_else(|| bad("expected table.key=value"))?;
-    let keys: Vec<&str> = path.trim().split('.').collect();
-    if keys.len() < 2 || keys.iter().any(|k| k.is_empty()) {
-        return Err(bad("expected table.key=value, e.g. ppo.ent_coef=0.01"));
-    }
-    let value = value.trim();
-    // A bare word that is not TOML (e.g. `kumaraswamy`) is taken as a string.
-    let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
-        Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(value.into())),
-        Err(_) => toml::Value::String(value.into()),
-    };
-    let mut cur = table;
-    for k in &keys[..keys.len() - 1] {
-        let entry = cur
-            .entry(k.to_string())
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        cur = entry
-            .as_table_mut()
-            .ok_or_else(|| bad(&format!("`{k}` is not a table")))?;
-    }
-    cur.insert(keys[keys.len() - 1].to_string(), parsed);
-    Ok(())
-}
-
-fn resolve(raw: RawConfig, origin: &Origin) -> Result<Config> {
-    let mut env_table = raw.env;
-    let id = match env_table.remove("id") {
-        Some(toml::Value::String(s)) => s,
-        Some(other) => {
-            return Err(origin.error(
-                origin.line_of("env", "id"),
-                format!("[env] id must be a string (lunar or crane), not {other}"),
-            ))
-        }
-        None => return Err(origin.error(None, "[env] needs id = \"lunar\" or \"crane\"".into())),
-    };
-    let env_err = |e: toml::de::Error| {
-        let msg = e.message().trim().to_string();
-        // Without the input text, toml names the key path on a line `in `a.b``.
-        let full = e.to_string();
-        let path = full
-            .lines()
-            .find_map(|l| l.strip_prefix("in `")?.strip_suffix('`'))
-            .map(str::to_string);
-        let key = key_in_message(&msg).or_else(|| {
-            path.as_ref()
-                .and_then(|p| p.rsplit('.').next().map(str::to_string))
-        });
-        let line = key.and_then(|k| origin.line_of("env", &k));
-        let at = path
-            .map(|p| format!("[env] {p}"))
-            .unwrap_or_else(|| "[env]".into());
-        origin.error(line, format!("{at}: {msg}"))
-    };
-    // The environments' own checks start their messages with the setting's name.
-    let invalid = |e: crate::env::EnvError| {
-        let msg = match e {
-            crate::env::EnvError::Config(m) => m,
-            other => other.to_string(),
-        };
-        let body = msg.strip_prefix(&format!("{id}: ")).unwrap_or(&msg);
-        let key = body
-            .split([' ', '='])
-            .next()
-            .filter(|k| {
-                !k.is_empty()
-                    && k.chars()
-                        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '.')
-            })
-            .map(|k| k.rsplit('.').next().unwrap_or(k).to_string());
-        let line = key.and_then(|k| origin.line_of("env", &k));
-        origin.error(line, format!("[env] {msg}"))
-    };
-    let env = match id.as_str() {
-        "lunar" => {
-            let c: LunarConfig = toml::Value::Table(env_table).try_into().map_err(env_err)?;
-            c.validate().map_err(invalid)?;
-            EnvConfig::Lunar(c)
-        }
-        "crane" => {
-            let c: CraneConfig = toml::Value::Table(env_table).try_into().map_err(env_err)?;
-            c.validate().map_err(invalid)?;
-            EnvConfig::Crane(c)
-        }
-        other => {
-            return Err(origin.error(
-                origin.line_of("env", "id"),
-                format!("[env] id: unknown environment `{other}` (allowed: lunar, crane)"),
-            ))
-        }
-    };
-    let cfg = Config {
-        env,
-        policy: raw.policy,
-        ppo: raw.ppo,
-        train: raw.train,
-    };
-    validate(&cfg, origin)?;
-    Ok(cfg)
-}
-
-fn validate(c: &Config, origin: &Origin) -> Result<()> {
-    let check = |ok: bool, table: &str, key: &str, value: String, allowed: &str| -> Result<()> {
-        if ok {
-            Ok(())
-        } else {
-            Err(origin.error(
-                origin.line_of(table, key),
-                format!("[{table}] {key} = {value} is out of range: allowed {allowed}"),
-            ))
-        }
-    };
-    let p = &c.policy;
-    check(
-        crate::policy::FAMILIES.contains(&p.distribution.as_str()),
-        "policy",
-        "distribution",
-        format!("{:?}", p.distribution),
-        "\"gaussian\", \"kumaraswamy\" or \"beta\"",
-    )?;
-    for (key, h) in [
-        ("actor_hidden", &p.actor_hidden),
-        ("critic_hidden", &p.critic_hidden),
-    ] {
-        check(
-            !h.is_empty() && h.len() <= 8 && h.iter().all(|&n| (1..=4096).contains(&n)),
-            "policy",
-            key,
-            format!("{h:?}"),
-            "1 to 8 layers of 1 to 4096 units",
-        )?;
-    }
-    check(
-        p.log_std_init.is_finite() && p.log_std_init.abs() <= 20.0,
-        "policy",
-        "log_std_init",
-        p.log_std_init.to_string(),
-        "[-20, 20]",
-    )?;
-    let o = &c.ppo;
-    let unit = |x: f64| (0.0..=1.0).contains(&x);
-    let pos = |x: f64| x.is_finite() && x > 0.0;
-    check(
-        (1..=1024).contains(&o.n_envs),
-        "ppo",
-        "n_envs",
-        o.n_envs.to_string(),
-        "1 to 1024",
-    )?;
-    check(
-        o.n_steps >= 1,
-        "ppo",
-        "n_steps",
-        o.n_steps.to_string(),
-        "at least 1",
-    )?;
-    check(
-        o.batch_size >= 1 && o.batch_size <= o.n_steps * o.n_envs,
-        "ppo",
-        "batch_size",
-        o.batch_size.to_string(),
-        &format!("1 to n_steps × n_envs = {}", o.n_steps * o.n_envs),
-    )?;
-    check(
-        o.n_epochs >= 1,
-        "ppo",
-        "n_epochs",
-        o.n_epochs.to_string(),
-        "at least 1",
-    )?;
-    check(unit(o.gamma), "ppo", "gamma", o.gamma.to_string(), "[0, 1]")?;
-    check(
-        unit(o.gae_lambda),
-        "ppo",
-        "gae_lambda",
-        o.gae_lambda.to_string(),
-        "[0, 1]",
-    )?;
-    check(
-        pos(o.clip_range),
-        "ppo",
-        "clip_range",
-        o.clip_range.to_string(),
-        "> 0",
-    )?;
-    if let Some(v) = o.clip_range_vf {
-        check(
-            pos(v),
-            "ppo",
-            "clip_range_vf",
-            v.to_string(),
-            "> 0 (or leave it out)",
-        )?;
-    }
-    check(
-        o.ent_coef.is_finite() && o.ent_coef >= 0.0,
-        "ppo",
-        "ent_coef",
-        o.ent_coef.to_string(),
-        ">= 0",
-    )?;
-    check(
-        o.vf_coef.is_finite() && o.vf_coef >= 0.0,
-        "ppo",
-        "vf_coef",
-        o.vf_coef.to_string(),
-        ">= 0",
-    )?;
-    check(
-        pos(o.max_grad_norm),
-        "ppo",
-        "max_grad_norm",
-        o.max_grad_norm.to_string(),
-        "> 0",
-    )?;
-    if let Some(v) = o.target_kl {
-        check(
-            pos(v),
-            "ppo",
-            "target_kl",
-            v.to_string(),
-            "> 0 (or leave it out)",
-        )?;
-    }
-    check(
-        pos(o.actor_lr) && o.actor_lr <= 1.0,
-        "ppo",
-        "actor_lr",
-        o.actor_lr.to_string(),
-        "(0, 1]",
-    )?;
-    check(
-        pos(o.critic_lr) && o.critic_lr <= 1.0,
-        "ppo",
-        "critic_lr",
-        o.critic_lr.to_string(),
-        "(0, 1]",
-    )?;
-    let t = &c.train;
-    check(
-        t.total_timesteps >= 1,
-        "train",
-        "total_timesteps",
-        t.total_timesteps.to_string(),
-        "at least 1",
-    )?;
-    check(
-        t.eval_episodes >= 1,
-        "train",
-        "eval_episodes",
-        t.eval_episodes.to_string(),
-        "at least 1",
-    )?;
-    check(
-        t.final_eval_episodes >= 1,
-        "train",
-        "final_eval_episodes",
-        t.final_eval_episodes.to_string(),
-        "at least 1",
-    )?;
-    check(
-        t.checkpoint_every >= 1,
-        "train",
-        "checkpoint_every",
-        t.checkpoint_every.to_string(),
-        "at least 1",
-    )?;
-    check(
-        (1..=64).contains(&t.env_threads),
-        "train",
-        "env_threads",
-        t.env_threads.to_string(),
-        "1 to 64",
-    )?;
-    Ok(())
 }
 
 impl Config {
@@ -697,5 +318,86 @@ mod tests {
         );
         let e = err(GOOD, &["gamma"]);
         assert!(e.contains("table.key=value"), "{e}");
+    }
+
+    #[test]
+    fn overrides_are_all_applied_before_one_check() {
+        // Each flag alone leaves an invalid config (48 does not divide 4 × 8, 32 does not divide
+        // 4 × 12); both together are valid, in either order.
+        let base = "[env]\nid = \"lunar\"\n[ppo]\nn_envs = 4\nn_steps = 8\nbatch_size = 32\n";
+        let sets = ["ppo.n_steps=12", "ppo.batch_size=48"];
+        let a = parse_str(base, &sets).unwrap();
+        let b = parse_str(base, &[sets[1], sets[0]]).unwrap();
+        assert_eq!((a.ppo.n_steps, a.ppo.batch_size), (12, 48));
+        assert_eq!(a, b);
+        // A bad value in the file is fixed by --set, and a bad override is the one blamed.
+        let bad_file = "[env]\nid = \"lunar\"\n[ppo]\ngamma = 1.5\n";
+        assert_eq!(
+            parse_str(bad_file, &["ppo.gamma=0.9"]).unwrap().ppo.gamma,
+            0.9
+        );
+        let bad_type = "[env]\nid = \"lunar\"\n[ppo]\ngamma = \"high\"\n";
+        assert_eq!(
+            parse_str(bad_type, &["ppo.gamma=0.5"]).unwrap().ppo.gamma,
+            0.5
+        );
+        let e = err(bad_file, &["ppo.gamma=0.9", "ppo.gamma=7"]);
+        assert!(e.starts_with("--set ppo.gamma=7:"), "{e}");
+        let e = err(bad_file, &["ppo.ent_coef=0.1"]);
+        assert!(
+            e.contains("test.toml: line 4:") && e.contains("gamma = 1.5"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn optional_keys_can_be_switched_off() {
+        let text = "[env]\nid = \"lunar\"\n[ppo]\ntarget_kl = 0.02\nclip_range_vf = 0.2\n";
+        let on = parse_str(text, &[]).unwrap();
+        assert_eq!(
+            (on.ppo.target_kl, on.ppo.clip_range_vf),
+            (Some(0.02), Some(0.2))
+        );
+        let off = parse_str(text, &["ppo.target_kl=none", "ppo.clip_range_vf=none"]).unwrap();
+        assert_eq!((off.ppo.target_kl, off.ppo.clip_range_vf), (None, None));
+        // Off survives the resolved config.toml.
+        assert_eq!(parse_str(&off.to_toml().unwrap(), &[]).unwrap(), off);
+        let e = err(text, &["ppo.gamma=none"]);
+        assert!(
+            e.contains("--set ppo.gamma=none") && e.contains("ppo.target_kl"),
+            "{e}"
+        );
+        let e = err(text, &["ppo.target_kl=-1"]);
+        assert!(e.contains("> 0 or none"), "{e}");
+    }
+
+    #[test]
+    fn batch_size_must_divide_the_rollout() {
+        let text = "[env]\nid = \"lunar\"\n[ppo]\nn_envs = 4\nn_steps = 100\nbatch_size = 64\n";
+        let e = err(text, &[]);
+        assert!(
+            e.contains("line 6")
+                && e.contains("batch_size = 64")
+                && e.contains("divisor of n_envs × n_steps = 400"),
+            "{e}"
+        );
+        assert!(parse_str(text, &["ppo.batch_size=80"]).is_ok());
+    }
+
+    #[test]
+    fn huge_sizes_are_refused_without_overflow() {
+        for n in ["1099511627776", "9223372036854775807"] {
+            let e = err(GOOD, &[&format!("ppo.n_steps={n}")]);
+            assert!(
+                e.contains(&format!("n_steps = {n}")) && e.contains("at most 16777216"),
+                "{e}"
+            );
+        }
+        let e = err(GOOD, &["ppo.n_steps=-1"]);
+        assert!(e.starts_with("--set ppo.n_steps=-1: [ppo] n_steps:"), "{e}");
+        // The largest rollout allowed passes the check.
+        let ok = parse_str(GOOD, &["ppo.n_envs=1024", "ppo.n_steps=16384"]).unwrap();
+        assert_eq!(ok.ppo.n_envs * ok.ppo.n_steps, MAX_ROLLOUT);
+        assert!(parse_str(GOOD, &["ppo.n_envs=1024", "ppo.n_steps=16385"]).is_err());
     }
 }

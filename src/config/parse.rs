@@ -1,0 +1,274 @@
+//! From text to a checked [`Config`]: the file is parsed, every `--set` override is applied to
+//! it, and only then is the result typed and checked, once. So the order of the flags does
+//! not matter and a bad value in the file can be fixed with `--set`.
+//!
+//! An error about a key blames the last `--set` that wrote the key, and otherwise the file and
+//! the key's line.
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use super::{rules, Config, EnvConfig, PolicyConfig, PpoConfig, TrainConfig};
+use crate::env::crane::CraneConfig;
+use crate::env::lunar::LunarConfig;
+use crate::env::EnvError;
+use crate::error::{Error, Result};
+
+/// Keys that may be switched off with `--set KEY=none` (in a file: leave the key out).
+pub const OPTIONAL: [&str; 2] = ["ppo.target_kl", "ppo.clip_range_vf"];
+
+/// The file as serde sees it: `[env]` stays a raw table until its `id` is known.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawConfig {
+    env: toml::Table,
+    #[serde(default)]
+    policy: PolicyConfig,
+    #[serde(default)]
+    ppo: PpoConfig,
+    #[serde(default)]
+    train: TrainConfig,
+}
+
+/// Where the settings came from: the file's text and the `--set` overrides on top of it.
+pub(super) struct Origin<'a> {
+    path: &'a Path,
+    text: &'a str,
+    overrides: &'a [String],
+}
+
+/// `ppo.gamma` as a message names it: `[ppo] gamma`.
+pub(super) fn shown(key: &str) -> String {
+    match key.split_once('.') {
+        Some((table, rest)) => format!("[{table}] {rest}"),
+        None => format!("[{key}]"),
+    }
+}
+
+impl Origin<'_> {
+    /// An error about the dotted `key` (e.g. `ppo.gamma`), or about no key in particular.
+    pub(super) fn error(&self, key: Option<&str>, message: String) -> Error {
+        if let Some(key) = key {
+            let written = |o: &&String| {
+                let k = override_key(o);
+                k == key || key.starts_with(&format!("{k}."))
+            };
+            if let Some(o) = self.overrides.iter().rev().find(written) {
+                return Error::Usage(format!("--set {o}: {message}"));
+            }
+        }
+        self.file_error(key.and_then(|k| self.line_of(k)), message)
+    }
+
+    fn file_error(&self, line: Option<usize>, message: String) -> Error {
+        Error::BadFile {
+            path: self.path.to_path_buf(),
+            message: match line {
+                Some(l) => format!("line {l}: {message}"),
+                None => message,
+            },
+        }
+    }
+
+    /// The line where the dotted `key` is written: under its table header, as a dotted key, or
+    /// (for keys inside arrays of tables) as its last part inside the same top-level table.
+    fn line_of(&self, key: &str) -> Option<usize> {
+        let (top, last) = (key.split('.').next()?, key.rsplit('.').next()?);
+        let mut current = String::new();
+        let mut loose = None;
+        for (i, raw) in self.text.lines().enumerate() {
+            let l = raw.trim();
+            if l.starts_with('[') {
+                current = l.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+                if current == key {
+                    return Some(i + 1);
+                }
+                continue;
+            }
+            let Some((k, _)) = l.split_once('=') else {
+                continue;
+            };
+            let k: String = k
+                .split('.')
+                .map(|p| p.trim().trim_matches('"'))
+                .collect::<Vec<_>>()
+                .join(".");
+            let full = if current.is_empty() {
+                k.clone()
+            } else {
+                format!("{current}.{k}")
+            };
+            if full == key {
+                return Some(i + 1);
+            }
+            let same_top = current.split('.').next() == Some(top);
+            if loose.is_none() && same_top && k.rsplit('.').next() == Some(last) {
+                loose = Some(i + 1);
+            }
+        }
+        loose
+    }
+}
+
+/// The dotted key an override writes (`ppo.gamma` for `ppo.gamma=0.9`).
+fn override_key(o: &str) -> &str {
+    o.split_once('=').map_or(o, |(k, _)| k).trim()
+}
+
+/// Parses the file, applies the overrides, then types and checks the result once.
+pub fn parse(path: &Path, text: &str, overrides: &[String]) -> Result<Config> {
+    let origin = Origin {
+        path,
+        text,
+        overrides,
+    };
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| syntax_error(&origin, &e))?;
+    for o in overrides {
+        apply_override(&mut table, o)?;
+    }
+    let raw: RawConfig = toml::Value::Table(table)
+        .try_into()
+        .map_err(|e| serde_error(&origin, "", &e))?;
+    let cfg = Config {
+        env: resolve_env(raw.env, &origin)?,
+        policy: raw.policy,
+        ppo: raw.ppo,
+        train: raw.train,
+    };
+    rules::validate(&cfg, &origin)?;
+    Ok(cfg)
+}
+
+/// A file that is not TOML: the parser's message at its line.
+fn syntax_error(origin: &Origin, e: &toml::de::Error) -> Error {
+    let line = e.span().map(|s| {
+        origin.text[..s.start.min(origin.text.len())]
+            .matches('\n')
+            .count()
+            + 1
+    });
+    origin.file_error(line, e.message().trim().to_string())
+}
+
+/// A value of the wrong type or an unknown key, found while typing the merged table. `prefix`
+/// is the dotted path of the table that was being typed (`env` for the environment's table).
+fn serde_error(origin: &Origin, prefix: &str, e: &toml::de::Error) -> Error {
+    let msg = e.message().trim().to_string();
+    // Without input text, toml names the path on a line `in `a.b``.
+    let full = e.to_string();
+    let mut parts: Vec<String> = prefix
+        .split('.')
+        .filter(|p| !p.is_empty())
+        .map(String::from)
+        .collect();
+    if let Some(path) = full
+        .lines()
+        .find_map(|l| l.strip_prefix("in `")?.strip_suffix('`'))
+    {
+        parts.extend(path.split('.').map(String::from));
+    }
+    let unknown = msg
+        .split("unknown field `")
+        .nth(1)
+        .and_then(|r| r.split('`').next());
+    // An unknown key is reported at its table; a bad value at its own name.
+    let at = match parts.as_slice() {
+        [] if unknown.is_none() => return origin.error(None, msg),
+        [] => "the top level".to_string(),
+        _ => shown(&parts.join(".")),
+    };
+    if let Some(field) = unknown {
+        parts.push(field.to_string());
+    }
+    let key = parts.join(".");
+    let msg = format!("{at}: {msg}");
+    origin.error(Some(&key), msg)
+}
+
+fn apply_override(table: &mut toml::Table, o: &str) -> Result<()> {
+    let bad = |m: &str| Error::Usage(format!("--set {o}: {m}"));
+    let (path, value) = o
+        .split_once('=')
+        .ok_or_else(|| bad("expected table.key=value"))?;
+    let path = path.trim();
+    let keys: Vec<&str> = path.split('.').collect();
+    if keys.len() < 2 || keys.iter().any(|k| k.is_empty()) {
+        return Err(bad("expected table.key=value, e.g. ppo.ent_coef=0.01"));
+    }
+    let value = value.trim();
+    let mut cur = table;
+    for k in &keys[..keys.len() - 1] {
+        let entry = cur
+            .entry(k.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        cur = entry
+            .as_table_mut()
+            .ok_or_else(|| bad(&format!("`{k}` is not a table")))?;
+    }
+    let last = keys[keys.len() - 1].to_string();
+    if value == "none" {
+        if !OPTIONAL.contains(&path) {
+            return Err(bad(&format!(
+                "only {} can be none (off)",
+                OPTIONAL.join(" and ")
+            )));
+        }
+        cur.remove(&last);
+        return Ok(());
+    }
+    // A bare word that is not TOML (e.g. `kumaraswamy`) is taken as a string.
+    let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+        Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(value.into())),
+        Err(_) => toml::Value::String(value.into()),
+    };
+    cur.insert(last, parsed);
+    Ok(())
+}
+
+/// Types `[env]` by its `id` and runs the environment's own checks.
+fn resolve_env(mut table: toml::Table, origin: &Origin) -> Result<EnvConfig> {
+    let id = match table.remove("id") {
+        Some(toml::Value::String(s)) => s,
+        Some(other) => {
+            let msg = format!("[env] id must be a string (lunar or crane), not {other}");
+            return Err(origin.error(Some("env.id"), msg));
+        }
+        None => return Err(origin.error(None, "[env] needs id = \"lunar\" or \"crane\"".into())),
+    };
+    // The environments' own checks start their messages with the setting's name.
+    let invalid = |e: EnvError| {
+        let msg = match e {
+            EnvError::Config(m) => m,
+            other => other.to_string(),
+        };
+        let body = msg.strip_prefix(&format!("{id}: ")).unwrap_or(&msg);
+        let key = body
+            .split([' ', '='])
+            .next()
+            .filter(|k| {
+                !k.is_empty()
+                    && k.chars()
+                        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '.')
+            })
+            .map(|k| format!("env.{k}"));
+        origin.error(key.as_deref(), format!("[env] {msg}"))
+    };
+    let typed = |e: toml::de::Error| serde_error(origin, "env", &e);
+    Ok(match id.as_str() {
+        "lunar" => {
+            let c: LunarConfig = toml::Value::Table(table).try_into().map_err(typed)?;
+            c.validate().map_err(invalid)?;
+            EnvConfig::Lunar(c)
+        }
+        "crane" => {
+            let c: CraneConfig = toml::Value::Table(table).try_into().map_err(typed)?;
+            c.validate().map_err(invalid)?;
+            EnvConfig::Crane(c)
+        }
+        other => {
+            let msg = format!("[env] id: unknown environment `{other}` (allowed: lunar, crane)");
+            return Err(origin.error(Some("env.id"), msg));
+        }
+    })
+}
