@@ -2,7 +2,8 @@
 //! checkpoints) is an [`Error`] whose message names what is wrong and where; the binary prints
 //! it on one line and exits with [`Error::exit_code`].
 
-use std::path::PathBuf;
+use std::io::ErrorKind;
+use std::path::{Path, PathBuf};
 
 use crate::env::EnvError;
 
@@ -15,7 +16,9 @@ pub enum Error {
     /// A file the user pointed at is wrong (bad content, wrong shape); names the file and spot.
     #[error("{path}: {message}")]
     BadFile { path: PathBuf, message: String },
-    #[error("{path}: {source}")]
+    /// A file or folder could not be read or written; the message names the path and the
+    /// cause in words (`permission denied`, `is a directory, not a file`, ...).
+    #[error("{}: {}", path.display(), cause(source))]
     Io {
         path: PathBuf,
         #[source]
@@ -35,7 +38,7 @@ impl Error {
     pub fn exit_code(&self) -> u8 {
         match self {
             Error::Usage(_) | Error::BadFile { .. } | Error::Env(_) => 2,
-            Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => 2,
+            Error::Io { source, .. } if user_caused(source.kind()) => 2,
             Error::Io { .. } | Error::Tensor(_) | Error::Runtime(_) => 1,
         }
     }
@@ -53,3 +56,58 @@ impl Error {
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// I/O failures that come from the paths a user gave (as opposed to a full disk or a failing
+/// device, which exit 1).
+fn user_caused(kind: ErrorKind) -> bool {
+    use ErrorKind::*;
+    matches!(
+        kind,
+        NotFound
+            | PermissionDenied
+            | IsADirectory
+            | NotADirectory
+            | AlreadyExists
+            | InvalidData
+            | InvalidInput
+            | ReadOnlyFilesystem
+    )
+}
+
+/// The cause of an I/O failure in words, without the OS error number.
+fn cause(e: &std::io::Error) -> String {
+    match e.kind() {
+        ErrorKind::NotFound => "no such file or folder".into(),
+        ErrorKind::PermissionDenied => "permission denied".into(),
+        ErrorKind::IsADirectory => "is a folder, not a file".into(),
+        ErrorKind::NotADirectory => "a part of the path is a file, not a folder".into(),
+        ErrorKind::AlreadyExists => "exists already (as a file, not a folder)".into(),
+        ErrorKind::ReadOnlyFilesystem => "read-only file system".into(),
+        _ => {
+            let text = e.to_string();
+            let text = text.split(" (os error").next().unwrap_or(&text);
+            let mut c = text.chars();
+            c.next()
+                .map(|f| f.to_lowercase().chain(c).collect())
+                .unwrap_or_default()
+        }
+    }
+}
+
+/// Reads a text file the user named: a folder, unreadable file or bytes that are not UTF-8
+/// give one [`Error::Io`] naming the path and the cause (the line of the first bad byte).
+pub fn read_text(path: &Path) -> Result<String> {
+    if path.is_dir() {
+        return Err(Error::io(
+            path,
+            std::io::Error::from(ErrorKind::IsADirectory),
+        ));
+    }
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let line = e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count() + 1;
+        let msg = format!("not UTF-8 text (line {line}, byte {at})");
+        Error::io(path, std::io::Error::new(ErrorKind::InvalidData, msg))
+    })
+}

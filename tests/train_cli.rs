@@ -222,6 +222,147 @@ fn bad_configs_and_flags_exit_2_and_write_nothing() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Runs `train` with `args`, expecting exit 2 with one line on stderr that holds every needle.
+fn refused(args: &[&std::ffi::OsStr], needles: &[&str]) -> String {
+    let out = bin()
+        .arg("train")
+        .arg("--no-progress")
+        .args(args)
+        .output()
+        .unwrap();
+    let msg = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {}", text(&out));
+    assert_eq!(msg.lines().count(), 1, "{msg}");
+    for n in needles {
+        assert!(msg.contains(n), "{args:?}: `{n}` not in {msg}");
+    }
+    msg
+}
+
+#[test]
+fn io_failures_name_the_path_and_cause_and_exit_2() {
+    let dir = tmp("io");
+    let good = small_config(&dir, "");
+    let os = |s: &str| std::ffi::OsString::from(s);
+    let path = |p: &Path| p.as_os_str().to_os_string();
+    // A folder given as the config file.
+    let folder = dir.join("a-folder");
+    std::fs::create_dir_all(&folder).unwrap();
+    let f = folder.to_string_lossy().to_string();
+    refused(
+        &[&os("--config"), &path(&folder)],
+        &[&f, "is a folder, not a file"],
+    );
+    // Bytes that are not UTF-8, on line 2.
+    let latin1 = dir.join("latin1.toml");
+    std::fs::write(&latin1, b"[env]\nid = \"lunar\" # caf\xe9\n").unwrap();
+    let l = latin1.to_string_lossy().to_string();
+    refused(
+        &[&os("--config"), &path(&latin1)],
+        &[&l, "not UTF-8 text (line 2"],
+    );
+    // A file nobody may read (root reads it anyway: then there is nothing to test).
+    let locked = dir.join("locked.toml");
+    std::fs::copy(&good, &locked).unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o000)).unwrap();
+    if std::fs::read(&locked).is_err() {
+        let l = locked.to_string_lossy().to_string();
+        refused(
+            &[&os("--config"), &path(&locked)],
+            &[&l, "permission denied"],
+        );
+    }
+    // --out under a file, and --out that is a file.
+    let file = dir.join("plain-file");
+    std::fs::write(&file, "x").unwrap();
+    let under = file.join("run");
+    let u = under.to_string_lossy().to_string();
+    refused(
+        &[&os("--config"), &path(&good), &os("--out"), &path(&under)],
+        &[&u, "is a file, not a folder"],
+    );
+    let fl = file.to_string_lossy().to_string();
+    refused(
+        &[&os("--config"), &path(&good), &os("--out"), &path(&file)],
+        &[&fl, "is a file, not a folder"],
+    );
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "x");
+    // --resume on a file.
+    refused(&[&os("--resume"), &path(&file)], &[&fl]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn sizes_are_checked_before_anything_is_written() {
+    let dir = tmp("sizes");
+    let good = small_config(&dir, "");
+    let run = dir.join("run");
+    let os = |s: &str| std::ffi::OsString::from(s);
+    let (cfg, out) = (
+        good.as_os_str().to_os_string(),
+        run.as_os_str().to_os_string(),
+    );
+    for (set, needle) in [
+        ("ppo.n_steps=1099511627776", "at most 16777216"),
+        ("ppo.n_steps=9223372036854775807", "at most 16777216"),
+        ("ppo.batch_size=100", "divisor of n_envs × n_steps = 512"),
+        (
+            "ppo.gamma=none",
+            "only ppo.target_kl and ppo.clip_range_vf can be none",
+        ),
+    ] {
+        let msg = refused(
+            &[
+                &os("--config"),
+                &cfg,
+                &os("--out"),
+                &out,
+                &os("--set"),
+                &os(set),
+            ],
+            &[needle],
+        );
+        assert!(msg.contains(&format!("--set {set}")), "{msg}");
+        assert!(!run.exists(), "{set}: nothing is written");
+    }
+    // The order of the flags does not matter, and --set fixes a bad value in the file.
+    let bad = dir.join("bad.toml");
+    let cfg_text = std::fs::read_to_string(&good).unwrap();
+    std::fs::write(
+        &bad,
+        cfg_text.replace("batch_size = 64", "batch_size = 100"),
+    )
+    .unwrap();
+    let bad_cfg = bad.as_os_str().to_os_string();
+    refused(
+        &[&os("--config"), &bad_cfg, &os("--out"), &out],
+        &["line 12", "batch_size = 100"],
+    );
+    assert!(!run.exists());
+    let out = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(&run)
+        .args([
+            "--set",
+            "ppo.batch_size=128",
+            "--set",
+            "train.total_timesteps=512",
+        ])
+        .args(["--set", "ppo.target_kl=none", "--set", "train.eval_freq=0"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let written = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(
+        written.contains("batch_size = 128") && !written.contains("target_kl"),
+        "{written}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// progress.csv without the timing columns, which differ between any two runs.
 fn progress_values(run: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(run.join("progress.csv")).unwrap();

@@ -39,6 +39,16 @@ impl RolloutBuffer {
         }
     }
 
+    /// Bytes the buffer holds when full, with GAE computed (None if that overflows u64):
+    /// per transition an f32 observation, f64 latents, f64 log-prob, f32 value and reward, a
+    /// done flag, f64 advantage and return.
+    pub fn bytes(n_steps: usize, n_envs: usize, obs_dim: usize, act_dim: usize) -> Option<u64> {
+        let per = 4 * obs_dim as u64 + 8 * act_dim as u64 + 8 + 4 + 4 + 1 + 8 + 8;
+        (n_steps as u64)
+            .checked_mul(n_envs as u64)?
+            .checked_mul(per)
+    }
+
     pub fn clear(&mut self) {
         self.obs.clear();
         self.latents.clear();

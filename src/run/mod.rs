@@ -247,6 +247,24 @@ fn load_params(ppo: &Ppo, ck: &Checkpoint, path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Most memory the rollout buffer may take; a config that needs more is refused before the
+/// run starts rather than aborting in the allocator.
+pub const MAX_ROLLOUT_BYTES: u64 = 4 << 30;
+
+fn check_memory(cfg: &Config, obs_dim: usize, act_dim: usize) -> Result<()> {
+    let o = &cfg.ppo;
+    match RolloutBuffer::bytes(o.n_steps, o.n_envs, obs_dim, act_dim) {
+        Some(b) if b <= MAX_ROLLOUT_BYTES => Ok(()),
+        b => Err(Error::usage(format!(
+            "[ppo] n_envs × n_steps = {} × {} transitions need {} of rollout memory; at most {} GiB is allowed",
+            o.n_envs,
+            o.n_steps,
+            b.map_or("more than 2^64 bytes".into(), |b| format!("{:.1} GiB", b as f64 / (1u64 << 30) as f64)),
+            MAX_ROLLOUT_BYTES >> 30
+        ))),
+    }
+}
+
 fn net_spec(cfg: &Config, obs_dim: usize, act_dim: usize) -> NetSpec {
     let p = &cfg.policy;
     NetSpec {
@@ -308,7 +326,18 @@ impl Trainer {
             )));
         }
         // Everything that can refuse the config does so before a file is written.
-        cfg.env.make()?;
+        let env = cfg.env.make()?;
+        check_memory(
+            &cfg,
+            env.observation_space().dim(),
+            env.action_space().dim(),
+        )?;
+        if dir.exists() && !dir.is_dir() {
+            return Err(Error::usage(format!(
+                "--out {}: is a file, not a folder",
+                dir.display()
+            )));
+        }
         if crate::policy::by_name(&cfg.policy.distribution).is_none() {
             return Err(Error::usage(format!(
                 "unknown distribution {}",
