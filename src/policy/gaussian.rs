@@ -206,9 +206,14 @@ mod tests {
     #[test]
     fn action_density_integrates_to_one_and_entropy_is_consistent() {
         for &(mu, sigma) in &[(0.0, 1.0), (0.3, 0.2), (2.0, 0.05), (-1.0, 3.0)] {
-            // In action space: ∫ π(act) d act over (-1, 1) via act = tanh(u).
-            let mass = expect(mu, sigma, |_| 1.0);
-            assert_rel(mass, 1.0, 1e-10);
+            // ∫ π(act) d act over (-1, 1) with the density training uses (the tensor log_prob),
+            // through act = tanh(u), d act = sech²(u) du: the Jacobian here is computed as
+            // −2 ln cosh u, apart from the softplus form inside log_prob.
+            let (lo, hi) = u_range(mu, sigma);
+            let breaks: Vec<f64> = (-8..=8).map(|k| mu + k as f64 * sigma).collect();
+            let mut density = |u: f64| (log_prob_scalar(mu, sigma, u) - 2.0 * u.cosh().ln()).exp();
+            let mass = integrate(&mut density, lo, hi, &breaks, 1e-12);
+            assert_rel(mass, 1.0, 1e-9);
             // The u-entropy the loss uses exceeds the action entropy by E[-ln(1 - tanh² u)] ≥ 0.
             let h_u = SquashedGaussian
                 .entropy(&t(mu), &t(sigma.ln()))

@@ -9,6 +9,8 @@ pub mod buffer;
 pub mod learner;
 pub mod normalize;
 pub mod rollout;
+#[cfg(test)]
+mod tests;
 
 pub use adam::Adam;
 pub use buffer::RolloutBuffer;

@@ -159,12 +159,28 @@ mod tests {
     }
 
     #[test]
-    fn reward_scaling_resets_returns_at_episode_ends() {
+    fn rewards_are_divided_by_the_running_return_std() {
+        // SB3's VecNormalize by hand (γ = 0.99, prior count 1e-4 at mean 0, var 1):
+        // step 1: returns [1, 2]; batch mean 1.5, var 0.25 → var = (1e-4 + 0.5 + 2.25·1e-4·2
+        // / 2.0001) / 2.0001 = 0.2501499869; rewards / √(var + 1e-8).
         let mut s = RewardScaler::new(true, 2, 0.99);
         let mut r = [1.0f32, 2.0];
         s.apply(&mut r, &[true, false]);
+        assert!(
+            (r[0] - 1.999_400_3).abs() < 1e-5 && (r[1] - 3.998_800_6).abs() < 1e-5,
+            "{r:?}"
+        );
+        // Env 0's return restarts at its episode end, env 1's goes on: returns [0.5, 2.48],
+        // var 0.6151404957, so a reward of 0.5 becomes 0.6375039 in both.
         assert_eq!(s.returns[0], 0.0);
-        assert!((s.returns[1] - 2.0).abs() < 1e-12);
-        assert!(r.iter().all(|v| v.is_finite() && v.abs() <= 10.0));
+        let mut r = [0.5f32, 0.5];
+        s.apply(&mut r, &[false, false]);
+        assert!((s.returns[1] - 2.48).abs() < 1e-6);
+        assert!(r.iter().all(|v| (v - 0.637_503_9).abs() < 1e-5), "{r:?}");
+        // A first reward of 1e6: var ≈ 1e-4·1e12 / 1.0001² ≈ 1e8, so 1e6 / 1e4 = 100 → 10.
+        let mut fresh = RewardScaler::new(true, 1, 0.99);
+        let mut big = [1e6f32];
+        fresh.apply(&mut big, &[false]);
+        assert_eq!(big, [10.0]);
     }
 }
