@@ -2,28 +2,12 @@
 //! rerun (finished seeds untouched, nothing trained twice), a corrupt run named while the
 //! others are scored, `--run` on existing folders, and bad input.
 
+mod common;
+use common::{bin, text, tmp};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Output, Stdio};
 use std::time::{Duration, Instant};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_crane-rl"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("crane-rl-eval-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 /// A tiny LunarLander config: 4 updates of 512 steps, validation every 1024.
 fn tiny_config(dir: &Path) -> PathBuf {
@@ -60,7 +44,7 @@ fn csv_rows(path: &Path) -> Vec<Vec<String>> {
 
 #[test]
 fn a_sweep_trains_every_seed_and_scores_both_models_in_both_modes() {
-    let dir = tmp("sweep");
+    let dir = tmp("eval-sweep");
     let cfg = tiny_config(&dir);
     let out = dir.join("sw");
     let o = eval(&cfg, &out, &["--seeds", "3", "--swap", "beta"]);
@@ -136,7 +120,7 @@ fn modified(p: &Path) -> std::time::SystemTime {
 
 #[test]
 fn a_killed_sweep_resumes_without_retraining_finished_seeds() {
-    let dir = tmp("kill");
+    let dir = tmp("eval-kill");
     let cfg = tiny_config(&dir);
     let out = dir.join("sw");
     let mut child = bin()
@@ -203,7 +187,7 @@ fn a_killed_sweep_resumes_without_retraining_finished_seeds() {
 
 #[test]
 fn a_corrupt_run_is_named_while_the_others_are_scored() {
-    let dir = tmp("corrupt");
+    let dir = tmp("eval-corrupt");
     let cfg = tiny_config(&dir);
     let out = dir.join("sw");
     assert!(eval(&cfg, &out, &["--seeds", "1"]).status.success());
@@ -233,7 +217,7 @@ fn a_corrupt_run_is_named_while_the_others_are_scored() {
 
 #[test]
 fn existing_runs_are_scored_with_run() {
-    let dir = tmp("runs");
+    let dir = tmp("eval-runs");
     let cfg = tiny_config(&dir);
     let out = dir.join("sw");
     assert!(eval(&cfg, &out, &["--seeds", "2"]).status.success());
@@ -285,7 +269,7 @@ fn existing_runs_are_scored_with_run() {
 
 #[test]
 fn bad_sweep_input_is_refused_with_one_line_and_nothing_written() {
-    let dir = tmp("bad");
+    let dir = tmp("eval-bad");
     let cfg = tiny_config(&dir);
     for (args, needle) in [
         (vec!["--seeds", "x"], "--seeds x"),

@@ -1,28 +1,12 @@
 //! `crane-rl train` as a user runs it: learning, bad input, exact resume after a kill, and a
 //! run that diverges.
 
+mod common;
+use common::{bin, text, tmp};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_crane-rl"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("crane-rl-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 /// A small, fast lunar config.
 fn small_config(dir: &Path, extra: &str) -> PathBuf {
@@ -49,7 +33,7 @@ fn final_return(stdout: &str) -> f64 {
 
 #[test]
 fn a_short_training_beats_the_random_policy_clearly() {
-    let dir = tmp("learn");
+    let dir = tmp("test-learn");
     let out = bin()
         .args([
             "train",
@@ -148,7 +132,7 @@ fn a_short_training_beats_the_random_policy_clearly() {
 
 #[test]
 fn bad_configs_and_flags_exit_2_and_write_nothing() {
-    let dir = tmp("bad");
+    let dir = tmp("test-bad");
     let cases = [
         ("[env]\nid = \"lunar\"\n[ppo]\nn_stepz = 3\n", "line 4"),
         ("[env]\nid = \"lunar\"\n[ppo]\ngamma = 1.5\n", "gamma = 1.5"),
@@ -241,7 +225,7 @@ fn refused(args: &[&std::ffi::OsStr], needles: &[&str]) -> String {
 
 #[test]
 fn io_failures_name_the_path_and_cause_and_exit_2() {
-    let dir = tmp("io");
+    let dir = tmp("test-io");
     let good = small_config(&dir, "");
     let os = |s: &str| std::ffi::OsString::from(s);
     let path = |p: &Path| p.as_os_str().to_os_string();
@@ -295,7 +279,7 @@ fn io_failures_name_the_path_and_cause_and_exit_2() {
 
 #[test]
 fn sizes_are_checked_before_anything_is_written() {
-    let dir = tmp("sizes");
+    let dir = tmp("test-sizes");
     let good = small_config(&dir, "");
     let run = dir.join("run");
     let os = |s: &str| std::ffi::OsString::from(s);
@@ -407,7 +391,7 @@ fn progress_rows(run: &Path) -> usize {
 
 #[test]
 fn a_killed_run_resumes_to_the_same_weights_and_rows() {
-    let dir = tmp("resume");
+    let dir = tmp("test-resume");
     let cfg = small_config(&dir, "");
     let whole = dir.join("whole");
     let out = bin()
@@ -457,7 +441,7 @@ fn a_killed_run_resumes_to_the_same_weights_and_rows() {
 
 #[test]
 fn a_run_killed_before_its_first_checkpoint_resumes_from_the_start() {
-    let dir = tmp("early");
+    let dir = tmp("test-early");
     let cfg = small_config(&dir, "");
     let text_cfg = std::fs::read_to_string(&cfg)
         .unwrap()
@@ -491,7 +475,7 @@ fn a_run_killed_before_its_first_checkpoint_resumes_from_the_start() {
 
 #[test]
 fn a_diverging_run_stops_naming_the_update_and_keeps_its_checkpoint() {
-    let dir = tmp("nan");
+    let dir = tmp("test-nan");
     let cfg = small_config(&dir, "");
     let run = dir.join("run");
     let ck = run.join("checkpoint.safetensors");

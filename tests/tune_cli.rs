@@ -2,31 +2,15 @@
 //! before any trial, a study killed with SIGKILL mid-trial and run again, and workers sharing
 //! one study.
 
+mod common;
+use common::{bin, text, tmp};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use crane_rl::tune::space::Direction;
 use crane_rl::tune::storage::{Storage, TrialState};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_crane-rl"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("crane-rl-tune-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 /// A tiny lunar study: 8 updates of 512 steps per trial, an evaluation every 1024 steps.
 fn tiny(dir: &Path, params: &str) -> PathBuf {
@@ -64,7 +48,7 @@ fn study(db: &Path, name: &str) -> (usize, Vec<u64>, Vec<TrialState>) {
 
 #[test]
 fn bad_spaces_and_storage_files_are_refused_before_any_trial() {
-    let dir = tmp("bad");
+    let dir = tmp("tune-bad");
     let cases = [
         ("\"ppo.gamma\" = { type = \"float\", low = 0.99, high = 0.9 }\n", "must be below high"),
         ("\"ppo.ent_coef\" = { type = \"float\", low = 0.0, high = 0.1, log = true }\n", "low > 0"),
@@ -112,7 +96,7 @@ fn bad_spaces_and_storage_files_are_refused_before_any_trial() {
 
 #[test]
 fn a_killed_study_run_again_reaches_exactly_the_requested_trials() {
-    let dir = tmp("kill");
+    let dir = tmp("tune-kill");
     let cfg = tiny(&dir, SPACE);
     let out = dir.join("study");
     let cmd = |trials: &str| {
@@ -170,7 +154,7 @@ fn a_killed_study_run_again_reaches_exactly_the_requested_trials() {
 
 #[test]
 fn workers_share_one_study() {
-    let dir = tmp("jobs");
+    let dir = tmp("tune-jobs");
     let cfg = tiny(&dir, SPACE);
     let out = dir.join("study");
     let o = bin()
