@@ -111,7 +111,61 @@ fn a_sweep_trains_every_seed_and_scores_both_models_in_both_modes() {
     assert_eq!(row[7], "3");
     let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert!(md.contains("swap-beta (beta, lunar): best model, stochastic actions (sample)"));
+    report_renders_the_best_and_median_seeds(&out, &dir.join("report"));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `report` on the real sweep replays the first test episode of the best and the median seed
+/// of each variant: the replay is the very episode `eval` scored (same return and length).
+fn report_renders_the_best_and_median_seeds(sweep: &Path, report: &Path) {
+    let o = bin()
+        .arg("report")
+        .arg(sweep)
+        .arg("--out")
+        .arg(report)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let index = std::fs::read_to_string(report.join("index.md")).unwrap();
+    assert!(report.join("figures/lunar-action-histograms.png").exists());
+    for v in ["base", "swap-beta"] {
+        let mut scored: Vec<(f64, u64)> = (0..3)
+            .map(|s| {
+                let t = csv_rows(&sweep.join(v).join(format!("seed{s}/test_episodes.csv")));
+                let r: Vec<f64> = t[1..]
+                    .iter()
+                    .filter(|r| r[0] == "final" && r[1] == "deterministic")
+                    .map(|r| r[5].parse().unwrap())
+                    .collect();
+                (r.iter().sum::<f64>() / r.len() as f64, s)
+            })
+            .collect();
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
+        for (which, seed) in [("best", scored[2].1), ("median", scored[1].1)] {
+            let dist = if v == "base" { "gaussian" } else { "beta" };
+            let gif = format!(
+                "episodes/lunar-{}-{dist}-{v}-seed{seed}.gif",
+                usize::from(v != "base")
+            );
+            let bytes = std::fs::read(report.join(&gif)).unwrap_or_else(|e| panic!("{gif}: {e}"));
+            assert!(bytes.starts_with(b"GIF89a"), "{gif}");
+            let t = csv_rows(&sweep.join(v).join(format!("seed{seed}/test_episodes.csv")));
+            let first = t[1..]
+                .iter()
+                .find(|r| r[0] == "final" && r[1] == "deterministic" && r[3] == "0")
+                .unwrap();
+            let ret: f64 = first[5].parse().unwrap();
+            let caption = index
+                .lines()
+                .find(|l| l.contains(&format!("{which} seed ({seed},")) && l.contains(dist))
+                .unwrap_or_else(|| panic!("no caption for {v} {which} seed {seed}:\n{index}"));
+            assert!(
+                caption.contains(&format!("{} steps, return {ret:.1}", first[6])),
+                "{caption} vs return {ret} length {}",
+                first[6]
+            );
+        }
+    }
 }
 
 fn modified(p: &Path) -> std::time::SystemTime {

@@ -233,7 +233,6 @@ fn train(
         let steps = progress.steps.load(Ordering::Relaxed);
         let elapsed = started.elapsed().as_secs_f64();
         let rate = steps as f64 / elapsed.max(1e-9);
-        let eta = (remaining.saturating_sub(steps)) as f64 / rate.max(1e-9);
         let what = match result {
             Ok(()) => "done".to_string(),
             Err(e) => format!("FAILED: {e}"),
@@ -243,7 +242,7 @@ fn train(
             job.variant,
             job.seed,
             rate,
-            hms(if steps >= remaining { 0.0 } else { eta })
+            eta(remaining, steps, rate)
         ));
     };
     let failures = std::thread::scope(|s| {
@@ -269,6 +268,17 @@ fn train(
     Ok(failures)
 }
 
+/// Time left at `rate` for the steps not yet taken; unknown ("?") until a step is measured.
+fn eta(remaining: u64, steps: u64, rate: f64) -> String {
+    if steps >= remaining {
+        hms(0.0)
+    } else if steps == 0 || rate <= 0.0 {
+        "?".into()
+    } else {
+        hms((remaining - steps) as f64 / rate)
+    }
+}
+
 fn hms(s: f64) -> String {
     let s = s.max(0.0) as u64;
     format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
@@ -276,7 +286,14 @@ fn hms(s: f64) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::parse_seeds;
+    use super::{eta, parse_seeds};
+
+    #[test]
+    fn eta_is_unknown_before_any_step_and_zero_at_the_end() {
+        assert_eq!(eta(1000, 0, 0.0), "?");
+        assert_eq!(eta(1000, 1000, 5.0), "0:00:00");
+        assert_eq!(eta(7200, 3600, 1.0), "1:00:00");
+    }
 
     #[test]
     fn seeds_are_a_count_or_a_list() {

@@ -14,10 +14,21 @@ pub struct ReportArgs {
     /// Where the report goes: index.md, tables/, figures/.
     #[arg(long, default_value = "report")]
     pub out: PathBuf,
+    /// In the rendered test episodes (best and median seed of each group), keep every K-th
+    /// step of the animation.
+    #[arg(long, value_name = "K", default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episode_every: u64,
+    /// Render no test episodes (they replay each chosen model once; this skips that).
+    #[arg(long, conflicts_with = "episode_every")]
+    pub no_episodes: bool,
 }
 
 pub fn run(args: &ReportArgs, out: &mut dyn Write) -> Result<()> {
-    let written = crate::report::write_report(&args.dirs, &args.out)?;
+    let opts = crate::report::Options {
+        episodes_every: (!args.no_episodes)
+            .then(|| usize::try_from(args.episode_every).unwrap_or(usize::MAX)),
+    };
+    let written = crate::report::write_report(&args.dirs, &args.out, &opts)?;
     emit(
         out,
         &format!(

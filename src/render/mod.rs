@@ -10,6 +10,7 @@
 //! Depends on [`crate::env`] only; nothing here writes files or prints.
 
 pub mod crane;
+pub mod episode;
 mod font;
 mod gif;
 pub mod lunar;

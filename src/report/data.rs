@@ -94,6 +94,17 @@ pub struct RunCurves {
     pub progress: Vec<(f64, f64, f64, f64)>,
 }
 
+/// One bin of a run's test-action histogram (test_actions.csv): how many actions of component
+/// `dim` fell in [low, high) under a test condition.
+#[derive(Clone, Debug)]
+pub struct ActionBin {
+    pub cond: Cond,
+    pub dim: usize,
+    pub low: f64,
+    pub high: f64,
+    pub count: f64,
+}
+
 /// One sweep folder.
 #[derive(Clone, Debug)]
 pub struct Sweep {
@@ -109,6 +120,9 @@ pub struct Sweep {
     pub summary: Vec<SummaryRow>,
     /// Keyed by (variant, seed).
     pub curves: BTreeMap<(String, u64), RunCurves>,
+    /// Test-action histograms keyed by (variant, seed); a run without test_actions.csv (a
+    /// sweep written before it existed) has none.
+    pub actions: BTreeMap<(String, u64), Vec<ActionBin>>,
 }
 
 /// A CSV file read into rows of strings, with its header's column positions.
@@ -301,6 +315,34 @@ fn read_curves(run_dir: &Path) -> Result<RunCurves> {
     Ok(RunCurves { eval, progress })
 }
 
+fn read_actions(path: &Path) -> Result<Vec<ActionBin>> {
+    let t = Table::read(path)?;
+    let mut out = Vec::new();
+    for (line, row) in &t.rows {
+        let dim = t.num(*line, row, "dim")?;
+        if !(dim >= 0.0 && dim.fract() == 0.0 && dim < 64.0) {
+            return Err(t.bad(*line, format!("`dim` is not an action index: {dim}")));
+        }
+        let (low, high) = (t.num(*line, row, "low")?, t.num(*line, row, "high")?);
+        let count = t.num(*line, row, "count")?;
+        let ordered = low < high && count >= 0.0;
+        if !ordered {
+            return Err(t.bad(
+                *line,
+                format!("a bin needs low < high and a count ≥ 0, not [{low}, {high}) × {count}"),
+            ));
+        }
+        out.push(ActionBin {
+            cond: t.cond(*line, row)?,
+            dim: dim as usize,
+            low,
+            high,
+            count,
+        });
+    }
+    Ok(out)
+}
+
 /// A scalar or list of sweep.toml as text, "?" when absent.
 fn toml_text(v: Option<&toml::Value>) -> String {
     match v {
@@ -345,11 +387,16 @@ pub fn read_sweep(dir: &Path) -> Result<Sweep> {
         Vec::new()
     };
     let mut curves = BTreeMap::new();
+    let mut actions = BTreeMap::new();
     for r in &runs {
         let key = (r.variant.clone(), r.seed);
-        if let std::collections::btree_map::Entry::Vacant(slot) = curves.entry(key) {
+        if let std::collections::btree_map::Entry::Vacant(slot) = curves.entry(key.clone()) {
             let run_dir = dir.join(&r.variant).join(format!("seed{}", r.seed));
             slot.insert(read_curves(&run_dir)?);
+            let hist = run_dir.join("test_actions.csv");
+            if hist.exists() {
+                actions.insert(key, read_actions(&hist)?);
+            }
         }
     }
     let name = dir
@@ -365,5 +412,6 @@ pub fn read_sweep(dir: &Path) -> Result<Sweep> {
         test_episodes,
         summary,
         curves,
+        actions,
     })
 }

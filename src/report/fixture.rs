@@ -230,7 +230,28 @@ pub fn write_sweep(dir: &Path, spec: &Spec) -> Result<()> {
     put(&dir.join("summary.csv"), &summary)
 }
 
-/// One run folder's eval.csv and progress.csv; returns (auc, (kl mean, kl max), grad_var mean).
+/// A run's test_actions.csv: 40 bins on [-1, 1] per model, mode and action component, with
+/// counts peaked where a skilled policy would act.
+fn test_actions(crane: bool, rng: &mut Rng) -> String {
+    let mut t = String::from("model,mode,action,dim,bin,low,high,count\n");
+    let dims = if crane { 4 } else { 2 };
+    for model in ["final", "best"] {
+        for (mode, action) in [("deterministic", "mean"), ("stochastic", "sample")] {
+            for dim in 0..dims {
+                let centre = rng.uniform_range(-0.8, 0.8);
+                for bin in 0..40 {
+                    let (lo, hi) = (-1.0 + 0.05 * bin as f64, -0.95 + 0.05 * bin as f64);
+                    let z = (0.5 * (lo + hi) - centre) / 0.3;
+                    let count = (200.0 * (-0.5 * z * z).exp() * rng.uniform()).floor();
+                    let _ = writeln!(t, "{model},{mode},{action},{dim},{bin},{lo},{hi},{count}");
+                }
+            }
+        }
+    }
+    t
+}
+
+/// One run folder's eval.csv, progress.csv and test_actions.csv; returns (auc, (kl mean, kl max), grad_var mean).
 fn write_run(dir: &Path, crane: bool, skill: f64, rng: &mut Rng) -> Result<(f64, (f64, f64), f64)> {
     let mut eval = format!("{EVAL_HEADER}\n");
     let mut scores = Vec::new();
@@ -287,6 +308,7 @@ fn write_run(dir: &Path, crane: bool, skill: f64, rng: &mut Rng) -> Result<(f64,
     }
     put(&dir.join("eval.csv"), &eval)?;
     put(&dir.join("progress.csv"), &progress)?;
+    put(&dir.join("test_actions.csv"), &test_actions(crane, rng))?;
     let kl_max = kls.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     Ok((
         stats::mean(&scores),

@@ -4,6 +4,7 @@
 use std::fmt::Write as _;
 
 use super::data::Sweep;
+use super::episodes::EpisodeSection;
 use super::figures::Figure;
 use super::EnvReport;
 use crate::eval::stats;
@@ -112,17 +113,29 @@ impl Page {
         }
     }
 
+    pub fn episodes(&mut self, section: &EpisodeSection) {
+        let t = &mut self.text;
+        t.push_str("\n### Test episodes, best and median seed\n");
+        if section.shown.is_empty() && section.missing.is_empty() {
+            t.push_str("\nNo run has a final deterministic score to choose seeds by.\n");
+        }
+        for s in &section.shown {
+            let _ = write!(t, "\n![{}]({})\n\n{}\n", s.path, s.path, s.caption);
+        }
+        if !section.missing.is_empty() {
+            t.push_str("\nNot rendered (no model file):\n\n");
+            for m in &section.missing {
+                let _ = writeln!(t, "- {m}");
+            }
+        }
+    }
+
     pub fn densities(&mut self, f: &Figure) {
         self.text.push_str("\n## Action distributions\n");
         figure(&mut self.text, f);
     }
 
-    pub fn finish(mut self) -> String {
-        self.text.push_str(
-            "\n## Not shown\n\n\
-             - Per-action histograms of the test episodes: the sweep layout records no actions \
-             (episodes.csv has one row per episode), so there is nothing to draw them from.\n",
-        );
+    pub fn finish(self) -> String {
         self.text
     }
 }

@@ -5,7 +5,8 @@
 //! [`data`] reads a sweep, [`tables`] builds Table 5 / Table 6 in Markdown and CSV from the
 //! across-seed statistics of [`crate::eval::stats`], [`figures`] draws PNG and SVG with plotters
 //! (text in the embedded DejaVu Sans, never a system font), and [`write_report`] puts them and
-//! an `index.md` into one folder. Sweeps of the same environment share one table and one set of
+//! an `index.md` into one folder; [`histograms`] draws the test actions per component and
+//! [`episodes`] replays and renders a test episode of the best and the median seed. Sweeps of the same environment share one table and one set of
 //! figures; each (sweep, variant) is a *group*, one row per test condition (final or best
 //! model, deterministic or stochastic actions).
 //!
@@ -19,8 +20,10 @@ use crate::error::{Error, Result};
 use crate::run::files::write_atomic;
 
 pub mod data;
+pub mod episodes;
 pub mod figures;
 pub mod fixture;
+pub mod histograms;
 mod index;
 mod plots;
 pub mod tables;
@@ -176,8 +179,24 @@ pub struct Output {
     pub bytes: Vec<u8>,
 }
 
-/// Builds every table, figure and the index in memory.
-pub fn build(sweeps: &[Sweep]) -> Result<Vec<Output>> {
+/// What a report includes beyond its tables and figures.
+#[derive(Clone, Copy, Debug)]
+pub struct Options {
+    /// Render test episodes of the best and the median seed of each group as GIFs, keeping
+    /// every k-th step; `None` renders none.
+    pub episodes_every: Option<usize>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            episodes_every: Some(2),
+        }
+    }
+}
+
+/// Builds every table, figure, rendered episode and the index in memory.
+pub fn build(sweeps: &[Sweep], opts: &Options) -> Result<Vec<Output>> {
     let envs = by_env(sweeps);
     let mut out = Vec::new();
     let mut page = index::Page::new(sweeps);
@@ -204,6 +223,11 @@ pub fn build(sweeps: &[Sweep]) -> Result<Vec<Output>> {
         let figs = plots::env_figures(env)?;
         page.env_section(env, &md, &diag_md, compared, &mismatches, &figs);
         out.extend(figs.into_iter().flat_map(|f| f.outputs()));
+        if let Some(every) = opts.episodes_every {
+            let (gifs, section) = episodes::env_episodes(env, every)?;
+            page.episodes(&section);
+            out.extend(gifs);
+        }
     }
     let dens = plots::density_figure()?;
     page.densities(&dens);
@@ -215,11 +239,12 @@ pub fn build(sweeps: &[Sweep]) -> Result<Vec<Output>> {
     Ok(out)
 }
 
-/// `crane-rl report DIR... --out OUT`: reads the sweeps, builds everything, then writes it under
+/// `crane-rl report DIR... --out OUT`: reads the sweeps, builds everything (rendering test
+/// episodes as `opts` says), then writes it under
 /// `out` (folders created as needed, each file atomically). Returns the paths written.
-pub fn write_report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
+pub fn write_report(dirs: &[PathBuf], out: &Path, opts: &Options) -> Result<Vec<PathBuf>> {
     let sweeps = read_sweeps(dirs)?;
-    let files = build(&sweeps)?;
+    let files = build(&sweeps, opts)?;
     let mut written = Vec::new();
     for f in files {
         let path = out.join(&f.path);

@@ -427,7 +427,7 @@ fn validation_metric(env: &str) -> (usize, &'static str) {
 }
 
 /// The test metric of an environment (runs.csv column, axis text).
-fn test_metric(env: &str) -> (&'static str, &'static str) {
+pub(super) fn test_metric(env: &str) -> (&'static str, &'static str) {
     if env == "crane" {
         ("success_rate", "test success rate (fraction)")
     } else {
@@ -435,7 +435,7 @@ fn test_metric(env: &str) -> (&'static str, &'static str) {
     }
 }
 
-fn colours(env: &EnvReport) -> Vec<RGBColor> {
+pub(super) fn colours(env: &EnvReport) -> Vec<RGBColor> {
     group_colours(env.groups.iter().map(|g| g.distribution.as_str()))
 }
 
@@ -691,6 +691,7 @@ pub fn env_figures(env: &EnvReport) -> Result<Vec<Figure>> {
         kl_and_grad_var(env)?,
         episode_lengths(env)?,
         iqm_and_improvement(env)?,
+        super::histograms::action_histograms(env)?,
     ])
 }
 

@@ -90,7 +90,7 @@ fn report_writes_every_table_and_figure_and_they_parse() {
     .unwrap();
     crane(&c);
     let out = root.join("out");
-    let written = write_report(&[a, b, c], &out).unwrap();
+    let written = write_report(&[a, b, c], &out, &Options::default()).unwrap();
     let mut expected: Vec<String> = vec!["index.md".into()];
     for env in ["lunar", "crane"] {
         for t in [".md", ".csv", "-diagnostics.csv"] {
@@ -101,6 +101,7 @@ fn report_writes_every_table_and_figure_and_they_parse() {
             "kl-grad-var",
             "episode-length",
             "iqm-improvement",
+            "action-histograms",
         ] {
             expected.push(format!("figures/{env}-{f}.png"));
             expected.push(format!("figures/{env}-{f}.svg"));
@@ -147,6 +148,94 @@ fn report_writes_every_table_and_figure_and_they_parse() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// A pooled test-action histogram is every seed's counts of that bin over the pooled total,
+/// read straight from the runs' test_actions.csv files.
+#[test]
+fn action_histograms_pool_the_seeds_counts() {
+    let root = tmp("histograms");
+    let c = root.join("crane-a");
+    crane(&c);
+    let sweeps = read_sweeps(std::slice::from_ref(&c)).unwrap();
+    let envs = by_env(&sweeps);
+    let g = &envs[0].groups[0];
+    let cond = data::Cond {
+        model: "final".into(),
+        mode: "stochastic".into(),
+    };
+    let dim = 2;
+    let mut counts = vec![0.0; 40];
+    for seed in g.seeds() {
+        let path = c
+            .join(&g.variant)
+            .join(format!("seed{seed}/test_actions.csv"));
+        let (h, rows) = read_csv(&path);
+        for r in &rows {
+            if r[0] == "final" && r[1] == "stochastic" && field(&h, r, "dim") == dim as f64 {
+                counts[field(&h, r, "bin") as usize] += field(&h, r, "count");
+            }
+        }
+    }
+    let total: f64 = counts.iter().sum();
+    assert!(total > 0.0);
+    let pooled = histograms::pooled(g, &cond, dim);
+    assert_eq!(pooled.len(), 40);
+    for (k, (lo, hi, share)) in pooled.iter().enumerate() {
+        assert!((lo - (-1.0 + 0.05 * k as f64)).abs() < 1e-12 && hi > lo);
+        assert!((share - counts[k] / total).abs() < 1e-12, "bin {k}");
+    }
+    // Rendering no episodes is an option; the fixture has no model to render anyway.
+    let out = root.join("out");
+    let opts = Options {
+        episodes_every: None,
+    };
+    write_report(std::slice::from_ref(&c), &out, &opts).unwrap();
+    let index = std::fs::read_to_string(out.join("index.md")).unwrap();
+    assert!(!index.contains("Test episodes, best and median seed"));
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// The best and the median seed by the final deterministic score (the lower median for an
+/// even count, the lowest seed among equal scores).
+#[test]
+fn episodes_show_the_best_and_the_median_seed() {
+    let root = tmp("chosen");
+    let c = root.join("lunar-a");
+    lunar(&c);
+    let sweeps = read_sweeps(std::slice::from_ref(&c)).unwrap();
+    let envs = by_env(&sweeps);
+    for g in &envs[0].groups {
+        let cond = data::Cond {
+            model: "final".into(),
+            mode: "deterministic".into(),
+        };
+        let mut by_score: Vec<(f64, u64)> = g
+            .runs(&cond)
+            .iter()
+            .map(|r| (r.metric("return_mean"), r.seed))
+            .collect();
+        by_score.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let chosen = episodes::chosen_seeds(g, "return_mean");
+        assert_eq!(chosen[0].1, by_score.last().unwrap().1);
+        assert_eq!(chosen[0].0, "best");
+        if by_score.len() > 1 {
+            assert_eq!(
+                chosen[1],
+                (
+                    "median",
+                    by_score[(by_score.len() - 1) / 2].1,
+                    by_score[(by_score.len() - 1) / 2].0
+                )
+            );
+        }
+    }
+    // No model files in the fixture: the index says so instead of failing.
+    let out = root.join("out");
+    write_report(std::slice::from_ref(&c), &out, &Options::default()).unwrap();
+    let index = std::fs::read_to_string(out.join("index.md")).unwrap();
+    assert!(index.contains("Not rendered (no model file)"), "{index}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
 /// The table CSV equals stats.rs on the fixture's per-seed values and equals summary.csv.
 #[test]
 fn table_numbers_equal_stats_and_summary() {
@@ -154,7 +243,7 @@ fn table_numbers_equal_stats_and_summary() {
     let c = root.join("crane-a");
     crane(&c);
     let out = root.join("out");
-    write_report(std::slice::from_ref(&c), &out).unwrap();
+    write_report(std::slice::from_ref(&c), &out, &Options::default()).unwrap();
     let (th, trows) = read_csv(&out.join("tables/crane.csv"));
     let (rh, rrows) = read_csv(&c.join("runs.csv"));
     let (sh, srows) = read_csv(&c.join("summary.csv"));
@@ -235,7 +324,7 @@ fn a_changed_summary_is_reported_not_hidden() {
     lines[i] = f.join(",");
     std::fs::write(&path, lines.join("\n") + "\n").unwrap();
     let out = root.join("out");
-    write_report(&[c], &out).unwrap();
+    write_report(&[c], &out, &Options::default()).unwrap();
     let index = std::fs::read_to_string(out.join("index.md")).unwrap();
     assert!(
         index.contains("1 of") && index.contains("summary 12345"),
@@ -245,7 +334,7 @@ fn a_changed_summary_is_reported_not_hidden() {
 }
 
 fn refused(dirs: &[PathBuf], out: &Path, names: &str) {
-    let err = write_report(dirs, out).unwrap_err();
+    let err = write_report(dirs, out, &Options::default()).unwrap_err();
     let msg = err.to_string();
     assert!(msg.contains(names), "{msg} should name {names}");
     assert!(!msg.contains('\n'), "one line: {msg}");

@@ -2,24 +2,10 @@
 
 use std::fmt::Write as _;
 
-use super::episode::{Played, Recorder};
 use super::Format;
-use crate::env::crane::Crane;
-use crate::env::Step;
+
 use crate::render::crane::{CraneFrame, CraneRecording};
-
-/// The crane's action components, for the action-file reader's messages.
-pub const ACTIONS: [&str; 4] = ["slew", "luff", "telescope", "hoist"];
-
-impl Recorder<Crane> for CraneRecording {
-    fn start(env: &Crane, _obs: &[f32]) -> Option<Self> {
-        Some(CraneRecording::new(env))
-    }
-
-    fn record(&mut self, env: &Crane, _action: &[f32], step: &Step) {
-        CraneRecording::record(self, env, step.reward, &step.info.events);
-    }
-}
+use crate::render::episode::Played;
 
 fn metric(p: &Played<CraneRecording>, name: &str) -> bool {
     p.last

@@ -2,28 +2,11 @@
 
 use std::fmt::Write as _;
 
-use super::episode::{Played, Recorder};
 use super::Format;
-use crate::env::lunar::{LunarLander, Outcome};
-use crate::env::Step;
+use crate::env::lunar::Outcome;
+
+use crate::render::episode::Played;
 use crate::render::lunar::LunarRecording;
-
-/// The lander's action components, for the action-file reader's messages.
-pub const ACTIONS: [&str; 2] = ["main", "lateral"];
-
-impl Recorder<LunarLander> for LunarRecording {
-    fn start(env: &LunarLander, obs: &[f32]) -> Option<Self> {
-        LunarRecording::new(env, obs)
-    }
-
-    fn record(&mut self, env: &LunarLander, action: &[f32], step: &Step) {
-        let a = [
-            action.first().copied().unwrap_or(0.0),
-            action.get(1).copied().unwrap_or(0.0),
-        ];
-        LunarRecording::record(self, env, a, step);
-    }
-}
 
 /// How a played episode ended: the lander's outcome, or a time limit of its own when a
 /// replayed file ran out first.

@@ -21,11 +21,10 @@ use crate::render::{self, Recording};
 mod actions;
 mod controller;
 mod crane;
-mod episode;
 mod lunar;
 
+use crate::render::episode::{self, Played, Recorder};
 use controller::Choice;
-use episode::{Played, Recorder};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
@@ -214,9 +213,9 @@ fn plan(args: &PlayArgs) -> Result<Plan> {
     let choice = match (&args.actions, model) {
         (Some(path), _) => {
             let names: &[&str] = if id == "crane" {
-                &crane::ACTIONS
+                &crate::env::crane::ACTION_NAMES
             } else {
-                &lunar::ACTIONS
+                &crate::env::lunar::ACTION_NAMES
             };
             Choice::Replay(actions::read(path, names)?)
         }
@@ -266,12 +265,14 @@ fn episodes<E: crate::env::Env, R: Recorder<E>>(
     crane_cfg: Option<&crate::env::crane::CraneConfig>,
 ) -> Result<Vec<Played<R>>> {
     let record = args.trace.is_some() || plan.picture.is_some();
+    let dim = env.action_space().dim();
     let mut played = Vec::new();
     for i in 0..args.episodes {
         let seed = args.seed.wrapping_add(i);
-        let controller = plan.choice.controller(seed, crane_cfg);
+        let mut controller = plan.choice.controller(seed, crane_cfg);
+        let act = |obs: &[f32], step: usize| controller.act(obs, step, dim);
         let shown = record && i == plan.shown;
-        played.push(episode::play(env, seed, &plan.options, controller, shown)?);
+        played.push(episode::play(env, seed, &plan.options, act, shown)?);
     }
     Ok(played)
 }

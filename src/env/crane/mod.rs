@@ -40,6 +40,9 @@ pub use kinematics::{forward, ChainPose, JointMotion, Joints, Point};
 pub use scripted::Scripted;
 pub use sway::Sway;
 
+/// The action components in order (each a joint's speed command in [-1, 1]).
+pub const ACTION_NAMES: [&str; 4] = ["slew", "luff", "telescope", "hoist"];
+
 use crate::env::{check_action, BoxSpace, Env, EnvError, Info, ResetOptions, Step};
 use crate::rng::Rng;
 

@@ -19,6 +19,9 @@ pub use draws::Draws;
 pub use heuristic::heuristic;
 pub use lander::{LanderView, LunarLander, Outcome};
 
+/// The action components in order, as Gymnasium's LunarLanderContinuous reads them: the main and the lateral engine.
+pub const ACTION_NAMES: [&str; 2] = ["main", "lateral"];
+
 /// Gymnasium's constants, in its units (pixels where it uses pixels).
 pub(crate) mod consts {
     pub const FPS: f64 = 50.0;
