@@ -1,8 +1,9 @@
 //! The PPO learner: acting for rollouts and evaluation, and the clipped-surrogate update.
 //!
-//! [`Ppo::update`] reads as the algorithm: for each epoch, for each shuffled minibatch,
-//! ratio, clipped policy loss, (optionally clipped) value loss, entropy bonus, one Adam step
-//! after global-norm gradient clipping; early stop on `target_kl` as SB3 does it.
+//! [`Ppo::update`] reads as the algorithm (CleanRL's shape): for each epoch, for each shuffled
+//! minibatch, gather it, compute the losses (ratio, clipped surrogate, optionally clipped
+//! value loss, entropy bonus), stop early on `target_kl` as SB3 does, then one Adam step after
+//! global-norm gradient clipping. Each step is a named helper below it.
 
 use candle_core::{DType, Device, Tensor, Var};
 
@@ -146,155 +147,236 @@ impl Ppo {
         rng: &mut Rng,
     ) -> Result<UpdateStats, UpdateError> {
         let h = self.hyper.clone();
-        let n = buf.len();
-        let (od, ad) = (buf.obs_dim, buf.act_dim);
         let vars: Vec<&Var> = self.net.params.vars.iter().map(|(_, v)| v).collect();
         let lr_of: Vec<f64> = (0..vars.len())
             .map(|k| if k < self.net.n_actor { lrs.0 } else { lrs.1 })
             .collect();
-        let mut stats = UpdateStats {
-            explained_variance: buf.explained_variance(),
-            ..UpdateStats::default()
-        };
-        let mut idx: Vec<usize> = (0..n).collect();
-        let mut clip_fracs = Vec::new();
-        let mut kls = Vec::new();
-        let mut grad_var = GradVariance::default();
+        let mut tally = Tally::default();
+        let mut epochs_done = 0;
+        let mut idx: Vec<usize> = (0..buf.len()).collect();
         'epochs: for epoch in 0..h.n_epochs {
             rng.shuffle(&mut idx);
-            for (mb_i, mb) in idx.chunks(h.batch_size).enumerate() {
-                let b = mb.len();
+            for (minibatch, rows) in idx.chunks(h.batch_size).enumerate() {
                 let nonfinite = |what| UpdateError::NonFinite {
                     what,
                     epoch,
-                    minibatch: mb_i,
+                    minibatch,
                 };
-                // Gather the minibatch.
-                let obs: Vec<f32> = mb
-                    .iter()
-                    .flat_map(|&k| buf.obs[k * od..(k + 1) * od].iter().copied())
-                    .collect();
-                let lat: Vec<f64> = mb
-                    .iter()
-                    .flat_map(|&k| buf.latents[k * ad..(k + 1) * ad].iter().copied())
-                    .collect();
-                let old_logp: Vec<f64> = mb.iter().map(|&k| buf.log_probs[k]).collect();
-                let old_v: Vec<f32> = mb.iter().map(|&k| buf.values[k]).collect();
-                let ret: Vec<f32> = mb.iter().map(|&k| buf.returns[k] as f32).collect();
-                let mut adv: Vec<f64> = mb.iter().map(|&k| buf.advantages[k]).collect();
-                if h.normalize_advantage && b > 1 {
-                    let m = adv.iter().sum::<f64>() / b as f64;
-                    // torch's std is the unbiased one
-                    let s = (adv.iter().map(|a| (a - m) * (a - m)).sum::<f64>() / (b - 1) as f64)
-                        .sqrt();
-                    adv.iter_mut().for_each(|a| *a = (*a - m) / (s + 1e-8));
+                let mb = Minibatch::gather(buf, rows, h.normalize_advantage)?;
+                let l = self.losses(&mb)?;
+                // Diagnostics before the step (SB3 checks target_kl here).
+                let (kl, clipped) = kl_and_clip_fraction(&l.log_ratio, h.clip_range)?;
+                tally.kls.push(kl);
+                tally.clip_fractions.push(clipped);
+                if h.target_kl.is_some_and(|t| kl > 1.5 * t) {
+                    break 'epochs;
                 }
-                let dev = &Device::Cpu;
-                let x = Tensor::from_vec(obs, (b, od), dev)?;
-                let latent = Tensor::from_vec(lat, (b, ad), dev)?;
-                let old_logp_t = Tensor::from_vec(old_logp, b, dev)?;
-                let adv_t = Tensor::from_vec(adv, b, dev)?;
-
-                // Policy: ratio, clipped surrogate, entropy.
-                let (p0, p1) = self.heads_f64(&x)?;
-                let (logp, entropy) = self.dist.log_prob_and_entropy(&p0, &p1, &latent)?;
-                let log_ratio = (&logp - &old_logp_t)?;
-                let ratio = log_ratio.exp()?;
-                let surr1 = (&ratio * &adv_t)?;
-                let surr2 = (ratio.clamp(1.0 - h.clip_range, 1.0 + h.clip_range)? * &adv_t)?;
-                let policy_loss = surr1.minimum(&surr2)?.mean_all()?.neg()?;
-                let entropy_mean = entropy.mean_all()?;
-
-                // Value: optionally clipped around the rollout's values (SB3's clip_range_vf).
-                let v = self.net.value(&x)?;
-                let v_pred = match h.clip_range_vf {
-                    Some(c) => {
-                        let ov = Tensor::from_vec(old_v, b, dev)?;
-                        (&ov + (&v - &ov)?.clamp(-c, c)?)?
-                    }
-                    None => v,
-                };
-                let ret_t = Tensor::from_vec(ret, b, dev)?;
-                let value_loss = (ret_t - v_pred)?.sqr()?.mean_all()?;
-
-                // Diagnostics, before the step (SB3 checks target_kl here).
-                let lr_v = log_ratio.to_vec1::<f64>()?;
-                let approx_kl = lr_v.iter().map(|l| (l.exp() - 1.0) - l).sum::<f64>() / b as f64;
-                let clipped = lr_v
-                    .iter()
-                    .filter(|l| (l.exp() - 1.0).abs() > h.clip_range)
-                    .count();
-                clip_fracs.push(clipped as f64 / b as f64);
-                kls.push(approx_kl);
-                if let Some(t) = h.target_kl {
-                    if approx_kl > 1.5 * t {
-                        break 'epochs;
-                    }
-                }
-
-                let loss = ((&policy_loss - (&entropy_mean * h.ent_coef)?)?
-                    + (value_loss.to_dtype(DType::F64)? * h.vf_coef)?)?;
+                let loss = ((&l.policy - (&l.entropy * h.ent_coef)?)?
+                    + (l.value.to_dtype(DType::F64)? * h.vf_coef)?)?;
                 let (pl, vl, en) = (
-                    policy_loss.to_scalar::<f64>()?,
-                    value_loss.to_scalar::<f32>()? as f64,
-                    entropy_mean.to_scalar::<f64>()?,
+                    l.policy.to_scalar::<f64>()?,
+                    l.value.to_scalar::<f32>()? as f64,
+                    l.entropy.to_scalar::<f64>()?,
                 );
-                if !pl.is_finite() {
-                    return Err(nonfinite("policy loss"));
+                for (x, what) in [(pl, "policy loss"), (vl, "value loss"), (en, "entropy")] {
+                    if !x.is_finite() {
+                        return Err(nonfinite(what));
+                    }
                 }
-                if !vl.is_finite() {
-                    return Err(nonfinite("value loss"));
-                }
-                if !en.is_finite() {
-                    return Err(nonfinite("entropy"));
-                }
-                let grads = loss.backward()?;
-                let mut g: Vec<Vec<f32>> = Vec::with_capacity(vars.len());
-                for var in &vars {
-                    g.push(match grads.get(var.as_tensor()) {
-                        Some(t) => t.flatten_all()?.to_vec1::<f32>()?,
-                        None => vec![0.0; var.elem_count()],
-                    });
-                }
-                // Global-norm clipping over actor and critic together (torch's clip_grad_norm_).
-                let norm = g
-                    .iter()
-                    .flatten()
-                    .map(|&x| (x as f64) * (x as f64))
-                    .sum::<f64>()
-                    .sqrt();
+                let mut g = gradients(&loss, &vars)?;
+                let norm = global_norm(&g);
                 if !norm.is_finite() {
                     return Err(nonfinite("gradient"));
                 }
-                grad_var.push(&g[..self.net.n_actor]);
-                let coef = (h.max_grad_norm / (norm + 1e-6)).min(1.0) as f32;
-                if coef < 1.0 {
-                    g.iter_mut().flatten().for_each(|x| *x *= coef);
-                }
+                tally.grad_var.push(&g[..self.net.n_actor]);
+                clip_to_norm(&mut g, norm, h.max_grad_norm);
                 self.adam.step(&vars, &g, &lr_of)?;
-                stats.policy_loss += pl;
-                stats.value_loss += vl;
-                stats.entropy += en;
-                stats.grad_norm += norm;
-                stats.minibatches += 1;
+                tally.add(pl, vl, en, norm);
             }
-            stats.epochs_done = epoch + 1;
+            epochs_done = epoch + 1;
         }
-        let m = stats.minibatches.max(1) as f64;
-        stats.policy_loss /= m;
-        stats.value_loss /= m;
-        stats.entropy /= m;
-        stats.grad_norm /= m;
-        stats.approx_kl = mean(&kls);
-        stats.grad_var = grad_var.mean_variance();
-        stats.clip_fraction = mean(&clip_fracs);
+        self.check_parameters()?;
+        Ok(tally.stats(buf.explained_variance(), epochs_done))
+    }
+
+    /// The minibatch's losses: clipped surrogate, (optionally clipped) value loss, entropy.
+    fn losses(&self, mb: &Minibatch) -> Result<Losses, UpdateError> {
+        let h = &self.hyper;
+        let (p0, p1) = self.heads_f64(&mb.obs)?;
+        let (logp, entropy) = self.dist.log_prob_and_entropy(&p0, &p1, &mb.latent)?;
+        let log_ratio = (&logp - &mb.old_log_prob)?;
+        let ratio = log_ratio.exp()?;
+        let surr1 = (&ratio * &mb.advantage)?;
+        let surr2 = (ratio.clamp(1.0 - h.clip_range, 1.0 + h.clip_range)? * &mb.advantage)?;
+        let policy = surr1.minimum(&surr2)?.mean_all()?.neg()?;
+        // Value: optionally clipped around the rollout's values (SB3's clip_range_vf).
+        let v = self.net.value(&mb.obs)?;
+        let v_pred = match h.clip_range_vf {
+            Some(c) => (&mb.old_value + (&v - &mb.old_value)?.clamp(-c, c)?)?,
+            None => v,
+        };
+        let value = (&mb.returns - v_pred)?.sqr()?.mean_all()?;
+        Ok(Losses {
+            policy,
+            value,
+            entropy: entropy.mean_all()?,
+            log_ratio,
+        })
+    }
+
+    /// Refuses an update that left any parameter non-finite.
+    fn check_parameters(&self) -> Result<(), UpdateError> {
         for (name, var) in &self.net.params.vars {
             let s = var.sqr()?.sum_all()?.to_scalar::<f32>()?;
             if !s.is_finite() {
                 return Err(UpdateError::NonFiniteParameter { name: name.clone() });
             }
         }
-        Ok(stats)
+        Ok(())
+    }
+}
+
+/// One minibatch gathered from the buffer as tensors, advantages normalised if asked.
+struct Minibatch {
+    obs: Tensor,
+    latent: Tensor,
+    old_log_prob: Tensor,
+    old_value: Tensor,
+    returns: Tensor,
+    advantage: Tensor,
+}
+
+impl Minibatch {
+    fn gather(
+        buf: &RolloutBuffer,
+        rows: &[usize],
+        normalize_advantage: bool,
+    ) -> candle_core::Result<Self> {
+        let (b, od, ad) = (rows.len(), buf.obs_dim, buf.act_dim);
+        let obs: Vec<f32> = rows
+            .iter()
+            .flat_map(|&k| buf.obs[k * od..(k + 1) * od].iter().copied())
+            .collect();
+        let lat: Vec<f64> = rows
+            .iter()
+            .flat_map(|&k| buf.latents[k * ad..(k + 1) * ad].iter().copied())
+            .collect();
+        let mut adv: Vec<f64> = rows.iter().map(|&k| buf.advantages[k]).collect();
+        if normalize_advantage && b > 1 {
+            normalize(&mut adv);
+        }
+        let dev = &Device::Cpu;
+        Ok(Minibatch {
+            obs: Tensor::from_vec(obs, (b, od), dev)?,
+            latent: Tensor::from_vec(lat, (b, ad), dev)?,
+            old_log_prob: Tensor::from_vec(
+                rows.iter().map(|&k| buf.log_probs[k]).collect(),
+                b,
+                dev,
+            )?,
+            old_value: Tensor::from_vec(rows.iter().map(|&k| buf.values[k]).collect(), b, dev)?,
+            returns: Tensor::from_vec(
+                rows.iter().map(|&k| buf.returns[k] as f32).collect(),
+                b,
+                dev,
+            )?,
+            advantage: Tensor::from_vec(adv, b, dev)?,
+        })
+    }
+}
+
+/// (x - mean) / (std + 1e-8), with torch's unbiased std as SB3 uses it.
+fn normalize(adv: &mut [f64]) {
+    let b = adv.len();
+    let m = adv.iter().sum::<f64>() / b as f64;
+    let s = (adv.iter().map(|a| (a - m) * (a - m)).sum::<f64>() / (b - 1) as f64).sqrt();
+    adv.iter_mut().for_each(|a| *a = (*a - m) / (s + 1e-8));
+}
+
+/// A minibatch's loss terms (scalar tensors) and per-sample log ratios.
+struct Losses {
+    policy: Tensor,
+    value: Tensor,
+    entropy: Tensor,
+    log_ratio: Tensor,
+}
+
+/// SB3's approx KL, mean of (r - 1) - log r, and the share of ratios outside the clip range.
+fn kl_and_clip_fraction(log_ratio: &Tensor, clip_range: f64) -> candle_core::Result<(f64, f64)> {
+    let lr = log_ratio.to_vec1::<f64>()?;
+    let b = lr.len() as f64;
+    let kl = lr.iter().map(|l| (l.exp() - 1.0) - l).sum::<f64>() / b;
+    let clipped = lr
+        .iter()
+        .filter(|l| (l.exp() - 1.0).abs() > clip_range)
+        .count();
+    Ok((kl, clipped as f64 / b))
+}
+
+/// The gradient of `loss` for each variable, flattened (zeros where it does not depend on one).
+fn gradients(loss: &Tensor, vars: &[&Var]) -> candle_core::Result<Vec<Vec<f32>>> {
+    let grads = loss.backward()?;
+    vars.iter()
+        .map(|var| match grads.get(var.as_tensor()) {
+            Some(t) => t.flatten_all()?.to_vec1::<f32>(),
+            None => Ok(vec![0.0; var.elem_count()]),
+        })
+        .collect()
+}
+
+/// The global L2 norm over every variable's gradient, actor and critic together.
+fn global_norm(g: &[Vec<f32>]) -> f64 {
+    g.iter()
+        .flatten()
+        .map(|&x| (x as f64) * (x as f64))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Scales the gradients to at most `max_norm` (torch's clip_grad_norm_).
+fn clip_to_norm(g: &mut [Vec<f32>], norm: f64, max_norm: f64) {
+    let coef = (max_norm / (norm + 1e-6)).min(1.0) as f32;
+    if coef < 1.0 {
+        g.iter_mut().flatten().for_each(|x| *x *= coef);
+    }
+}
+
+/// Sums over an update's minibatches, turned into [`UpdateStats`] at the end.
+#[derive(Default)]
+struct Tally {
+    policy_loss: f64,
+    value_loss: f64,
+    entropy: f64,
+    grad_norm: f64,
+    minibatches: usize,
+    kls: Vec<f64>,
+    clip_fractions: Vec<f64>,
+    grad_var: GradVariance,
+}
+
+impl Tally {
+    fn add(&mut self, policy_loss: f64, value_loss: f64, entropy: f64, grad_norm: f64) {
+        self.policy_loss += policy_loss;
+        self.value_loss += value_loss;
+        self.entropy += entropy;
+        self.grad_norm += grad_norm;
+        self.minibatches += 1;
+    }
+
+    fn stats(&self, explained_variance: f64, epochs_done: usize) -> UpdateStats {
+        let m = self.minibatches.max(1) as f64;
+        UpdateStats {
+            policy_loss: self.policy_loss / m,
+            value_loss: self.value_loss / m,
+            entropy: self.entropy / m,
+            approx_kl: mean(&self.kls),
+            clip_fraction: mean(&self.clip_fractions),
+            explained_variance,
+            grad_norm: self.grad_norm / m,
+            grad_var: self.grad_var.mean_variance(),
+            epochs_done,
+            minibatches: self.minibatches,
+        }
     }
 }
 
