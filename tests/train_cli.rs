@@ -511,3 +511,93 @@ fn a_diverging_run_stops_naming_the_update_and_keeps_its_checkpoint() {
     assert!(Checkpoint::load(&ck).is_ok());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A CSV file without the columns that measure time.
+fn csv_values(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let timing = ["steps_per_s", "rollout_s", "env_s", "update_s", "wall_s"];
+    text.lines()
+        .map(|l| {
+            l.split(',')
+                .zip(&header)
+                .filter(|(_, h)| !timing.contains(h))
+                .map(|(v, _)| v)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect()
+}
+
+/// Every file a finished run leaves, compared between two run folders.
+fn assert_same_run(a: &Path, b: &Path, what: &str) {
+    for f in ["progress.csv", "eval.csv", "final_episodes.csv"] {
+        assert_eq!(
+            csv_values(&a.join(f)),
+            csv_values(&b.join(f)),
+            "{what}: {f}"
+        );
+    }
+    for f in ["model.safetensors", "best_model.safetensors"] {
+        let same = std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap();
+        assert!(same, "{what}: {f} differs");
+    }
+}
+
+#[test]
+fn resume_is_exact_with_normalisers_lr_schedule_and_target_kl() {
+    let dir = tmp("resume-all");
+    let cfg = small_config(&dir, "");
+    let text_cfg = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("total_timesteps = 16384", "total_timesteps = 2048")
+        .replace("eval_freq = 4096", "eval_freq = 1024")
+        .replace("checkpoint_every = 1", "checkpoint_every = 3")
+        .replace(
+            "gamma = 0.99\n",
+            "gamma = 0.99\nnormalize_obs = true\nnormalize_reward = true\nlr_schedule = \"linear\"\ntarget_kl = 0.01\n",
+        );
+    std::fs::write(&cfg, text_cfg).unwrap();
+    let whole = dir.join("whole");
+    let out = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&whole)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let eval = std::fs::read_to_string(whole.join("eval.csv")).unwrap();
+    assert_eq!(
+        eval.lines().filter(|l| l.contains(",1,")).count(),
+        1,
+        "{eval}"
+    );
+    let resume = |run: &Path| {
+        let out = bin()
+            .args(["train", "--no-progress", "--resume"])
+            .arg(run)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", text(&out));
+    };
+    // Killed after the final eval row (and final_episodes.csv, best_model) but before
+    // model.safetensors: the final evaluation is redone, not doubled.
+    let late = dir.join("late");
+    std::fs::create_dir_all(&late).unwrap();
+    for e in std::fs::read_dir(&whole).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), late.join(e.file_name())).unwrap();
+    }
+    std::fs::remove_file(late.join("model.safetensors")).unwrap();
+    resume(&late);
+    assert_same_run(&whole, &late, "killed before model.safetensors");
+    // Killed during training, after one or two updates (checkpoints every 3 and at the end).
+    let cut = dir.join("cut");
+    train_and_kill(&cfg, &cut, |r| progress_rows(r) > 2);
+    if !cut.join("model.safetensors").exists() {
+        resume(&cut);
+    }
+    assert_same_run(&whole, &cut, "killed mid-run");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -165,8 +165,25 @@ mod tests {
         );
         c.arrays.insert("m".into(), Array::F64(vec![1], vec![0.1]));
         c.set_u64("rng0", u64::MAX);
+        // Metadata numbers come back bit for bit: normaliser counts (1e-4 + a whole number of
+        // rows) and evaluation means, as the resume needs them.
+        let numbers: Vec<f64> = (0..2000)
+            .map(|k| 1e-4 + 512.0 * k as f64)
+            .chain((1..2000).map(|k| -200.0 + 0.1 * k as f64 / 3.0))
+            .chain([f64::MIN_POSITIVE, 1.0 / 3.0, 2f64.sqrt() * 1e300])
+            .collect();
+        c.meta.insert("numbers".into(), numbers.clone().into());
         c.save(&p).unwrap();
         let d = Checkpoint::load(&p).unwrap();
+        let back: Vec<f64> = d.meta["numbers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        for (a, b) in numbers.iter().zip(&back) {
+            assert_eq!(a.to_bits(), b.to_bits(), "{a:e} read back as {b:e}");
+        }
         assert_eq!(d.arrays, c.arrays);
         assert_eq!(d.u64_meta(&p, "rng0").unwrap(), u64::MAX);
         std::fs::write(&p, b"garbage").unwrap();

@@ -97,6 +97,27 @@ impl CsvLog {
     }
 }
 
+/// Drops the rows whose column `col` reads `value` (a resumed run redoes its final evaluation,
+/// so a final row a killed run left behind must go).
+pub fn drop_rows_where(path: &Path, col: &str, value: &str) -> Result<()> {
+    let text = crate::error::read_text(path)?;
+    let mut lines = text.split_inclusive('\n');
+    let header = lines.next().unwrap_or("");
+    let idx = header
+        .trim_end()
+        .split(',')
+        .position(|c| c == col)
+        .ok_or_else(|| Error::BadFile {
+            path: path.into(),
+            message: format!("no `{col}` column in the header"),
+        })?;
+    let mut out = String::from(header);
+    for l in lines.filter(|l| l.trim_end().split(',').nth(idx) != Some(value)) {
+        out.push_str(l);
+    }
+    write_atomic(path, out.as_bytes())
+}
+
 /// A number for a CSV cell: empty for NaN (a metric the environment does not report).
 pub fn cell(x: f64) -> String {
     if x.is_nan() {
@@ -132,6 +153,8 @@ mod tests {
             fs::read_to_string(&p).unwrap(),
             "update,x\n1,0.5\n2,0.5\n3,0.5\n"
         );
+        drop_rows_where(&p, "x", "0.5").unwrap();
+        assert_eq!(fs::read_to_string(&p).unwrap(), "update,x\n");
         fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -406,6 +406,9 @@ impl Trainer {
         let timesteps = ck.u64_meta(&ckpt_path, "timesteps")?;
         CsvLog::truncate_after(&dir.join("progress.csv"), "update", updates)?;
         CsvLog::truncate_after(&dir.join("eval.csv"), "timesteps", timesteps)?;
+        // The final evaluation comes after the last checkpoint: a run killed between its final
+        // eval row and model.safetensors redoes it, so the row it left must go.
+        files::drop_rows_where(&dir.join("eval.csv"), "final", "1")?;
         let progress = CsvLog::open(&dir.join("progress.csv"))?;
         let evals = CsvLog::open(&dir.join("eval.csv"))?;
         let mut t = Self::build(cfg, dir.to_path_buf(), progress, evals)?;
