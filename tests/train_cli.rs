@@ -544,20 +544,57 @@ fn assert_same_run(a: &Path, b: &Path, what: &str) {
     }
 }
 
-#[test]
-fn resume_is_exact_with_normalisers_lr_schedule_and_target_kl() {
-    let dir = tmp("resume-all");
-    let cfg = small_config(&dir, "");
+/// A copy of a run folder, as a run killed later or earlier would have left it.
+fn copy_run(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+    }
+}
+
+/// `train --resume run`, which must succeed.
+fn resume(run: &Path) {
+    let out = bin()
+        .args(["train", "--no-progress", "--resume"])
+        .arg(run)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+}
+
+/// The rows of eval.csv whose `final` column is 1.
+fn final_rows(run: &Path) -> Vec<String> {
+    let eval = std::fs::read_to_string(run.join("eval.csv")).unwrap();
+    let header: Vec<&str> = eval.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "final").unwrap();
+    eval.lines()
+        .filter(|l| l.split(',').nth(col) == Some("1"))
+        .map(String::from)
+        .collect()
+}
+
+/// A small run with both normalisers, a linear learning rate and target_kl: 6 updates,
+/// checkpoints after updates 4 and 6 (the end), evaluations at 1024, 2048 and the final one.
+fn resume_config(dir: &Path) -> PathBuf {
+    let cfg = small_config(dir, "");
     let text_cfg = std::fs::read_to_string(&cfg)
         .unwrap()
-        .replace("total_timesteps = 16384", "total_timesteps = 2048")
+        .replace("total_timesteps = 16384", "total_timesteps = 3072")
         .replace("eval_freq = 4096", "eval_freq = 1024")
-        .replace("checkpoint_every = 1", "checkpoint_every = 3")
+        .replace("checkpoint_every = 1", "checkpoint_every = 4")
         .replace(
             "gamma = 0.99\n",
             "gamma = 0.99\nnormalize_obs = true\nnormalize_reward = true\nlr_schedule = \"linear\"\ntarget_kl = 0.01\n",
         );
     std::fs::write(&cfg, text_cfg).unwrap();
+    cfg
+}
+
+#[test]
+fn resume_is_exact_with_normalisers_lr_schedule_and_target_kl() {
+    let dir = tmp("resume-all");
+    let cfg = resume_config(&dir);
     let whole = dir.join("whole");
     let out = bin()
         .args(["train", "--no-progress", "--config"])
@@ -567,37 +604,36 @@ fn resume_is_exact_with_normalisers_lr_schedule_and_target_kl() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(final_rows(&whole).len(), 1);
+    // Killed between the last checkpoint (the end's) and model.safetensors: before the final
+    // evaluation, halfway through writing its row, and after it (with final_episodes.csv and
+    // best_model written). The final evaluation is redone, never doubled.
     let eval = std::fs::read_to_string(whole.join("eval.csv")).unwrap();
-    assert_eq!(
-        eval.lines().filter(|l| l.contains(",1,")).count(),
-        1,
-        "{eval}"
-    );
-    let resume = |run: &Path| {
-        let out = bin()
-            .args(["train", "--no-progress", "--resume"])
-            .arg(run)
-            .output()
-            .unwrap();
-        assert!(out.status.success(), "{}", text(&out));
-    };
-    // Killed after the final eval row (and final_episodes.csv, best_model) but before
-    // model.safetensors: the final evaluation is redone, not doubled.
-    let late = dir.join("late");
-    std::fs::create_dir_all(&late).unwrap();
-    for e in std::fs::read_dir(&whole).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), late.join(e.file_name())).unwrap();
+    let last = eval.trim_end().rfind('\n').unwrap() + 1;
+    let ends: [(&str, &str, bool); 3] = [
+        ("before-final", &eval[..last], false),
+        ("half-final-row", &eval[..last + 12], false),
+        ("after-final", &eval, true),
+    ];
+    for (name, eval_text, episodes) in ends {
+        let run = dir.join(name);
+        copy_run(&whole, &run);
+        std::fs::remove_file(run.join("model.safetensors")).unwrap();
+        std::fs::write(run.join("eval.csv"), eval_text).unwrap();
+        if !episodes {
+            std::fs::remove_file(run.join("final_episodes.csv")).unwrap();
+        }
+        resume(&run);
+        assert_same_run(&whole, &run, name);
     }
-    std::fs::remove_file(late.join("model.safetensors")).unwrap();
-    resume(&late);
-    assert_same_run(&whole, &late, "killed before model.safetensors");
-    // Killed during training, after one or two updates (checkpoints every 3 and at the end).
-    let cut = dir.join("cut");
-    train_and_kill(&cfg, &cut, |r| progress_rows(r) > 2);
-    if !cut.join("model.safetensors").exists() {
-        resume(&cut);
+    // Killed during training: before the first checkpoint, about it, past it and about the end.
+    for rows in [2, 4, 5, 6] {
+        let cut = dir.join(format!("cut{rows}"));
+        train_and_kill(&cfg, &cut, |r| progress_rows(r) > rows);
+        if !cut.join("model.safetensors").exists() {
+            resume(&cut);
+        }
+        assert_same_run(&whole, &cut, &format!("killed after {rows} progress rows"));
     }
-    assert_same_run(&whole, &cut, "killed mid-run");
     std::fs::remove_dir_all(&dir).unwrap();
 }
