@@ -366,11 +366,17 @@ fn progress_values(run: &Path) -> Vec<String> {
 
 /// Starts a training run and kills it once `ready(run folder)` holds (or after a minute).
 fn train_and_kill(cfg: &Path, run: &Path, ready: impl Fn(&Path) -> bool) {
-    let mut child = bin()
-        .args(["train", "--no-progress", "--config"])
+    let mut cmd = bin();
+    cmd.args(["train", "--no-progress", "--config"])
         .arg(cfg)
         .arg("--out")
-        .arg(run)
+        .arg(run);
+    kill_when(cmd, run, ready);
+}
+
+/// Runs `cmd` and kills it (SIGKILL) once `ready(run folder)` holds (or after a minute).
+fn kill_when(mut cmd: std::process::Command, run: &Path, ready: impl Fn(&Path) -> bool) {
+    let mut child = cmd
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -563,14 +569,12 @@ fn resume(run: &Path) {
     assert!(out.status.success(), "{}", text(&out));
 }
 
-/// The rows of eval.csv whose `final` column is 1.
+/// The rows of eval.csv whose `final` column is 1, without the wall-clock column.
 fn final_rows(run: &Path) -> Vec<String> {
-    let eval = std::fs::read_to_string(run.join("eval.csv")).unwrap();
-    let header: Vec<&str> = eval.lines().next().unwrap().split(',').collect();
-    let col = header.iter().position(|h| *h == "final").unwrap();
-    eval.lines()
+    let rows = csv_values(&run.join("eval.csv"));
+    let col = rows[0].split(',').position(|h| h == "final").unwrap();
+    rows.into_iter()
         .filter(|l| l.split(',').nth(col) == Some("1"))
-        .map(String::from)
         .collect()
 }
 
@@ -635,5 +639,148 @@ fn resume_is_exact_with_normalisers_lr_schedule_and_target_kl() {
         }
         assert_same_run(&whole, &cut, &format!("killed after {rows} progress rows"));
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Every file in a folder, by name.
+fn folder_bytes(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            let name = e.file_name().to_string_lossy().into_owned();
+            (name, std::fs::read(e.path()).unwrap())
+        })
+        .collect()
+}
+
+/// The weights a model file holds (its metadata names the config, whose total may differ).
+fn weights(path: &Path) -> Vec<(String, Vec<f32>)> {
+    use crane_rl::run::checkpoint::{Array, Checkpoint};
+    Checkpoint::load(path)
+        .unwrap()
+        .arrays
+        .into_iter()
+        .filter_map(|(k, a)| match a {
+            Array::F32(_, v) => Some((k, v)),
+            Array::F64(..) => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_finished_run_extends_to_a_larger_total_as_if_it_had_been_set_from_the_start() {
+    let dir = tmp("test-extend");
+    let cfg = small_config(&dir, "");
+    let text_cfg = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("total_timesteps = 16384", "total_timesteps = 2048")
+        .replace("eval_freq = 4096", "eval_freq = 1024")
+        .replace("checkpoint_every = 1", "checkpoint_every = 3");
+    std::fs::write(&cfg, text_cfg).unwrap();
+    let train = |out: &Path, sets: &[&str]| {
+        let mut cmd = bin();
+        cmd.args(["train", "--no-progress", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(out);
+        for s in sets {
+            cmd.args(["--set", s]);
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success(), "{}", text(&out));
+    };
+    let short = dir.join("short");
+    train(&short, &[]);
+    let direct = dir.join("direct");
+    train(&direct, &["train.total_timesteps=4096"]);
+    let extend = |run: &Path, sets: &[&str]| {
+        let mut cmd = bin();
+        cmd.args(["train", "--no-progress", "--resume"]).arg(run);
+        for s in sets {
+            cmd.args(["--set", s]);
+        }
+        cmd.output().unwrap()
+    };
+    // Refused with one line and exit 2, the folder untouched: not beyond the end, another key.
+    let before = folder_bytes(&short);
+    for (set, needle) in [
+        ("train.total_timesteps=2048", "more than 2048"),
+        ("train.total_timesteps=1000", "more than 2048"),
+        ("ppo.ent_coef=0.01", "only train.total_timesteps"),
+        ("train.total_timesteps=-5", "total_timesteps"),
+    ] {
+        let out = extend(&short, &[set]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{set}: {}", text(&out));
+        assert!(
+            err.contains(needle) && err.trim().lines().count() == 1,
+            "{set}: {err}"
+        );
+        assert!(
+            folder_bytes(&short) == before,
+            "{set} changed the run folder"
+        );
+    }
+    let ext = dir.join("ext");
+    copy_run(&short, &ext);
+    let out = extend(&ext, &["train.total_timesteps=4096"]);
+    assert!(out.status.success(), "{}", text(&out));
+    // Same training as a run set to 4096 from the start (constant learning rate).
+    assert!(
+        std::fs::read(ext.join("model.safetensors")).unwrap()
+            == std::fs::read(direct.join("model.safetensors")).unwrap()
+    );
+    assert_eq!(
+        csv_values(&ext.join("progress.csv")),
+        csv_values(&direct.join("progress.csv"))
+    );
+    assert_eq!(
+        csv_values(&ext.join("final_episodes.csv")),
+        csv_values(&direct.join("final_episodes.csv"))
+    );
+    assert_eq!(
+        weights(&ext.join("best_model.safetensors")),
+        weights(&direct.join("best_model.safetensors"))
+    );
+    // The earlier end stays on record under its timesteps; its final row counts as the
+    // evaluation at 2048, where the direct run has a periodic one.
+    assert!(
+        std::fs::read(ext.join("model-2048.safetensors")).unwrap()
+            == std::fs::read(short.join("model.safetensors")).unwrap()
+    );
+    assert_eq!(
+        csv_values(&ext.join("final_episodes-2048.csv")),
+        csv_values(&short.join("final_episodes.csv"))
+    );
+    let finals = final_rows(&ext);
+    assert_eq!(finals.len(), 2, "{finals:?}");
+    assert_eq!(finals[0], final_rows(&short)[0]);
+    let without_2048 = |run: &Path| -> Vec<String> {
+        csv_values(&run.join("eval.csv"))
+            .into_iter()
+            .filter(|r| !r.starts_with("2048,"))
+            .collect()
+    };
+    assert_eq!(without_2048(&ext), without_2048(&direct));
+    // An extension killed half-way resumes to the same files.
+    for rows in [5, 7] {
+        let cut = dir.join(format!("cut{rows}"));
+        copy_run(&short, &cut);
+        let mut cmd = bin();
+        cmd.args(["train", "--no-progress", "--resume"])
+            .arg(&cut)
+            .args(["--set", "train.total_timesteps=4096"]);
+        kill_when(cmd, &cut, |r| progress_rows(r) > rows);
+        // Killed after the earlier end was renamed, before the new end.
+        if !cut.join("model.safetensors").exists() {
+            resume(&cut);
+        }
+        assert_same_run(&ext, &cut, &format!("extension killed after {rows} rows"));
+        assert_eq!(final_rows(&cut), finals);
+    }
+    // The extended run has finished too.
+    let out = extend(&ext, &[]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
     std::fs::remove_dir_all(&dir).unwrap();
 }

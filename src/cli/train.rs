@@ -24,12 +24,9 @@ pub struct TrainArgs {
     /// Run folder (default: runs/<env>-<distribution>-seed<seed>).
     #[arg(long, conflicts_with = "resume")]
     pub out: Option<PathBuf>,
-    /// Override a config value, e.g. --set ppo.ent_coef=0.01 (repeatable).
-    #[arg(
-        long = "set",
-        value_name = "TABLE.KEY=VALUE",
-        conflicts_with = "resume"
-    )]
+    /// Override a config value, e.g. --set ppo.ent_coef=0.01 (repeatable). With --resume, only
+    /// train.total_timesteps, beyond the run's end: that extends the run.
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
     pub set: Vec<String>,
     /// Plain log lines even on a terminal.
     #[arg(long)]
@@ -94,7 +91,7 @@ impl Observer for Reporter {
 
 pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<()> {
     let mut trainer = match (&args.resume, &args.config) {
-        (Some(dir), _) => Trainer::resume(dir)?,
+        (Some(dir), _) => Trainer::resume(dir, &args.set)?,
         (None, Some(path)) => {
             let mut sets = args.set.clone();
             if let Some(seed) = args.seed {
@@ -121,10 +118,11 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<()> {
         b
     });
     let mut rep = Reporter { bar };
-    let summary = trainer.run(&mut rep)?;
+    let result = trainer.run(&mut rep);
     if let Some(b) = &rep.bar {
         b.finish_and_clear();
     }
+    let summary = result?;
     let s = &summary.final_eval;
     let mut text = format!(
         "run {}\nupdates {}  timesteps {}  wall {:.1} s\nfinal eval: return {:.2} ± {:.2} over {} episodes",

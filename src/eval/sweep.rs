@@ -176,7 +176,7 @@ pub fn train_and_score(job: &RunJob, scoring: Scoring, progress: &SweepProgress)
     let state = job_state(&job.dir);
     if state != JobState::Finished {
         let mut trainer = match state {
-            JobState::Resumable => Trainer::resume(&job.dir)?,
+            JobState::Resumable => Trainer::resume(&job.dir, &[])?,
             _ => Trainer::start(job.cfg.clone(), &job.dir)?,
         };
         let mut observer = JobObserver {

@@ -97,23 +97,30 @@ impl CsvLog {
     }
 }
 
-/// Drops the rows whose column `col` reads `value` (a resumed run redoes its final evaluation,
-/// so a final row a killed run left behind must go).
-pub fn drop_rows_where(path: &Path, col: &str, value: &str) -> Result<()> {
+/// Drops the rows whose columns read the given values, all of them (a resumed run redoes the
+/// final evaluation of its end, so the row a killed run left for it must go).
+pub fn drop_rows_where(path: &Path, cells: &[(&str, &str)]) -> Result<()> {
     let text = crate::error::read_text(path)?;
     let mut lines = text.split_inclusive('\n');
     let header = lines.next().unwrap_or("");
-    let idx = header
-        .trim_end()
-        .split(',')
-        .position(|c| c == col)
-        .ok_or_else(|| Error::BadFile {
-            path: path.into(),
-            message: format!("no `{col}` column in the header"),
-        })?;
+    let names: Vec<&str> = header.trim_end().split(',').collect();
+    let mut wanted = Vec::new();
+    for (col, value) in cells {
+        let idx = names
+            .iter()
+            .position(|c| c == col)
+            .ok_or_else(|| Error::BadFile {
+                path: path.into(),
+                message: format!("no `{col}` column in the header"),
+            })?;
+        wanted.push((idx, *value));
+    }
     let mut out = String::from(header);
-    for l in lines.filter(|l| l.trim_end().split(',').nth(idx) != Some(value)) {
-        out.push_str(l);
+    for l in lines {
+        let fields: Vec<&str> = l.trim_end().split(',').collect();
+        if !wanted.iter().all(|(i, v)| fields.get(*i) == Some(v)) {
+            out.push_str(l);
+        }
     }
     write_atomic(path, out.as_bytes())
 }
@@ -153,8 +160,9 @@ mod tests {
             fs::read_to_string(&p).unwrap(),
             "update,x\n1,0.5\n2,0.5\n3,0.5\n"
         );
-        drop_rows_where(&p, "x", "0.5").unwrap();
-        assert_eq!(fs::read_to_string(&p).unwrap(), "update,x\n");
+        drop_rows_where(&p, &[("x", "0.5"), ("update", "2")]).unwrap();
+        assert_eq!(fs::read_to_string(&p).unwrap(), "update,x\n1,0.5\n3,0.5\n");
+        assert!(drop_rows_where(&p, &[("y", "1")]).is_err());
         fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -11,11 +11,12 @@
 //!
 //! Resume is exact: the checkpoint holds the weights, Adam's moments, the normalisers, the RNG
 //! state, the counters and each environment's replay cursor, and the logs are cut back to the
-//! checkpoint, so a killed and resumed run ends with the same weights and the same
-//! `progress.csv` rows as an uninterrupted one.
+//! checkpoint, so a killed and resumed run ends with the same files as an uninterrupted one
+//! (see `resume.rs`, which also extends a finished run).
 
 pub mod checkpoint;
 pub mod files;
+mod resume;
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -25,15 +26,13 @@ use checkpoint::{Array, Checkpoint};
 use files::{cell, write_atomic, CsvLog};
 
 use crate::config::{Config, LrSchedule};
-use crate::env::vec_env::EnvCursor;
 use crate::env::{Env, VecEnv};
 use crate::error::{Error, Result};
 use crate::eval::{self, EvalSummary};
 use crate::nn::network::NetSpec;
 use crate::ppo::rollout::RolloutState;
 use crate::ppo::{
-    collect_rollout, ObsNormalizer, Ppo, RewardScaler, RolloutBuffer, RunningMeanStd, UpdateError,
-    UpdateStats,
+    collect_rollout, ObsNormalizer, Ppo, RewardScaler, RolloutBuffer, UpdateError, UpdateStats,
 };
 use crate::rng::{derive_seed, Rng};
 
@@ -378,233 +377,6 @@ impl Trainer {
         Ok(t)
     }
 
-    /// Continues the run in `dir` from its last checkpoint (from the start, with the folder's
-    /// config, if it was stopped before its first checkpoint).
-    pub fn resume(dir: &Path) -> Result<Self> {
-        let cfg_path = dir.join("config.toml");
-        let ckpt_path = dir.join("checkpoint.safetensors");
-        if !cfg_path.exists() {
-            return Err(Error::usage(format!(
-                "{} is not a run folder (no config.toml)",
-                dir.display()
-            )));
-        }
-        if dir.join("model.safetensors").exists() {
-            return Err(Error::usage(format!(
-                "the run in {} has finished already (model.safetensors exists)",
-                dir.display()
-            )));
-        }
-        let cfg = crate::config::load(&cfg_path, &[])?;
-        if !ckpt_path.exists() {
-            // Nothing to continue from: the same run again from update 0 gives what the
-            // interrupted one would have.
-            return Self::from_scratch(cfg, dir);
-        }
-        let ck = Checkpoint::load(&ckpt_path)?;
-        let updates = ck.u64_meta(&ckpt_path, "updates")?;
-        let timesteps = ck.u64_meta(&ckpt_path, "timesteps")?;
-        CsvLog::truncate_after(&dir.join("progress.csv"), "update", updates)?;
-        CsvLog::truncate_after(&dir.join("eval.csv"), "timesteps", timesteps)?;
-        // The final evaluation comes after the last checkpoint: a run killed between its final
-        // eval row and model.safetensors redoes it, so the row it left must go.
-        files::drop_rows_where(&dir.join("eval.csv"), "final", "1")?;
-        let progress = CsvLog::open(&dir.join("progress.csv"))?;
-        let evals = CsvLog::open(&dir.join("eval.csv"))?;
-        let mut t = Self::build(cfg, dir.to_path_buf(), progress, evals)?;
-        t.restore(&ck, &ckpt_path)?;
-        Ok(t)
-    }
-
-    fn checkpoint(&self) -> Result<Checkpoint> {
-        let mut ck = Checkpoint::default();
-        let a = &mut ck.arrays;
-        for (k, (name, var)) in self.ppo.net.params.vars.iter().enumerate() {
-            let shape = var.dims().to_vec();
-            a.insert(
-                format!("param.{name}"),
-                Array::F32(shape.clone(), var.flatten_all()?.to_vec1::<f32>()?),
-            );
-            a.insert(
-                format!("adam.m.{name}"),
-                Array::F32(shape.clone(), self.ppo.adam.m[k].clone()),
-            );
-            a.insert(
-                format!("adam.v.{name}"),
-                Array::F32(shape, self.ppo.adam.v[k].clone()),
-            );
-        }
-        let mut rms =
-            |prefix: &str,
-             r: &Option<RunningMeanStd>,
-             meta: &mut serde_json::Map<String, serde_json::Value>| {
-                if let Some(r) = r {
-                    a.insert(
-                        format!("{prefix}.mean"),
-                        Array::F64(vec![r.mean.len()], r.mean.clone()),
-                    );
-                    a.insert(
-                        format!("{prefix}.var"),
-                        Array::F64(vec![r.var.len()], r.var.clone()),
-                    );
-                    meta.insert(format!("{prefix}.count"), r.count.into());
-                }
-            };
-        let mut meta = serde_json::Map::new();
-        rms("obs_rms", &self.obs_norm.rms, &mut meta);
-        rms("ret_rms", &self.rew_scale.rms, &mut meta);
-        a.insert(
-            "rew.returns".into(),
-            Array::F64(
-                vec![self.rew_scale.returns.len()],
-                self.rew_scale.returns.clone(),
-            ),
-        );
-        let cursors = self.venv.snapshot();
-        for (i, c) in cursors.iter().enumerate() {
-            a.insert(
-                format!("env.{i}.actions"),
-                Array::F32(vec![c.actions.len()], c.actions.clone()),
-            );
-        }
-        for (name, q) in [
-            ("returns", &self.window.returns),
-            ("lengths", &self.window.lengths),
-            ("success", &self.window.success),
-        ] {
-            a.insert(
-                format!("window.{name}"),
-                Array::F64(vec![q.len()], q.iter().copied().collect()),
-            );
-        }
-        ck.meta = meta;
-        ck.meta.insert(
-            "env_episodes".into(),
-            cursors
-                .iter()
-                .map(|c| c.episode.to_string())
-                .collect::<Vec<_>>()
-                .into(),
-        );
-        ck.meta.insert(
-            "rng".into(),
-            self.rng
-                .state()
-                .iter()
-                .map(|w| w.to_string())
-                .collect::<Vec<_>>()
-                .into(),
-        );
-        ck.meta.insert("config".into(), self.cfg.to_toml()?.into());
-        ck.meta.insert("wall_s".into(), self.wall_s().into());
-        ck.set_u64("updates", self.updates);
-        ck.set_u64("timesteps", self.timesteps);
-        ck.set_u64("episodes", self.episodes);
-        ck.set_u64("adam_t", self.ppo.adam.t);
-        if let Some(l) = self.last_eval {
-            ck.set_u64("last_eval", l);
-        }
-        if let Some(b) = self.best_eval {
-            ck.meta.insert("best_eval".into(), b.into());
-        }
-        Ok(ck)
-    }
-
-    fn restore(&mut self, ck: &Checkpoint, path: &Path) -> Result<()> {
-        let bad = |message: String| Error::BadFile {
-            path: path.into(),
-            message,
-        };
-        if ck.meta.get("config").and_then(|v| v.as_str()) != Some(self.cfg.to_toml()?.as_str()) {
-            return Err(bad(
-                "the checkpoint was written under another config.toml than the run folder holds"
-                    .into(),
-            ));
-        }
-        load_params(&self.ppo, ck, path)?;
-        for (k, (name, var)) in self.ppo.net.params.vars.iter().enumerate() {
-            let n = var.elem_count();
-            self.ppo.adam.m[k] = ck.f32s(path, &format!("adam.m.{name}"))?.to_vec();
-            self.ppo.adam.v[k] = ck.f32s(path, &format!("adam.v.{name}"))?.to_vec();
-            if self.ppo.adam.m[k].len() != n || self.ppo.adam.v[k].len() != n {
-                return Err(bad(format!("Adam state of {name} has the wrong size")));
-            }
-        }
-        self.ppo.adam.t = ck.u64_meta(path, "adam_t")?;
-        let count = |key: &str| {
-            ck.meta
-                .get(key)
-                .and_then(|v| v.as_f64())
-                .ok_or_else(|| bad(format!("metadata lacks {key}")))
-        };
-        for (prefix, r) in [
-            ("obs_rms", &mut self.obs_norm.rms),
-            ("ret_rms", &mut self.rew_scale.rms),
-        ] {
-            if let Some(r) = r {
-                r.mean = ck.f64s(path, &format!("{prefix}.mean"))?.to_vec();
-                r.var = ck.f64s(path, &format!("{prefix}.var"))?.to_vec();
-                r.count = count(&format!("{prefix}.count"))?;
-            }
-        }
-        self.rew_scale.returns = ck.f64s(path, "rew.returns")?.to_vec();
-        let eps = ck
-            .meta
-            .get("env_episodes")
-            .and_then(|v| v.as_array())
-            .ok_or_else(|| bad("metadata lacks env_episodes".into()))?;
-        let mut cursors = Vec::new();
-        for (i, e) in eps.iter().enumerate() {
-            let episode = e
-                .as_str()
-                .and_then(|s| s.parse().ok())
-                .ok_or_else(|| bad(format!("bad env_episodes[{i}]")))?;
-            cursors.push(EnvCursor {
-                episode,
-                actions: ck.f32s(path, &format!("env.{i}.actions"))?.to_vec(),
-            });
-        }
-        let mut raw = vec![0.0; self.state.obs.len()];
-        self.venv
-            .restore(&cursors, &mut raw)
-            .map_err(|e| bad(format!("cannot replay the environments: {e}")))?;
-        self.obs_norm.normalize(&mut raw);
-        self.state.obs = raw;
-        let rng: Vec<u64> = ck
-            .meta
-            .get("rng")
-            .and_then(|v| v.as_array())
-            .map(|a| a.iter().filter_map(|w| w.as_str()?.parse().ok()).collect())
-            .unwrap_or_default();
-        let rng: [u64; 4] = rng
-            .try_into()
-            .map_err(|_| bad("metadata lacks the RNG state".into()))?;
-        self.rng = Rng::from_state(rng).ok_or_else(|| bad("invalid RNG state".into()))?;
-        self.updates = ck.u64_meta(path, "updates")?;
-        self.timesteps = ck.u64_meta(path, "timesteps")?;
-        self.episodes = ck.u64_meta(path, "episodes")?;
-        self.last_eval = ck.u64_meta(path, "last_eval").ok();
-        self.best_eval = ck.meta.get("best_eval").and_then(|v| v.as_f64());
-        self.wall_offset = ck
-            .meta
-            .get("wall_s")
-            .and_then(|v| v.as_f64())
-            .unwrap_or(0.0);
-        let q = |name: &str| -> Result<VecDeque<f64>> {
-            Ok(ck
-                .f64s(path, &format!("window.{name}"))?
-                .iter()
-                .copied()
-                .collect())
-        };
-        self.window = Window {
-            returns: q("returns")?,
-            lengths: q("lengths")?,
-            success: q("success")?,
-        };
-        Ok(())
-    }
-
     pub fn total_timesteps(&self) -> u64 {
         self.cfg.train.total_timesteps
     }
@@ -662,12 +434,20 @@ impl Trainer {
             write_atomic(&self.dir.join("final_episodes.csv"), text.as_bytes())?;
         }
         // The final evaluation competes too: with eval_freq = 0 it is the only candidate.
-        if self.best_eval.is_none_or(|b| s.return_mean > b) {
-            self.best_eval = Some(s.return_mean);
+        if self.note_score(s.return_mean) {
             self.save_weights("best_model.safetensors", Some(&s))?;
         }
         let control = observer.on_eval(self.timesteps, &s, is_final);
         Ok((s, control))
+    }
+
+    /// Keeps `score` as the best evaluation if it is; says whether it was.
+    fn note_score(&mut self, score: f64) -> bool {
+        let best = self.best_eval.is_none_or(|b| score > b);
+        if best {
+            self.best_eval = Some(score);
+        }
+        best
     }
 
     fn lrs(&self) -> (f64, f64) {
@@ -685,63 +465,8 @@ impl Trainer {
     pub fn run(&mut self, observer: &mut dyn Observer) -> Result<RunSummary> {
         let total = self.cfg.train.total_timesteps;
         let eval_freq = self.cfg.train.eval_freq;
-        let batch = (self.cfg.ppo.n_steps * self.cfg.ppo.n_envs) as u64;
         while self.timesteps < total {
-            let t0 = Instant::now();
-            let next_update = self.updates + 1;
-            let stopped = |what: String| {
-                Error::Runtime(format!(
-                    "update {next_update}: {what}; training stopped. The last good checkpoint is {}",
-                    self.dir.join("checkpoint.safetensors").display()
-                ))
-            };
-            let rs = collect_rollout(
-                &self.ppo,
-                &mut self.venv,
-                &mut self.state,
-                &mut self.buf,
-                &mut self.obs_norm,
-                &mut self.rew_scale,
-                &mut self.rng,
-            )
-            .map_err(|e| match e {
-                Error::Runtime(m) => stopped(format!("rollout: {m}")),
-                other => other,
-            })?;
-            let rollout_s = t0.elapsed().as_secs_f64();
-            self.timesteps += batch;
-            for e in &rs.ends {
-                self.episodes += 1;
-                self.window
-                    .push(e.episode_return, e.length as f64, eval::outcome(&e.info).0);
-            }
-            let lrs = self.lrs();
-            let t1 = Instant::now();
-            let stats = self
-                .ppo
-                .update(&self.buf, lrs, &mut self.rng)
-                .map_err(|e| match e {
-                    UpdateError::Tensor(t) => Error::Tensor(t),
-                    other => stopped(other.to_string()),
-                })?;
-            let update_s = t1.elapsed().as_secs_f64();
-            self.updates = next_update;
-            let row = ProgressRow {
-                update: self.updates,
-                timesteps: self.timesteps,
-                total_timesteps: total,
-                episodes: self.episodes,
-                ep_return_mean: Window::mean(&self.window.returns),
-                ep_length_mean: Window::mean(&self.window.lengths),
-                ep_success_rate: Window::mean(&self.window.success),
-                stats,
-                lrs,
-                steps_per_s: batch as f64 / (rollout_s + update_s),
-                rollout_s,
-                env_s: rs.env_s,
-                update_s,
-                wall_s: self.wall_s(),
-            };
+            let row = self.update_once()?;
             self.log_progress(&row)?;
             observer.on_update(&row);
             let mut control = Control::Continue;
@@ -768,6 +493,66 @@ impl Trainer {
         let (final_eval, _) = self.evaluate(self.cfg.train.final_eval_episodes, true, observer)?;
         self.save_weights("model.safetensors", Some(&final_eval))?;
         Ok(self.summary(final_eval, None))
+    }
+
+    /// One rollout and one PPO update; the row it logs.
+    fn update_once(&mut self) -> Result<ProgressRow> {
+        let t0 = Instant::now();
+        let batch = (self.cfg.ppo.n_steps * self.cfg.ppo.n_envs) as u64;
+        let next_update = self.updates + 1;
+        let stopped = |what: String| {
+            Error::Runtime(format!(
+                "update {next_update}: {what}; training stopped. The last good checkpoint is {}",
+                self.dir.join("checkpoint.safetensors").display()
+            ))
+        };
+        let rs = collect_rollout(
+            &self.ppo,
+            &mut self.venv,
+            &mut self.state,
+            &mut self.buf,
+            &mut self.obs_norm,
+            &mut self.rew_scale,
+            &mut self.rng,
+        )
+        .map_err(|e| match e {
+            Error::Runtime(m) => stopped(format!("rollout: {m}")),
+            other => other,
+        })?;
+        let rollout_s = t0.elapsed().as_secs_f64();
+        self.timesteps += batch;
+        for e in &rs.ends {
+            self.episodes += 1;
+            self.window
+                .push(e.episode_return, e.length as f64, eval::outcome(&e.info).0);
+        }
+        let lrs = self.lrs();
+        let t1 = Instant::now();
+        let stats = self
+            .ppo
+            .update(&self.buf, lrs, &mut self.rng)
+            .map_err(|e| match e {
+                UpdateError::Tensor(t) => Error::Tensor(t),
+                other => stopped(other.to_string()),
+            })?;
+        let update_s = t1.elapsed().as_secs_f64();
+        self.updates = next_update;
+        Ok(ProgressRow {
+            update: self.updates,
+            timesteps: self.timesteps,
+            total_timesteps: self.cfg.train.total_timesteps,
+            episodes: self.episodes,
+            ep_return_mean: Window::mean(&self.window.returns),
+            ep_length_mean: Window::mean(&self.window.lengths),
+            ep_success_rate: Window::mean(&self.window.success),
+            stats,
+            lrs,
+            steps_per_s: batch as f64 / (rollout_s + update_s),
+            rollout_s,
+            env_s: rs.env_s,
+            update_s,
+            wall_s: self.wall_s(),
+        })
     }
 
     fn summary(&self, final_eval: EvalSummary, stopped_at: Option<u64>) -> RunSummary {

@@ -1,0 +1,433 @@
+//! Continuing a run: what a checkpoint holds, how a killed run takes up from it, and how a
+//! finished run is extended past its end.
+//!
+//! A resumed run cuts its logs back to the checkpoint and replays from there, so it ends with
+//! the files of a run that was never interrupted. The final evaluation comes after the end's
+//! checkpoint: a run killed during it redoes it (its row is dropped first, never doubled).
+//!
+//! Extending (`--resume DIR --set train.total_timesteps=N`, SB3's `reset_num_timesteps=False`)
+//! continues from the end's checkpoint to N. The earlier end stays on record: its eval.csv row
+//! keeps `final = 1` at its timesteps, its final model and episodes are renamed
+//! `model-<timesteps>.safetensors` and `final_episodes-<timesteps>.csv`, and its evaluation
+//! counts as the one at those timesteps (for `eval_freq` and for the best model). The new end
+//! writes its own final row, `model.safetensors` and `final_episodes.csv`; a linear learning
+//! rate is recomputed against N.
+
+use std::collections::VecDeque;
+use std::path::Path;
+
+use super::checkpoint::{Array, Checkpoint};
+use super::files::{self, write_atomic, CsvLog};
+use super::{Trainer, Window};
+use crate::config::Config;
+use crate::env::vec_env::EnvCursor;
+use crate::error::{Error, Result};
+use crate::ppo::RunningMeanStd;
+use crate::rng::Rng;
+
+/// The one key `--set` may change on resume.
+const EXTENDABLE: &str = "train.total_timesteps";
+
+/// Where a run folder stands against its end.
+struct Standing {
+    /// The checkpoint's timesteps (0 without a checkpoint).
+    reached: u64,
+    checkpoint: bool,
+    /// model.safetensors is there and the checkpoint is at or past the config's end.
+    finished: bool,
+    /// model.safetensors is there but the run goes on: an extension stopped before it renamed
+    /// the earlier end's files.
+    earlier_end_left: bool,
+}
+
+impl Trainer {
+    /// Continues the run in `dir` from its last checkpoint (from the start, with the folder's
+    /// config, if it was stopped before its first checkpoint). `overrides` may only set
+    /// `train.total_timesteps`, beyond the run's end: that extends it.
+    pub fn resume(dir: &Path, overrides: &[String]) -> Result<Self> {
+        let cfg_path = dir.join("config.toml");
+        let ckpt_path = dir.join("checkpoint.safetensors");
+        if !cfg_path.exists() {
+            return Err(Error::usage(format!(
+                "{} is not a run folder (no config.toml)",
+                dir.display()
+            )));
+        }
+        let cfg = crate::config::load(&cfg_path, &[])?;
+        let ck = match ckpt_path.exists() {
+            true => Some(Checkpoint::load(&ckpt_path)?),
+            false => None,
+        };
+        let reached = match &ck {
+            Some(ck) => ck.u64_meta(&ckpt_path, "timesteps")?,
+            None => 0,
+        };
+        let model = dir.join("model.safetensors").exists();
+        let at_end = ck.is_none() || reached >= cfg.train.total_timesteps;
+        let standing = Standing {
+            reached,
+            checkpoint: ck.is_some(),
+            finished: model && at_end,
+            earlier_end_left: model && !at_end,
+        };
+        if overrides.is_empty() && standing.finished {
+            return Err(Error::usage(format!(
+                "the run in {} has finished already (model.safetensors exists); extend it with --set {EXTENDABLE}=N",
+                dir.display()
+            )));
+        }
+        let (cfg, end_score) = match overrides.is_empty() {
+            true => (cfg, None),
+            false => extension(dir, &cfg, overrides, &standing)?,
+        };
+        if standing.earlier_end_left {
+            retire_end(dir, reached)?;
+        }
+        let Some(ck) = ck else {
+            if !overrides.is_empty() {
+                write_atomic(&cfg_path, cfg.to_toml()?.as_bytes())?;
+            }
+            // Nothing to continue from: the same run again from update 0 gives what the
+            // interrupted one would have.
+            return Self::from_scratch(cfg, dir);
+        };
+        let mut t = Self::continued(cfg, dir, &ck, &ckpt_path)?;
+        if let Some(score) = end_score {
+            t.count_earlier_end(score)?;
+        }
+        if !overrides.is_empty() {
+            write_atomic(&cfg_path, t.cfg.to_toml()?.as_bytes())?;
+        }
+        if end_score.is_some() {
+            retire_end(dir, reached)?;
+        }
+        Ok(t)
+    }
+
+    /// The run at its checkpoint `ck`, its logs cut back to it.
+    fn continued(cfg: Config, dir: &Path, ck: &Checkpoint, ckpt_path: &Path) -> Result<Self> {
+        let updates = ck.u64_meta(ckpt_path, "updates")?;
+        let timesteps = ck.u64_meta(ckpt_path, "timesteps")?;
+        let eval_path = dir.join("eval.csv");
+        CsvLog::truncate_after(&dir.join("progress.csv"), "update", updates)?;
+        CsvLog::truncate_after(&eval_path, "timesteps", timesteps)?;
+        if timesteps >= cfg.train.total_timesteps {
+            // Killed during the final evaluation, which is redone: its row must go. An earlier
+            // end's row (an extended run) lies before the checkpoint and stays.
+            let at = timesteps.to_string();
+            files::drop_rows_where(&eval_path, &[("final", "1"), ("timesteps", &at)])?;
+        }
+        let progress = CsvLog::open(&dir.join("progress.csv"))?;
+        let evals = CsvLog::open(&eval_path)?;
+        let mut t = Self::build(cfg, dir.to_path_buf(), progress, evals)?;
+        t.restore(ck, ckpt_path)?;
+        Ok(t)
+    }
+
+    /// The earlier end's final evaluation counts as the evaluation at its timesteps, and for
+    /// the best model as it did then; the checkpoint is rewritten to say so before anything
+    /// else changes, so an extension stopped half-way is taken up again the same way.
+    fn count_earlier_end(&mut self, score: f64) -> Result<()> {
+        self.last_eval = Some(self.timesteps);
+        self.note_score(score);
+        self.checkpoint()?
+            .save(&self.dir.join("checkpoint.safetensors"))
+    }
+
+    /// Everything the run needs to continue exactly: see the module's doc and
+    /// [`Trainer::restore`].
+    pub(super) fn checkpoint(&self) -> Result<Checkpoint> {
+        let mut ck = Checkpoint::default();
+        let a = &mut ck.arrays;
+        for (k, (name, var)) in self.ppo.net.params.vars.iter().enumerate() {
+            let shape = var.dims().to_vec();
+            a.insert(
+                format!("param.{name}"),
+                Array::F32(shape.clone(), var.flatten_all()?.to_vec1::<f32>()?),
+            );
+            a.insert(
+                format!("adam.m.{name}"),
+                Array::F32(shape.clone(), self.ppo.adam.m[k].clone()),
+            );
+            a.insert(
+                format!("adam.v.{name}"),
+                Array::F32(shape, self.ppo.adam.v[k].clone()),
+            );
+        }
+        let mut rms =
+            |prefix: &str,
+             r: &Option<RunningMeanStd>,
+             meta: &mut serde_json::Map<String, serde_json::Value>| {
+                if let Some(r) = r {
+                    a.insert(
+                        format!("{prefix}.mean"),
+                        Array::F64(vec![r.mean.len()], r.mean.clone()),
+                    );
+                    a.insert(
+                        format!("{prefix}.var"),
+                        Array::F64(vec![r.var.len()], r.var.clone()),
+                    );
+                    meta.insert(format!("{prefix}.count"), r.count.into());
+                }
+            };
+        let mut meta = serde_json::Map::new();
+        rms("obs_rms", &self.obs_norm.rms, &mut meta);
+        rms("ret_rms", &self.rew_scale.rms, &mut meta);
+        a.insert(
+            "rew.returns".into(),
+            Array::F64(
+                vec![self.rew_scale.returns.len()],
+                self.rew_scale.returns.clone(),
+            ),
+        );
+        let cursors = self.venv.snapshot();
+        for (i, c) in cursors.iter().enumerate() {
+            a.insert(
+                format!("env.{i}.actions"),
+                Array::F32(vec![c.actions.len()], c.actions.clone()),
+            );
+        }
+        for (name, q) in [
+            ("returns", &self.window.returns),
+            ("lengths", &self.window.lengths),
+            ("success", &self.window.success),
+        ] {
+            a.insert(
+                format!("window.{name}"),
+                Array::F64(vec![q.len()], q.iter().copied().collect()),
+            );
+        }
+        ck.meta = meta;
+        ck.meta.insert(
+            "env_episodes".into(),
+            cursors
+                .iter()
+                .map(|c| c.episode.to_string())
+                .collect::<Vec<_>>()
+                .into(),
+        );
+        ck.meta.insert(
+            "rng".into(),
+            self.rng
+                .state()
+                .iter()
+                .map(|w| w.to_string())
+                .collect::<Vec<_>>()
+                .into(),
+        );
+        ck.meta.insert("config".into(), self.cfg.to_toml()?.into());
+        ck.meta.insert("wall_s".into(), self.wall_s().into());
+        ck.set_u64("updates", self.updates);
+        ck.set_u64("timesteps", self.timesteps);
+        ck.set_u64("episodes", self.episodes);
+        ck.set_u64("adam_t", self.ppo.adam.t);
+        if let Some(l) = self.last_eval {
+            ck.set_u64("last_eval", l);
+        }
+        if let Some(b) = self.best_eval {
+            ck.meta.insert("best_eval".into(), b.into());
+        }
+        Ok(ck)
+    }
+
+    fn restore(&mut self, ck: &Checkpoint, path: &Path) -> Result<()> {
+        let bad = |message: String| Error::BadFile {
+            path: path.into(),
+            message,
+        };
+        // The same config, but for the end an extension moved.
+        let text = ck.meta.get("config").and_then(|v| v.as_str());
+        let theirs = text
+            .map(|t| crate::config::parse(path, t, &[]))
+            .transpose()?;
+        let mut ours = self.cfg.clone();
+        if let Some(c) = &theirs {
+            ours.train.total_timesteps = c.train.total_timesteps;
+        }
+        if theirs.as_ref() != Some(&ours) {
+            return Err(bad(
+                "the checkpoint was written under another config.toml than the run folder holds"
+                    .into(),
+            ));
+        }
+        self.restore_learner(ck, path)?;
+        self.restore_envs(ck, path)?;
+        self.restore_counters(ck, path)
+    }
+
+    /// Weights, Adam's moments and the normalisers.
+    fn restore_learner(&mut self, ck: &Checkpoint, path: &Path) -> Result<()> {
+        let bad = |message: String| Error::BadFile {
+            path: path.into(),
+            message,
+        };
+        super::load_params(&self.ppo, ck, path)?;
+        for (k, (name, var)) in self.ppo.net.params.vars.iter().enumerate() {
+            let n = var.elem_count();
+            self.ppo.adam.m[k] = ck.f32s(path, &format!("adam.m.{name}"))?.to_vec();
+            self.ppo.adam.v[k] = ck.f32s(path, &format!("adam.v.{name}"))?.to_vec();
+            if self.ppo.adam.m[k].len() != n || self.ppo.adam.v[k].len() != n {
+                return Err(bad(format!("Adam state of {name} has the wrong size")));
+            }
+        }
+        self.ppo.adam.t = ck.u64_meta(path, "adam_t")?;
+        for (prefix, r) in [
+            ("obs_rms", &mut self.obs_norm.rms),
+            ("ret_rms", &mut self.rew_scale.rms),
+        ] {
+            if let Some(r) = r {
+                r.mean = ck.f64s(path, &format!("{prefix}.mean"))?.to_vec();
+                r.var = ck.f64s(path, &format!("{prefix}.var"))?.to_vec();
+                r.count = ck
+                    .meta
+                    .get(&format!("{prefix}.count"))
+                    .and_then(|v| v.as_f64())
+                    .ok_or_else(|| bad(format!("metadata lacks {prefix}.count")))?;
+            }
+        }
+        self.rew_scale.returns = ck.f64s(path, "rew.returns")?.to_vec();
+        Ok(())
+    }
+
+    /// Replays each environment to where the checkpoint left it.
+    fn restore_envs(&mut self, ck: &Checkpoint, path: &Path) -> Result<()> {
+        let bad = |message: String| Error::BadFile {
+            path: path.into(),
+            message,
+        };
+        let eps = ck
+            .meta
+            .get("env_episodes")
+            .and_then(|v| v.as_array())
+            .ok_or_else(|| bad("metadata lacks env_episodes".into()))?;
+        let mut cursors = Vec::new();
+        for (i, e) in eps.iter().enumerate() {
+            let episode = e
+                .as_str()
+                .and_then(|s| s.parse().ok())
+                .ok_or_else(|| bad(format!("bad env_episodes[{i}]")))?;
+            cursors.push(EnvCursor {
+                episode,
+                actions: ck.f32s(path, &format!("env.{i}.actions"))?.to_vec(),
+            });
+        }
+        let mut raw = vec![0.0; self.state.obs.len()];
+        self.venv
+            .restore(&cursors, &mut raw)
+            .map_err(|e| bad(format!("cannot replay the environments: {e}")))?;
+        self.obs_norm.normalize(&mut raw);
+        self.state.obs = raw;
+        Ok(())
+    }
+
+    /// The RNG, the counters, the evaluations so far and the episode window.
+    fn restore_counters(&mut self, ck: &Checkpoint, path: &Path) -> Result<()> {
+        let bad = |message: String| Error::BadFile {
+            path: path.into(),
+            message,
+        };
+        let rng: Vec<u64> = ck
+            .meta
+            .get("rng")
+            .and_then(|v| v.as_array())
+            .map(|a| a.iter().filter_map(|w| w.as_str()?.parse().ok()).collect())
+            .unwrap_or_default();
+        let rng: [u64; 4] = rng
+            .try_into()
+            .map_err(|_| bad("metadata lacks the RNG state".into()))?;
+        self.rng = Rng::from_state(rng).ok_or_else(|| bad("invalid RNG state".into()))?;
+        self.updates = ck.u64_meta(path, "updates")?;
+        self.timesteps = ck.u64_meta(path, "timesteps")?;
+        self.episodes = ck.u64_meta(path, "episodes")?;
+        self.last_eval = ck.u64_meta(path, "last_eval").ok();
+        self.best_eval = ck.meta.get("best_eval").and_then(|v| v.as_f64());
+        self.wall_offset = ck
+            .meta
+            .get("wall_s")
+            .and_then(|v| v.as_f64())
+            .unwrap_or(0.0);
+        let q = |name: &str| -> Result<VecDeque<f64>> {
+            Ok(ck
+                .f64s(path, &format!("window.{name}"))?
+                .iter()
+                .copied()
+                .collect())
+        };
+        self.window = Window {
+            returns: q("returns")?,
+            lengths: q("lengths")?,
+            success: q("success")?,
+        };
+        Ok(())
+    }
+}
+
+/// Checks an extension before anything is written; gives the new config and, for a finished
+/// run, its end's final score.
+fn extension(
+    dir: &Path,
+    cfg: &Config,
+    overrides: &[String],
+    standing: &Standing,
+) -> Result<(Config, Option<f64>)> {
+    for o in overrides {
+        let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
+        if key != EXTENDABLE {
+            return Err(Error::usage(format!(
+                "--set {o}: on --resume only {EXTENDABLE} can change (to extend the run)"
+            )));
+        }
+    }
+    let new = crate::config::load(&dir.join("config.toml"), overrides)?;
+    let (old, n) = (cfg.train.total_timesteps, new.train.total_timesteps);
+    let floor = old.max(standing.reached);
+    if n <= floor {
+        return Err(Error::usage(format!(
+            "--set {EXTENDABLE}={n}: the run in {} is set to {old} timesteps and has reached {}; extending it needs more than {floor}",
+            dir.display(),
+            standing.reached
+        )));
+    }
+    if standing.finished && !standing.checkpoint {
+        return Err(Error::usage(format!(
+            "the run in {} has no checkpoint.safetensors to continue from",
+            dir.display()
+        )));
+    }
+    if !standing.finished && standing.checkpoint && standing.reached >= old {
+        return Err(Error::usage(format!(
+            "the run in {} stopped during its final evaluation; finish it with --resume {0} first, then extend it",
+            dir.display()
+        )));
+    }
+    let score = match standing.finished {
+        true => Some(end_score(&dir.join("model.safetensors"))?),
+        false => None,
+    };
+    Ok((new, score))
+}
+
+/// The final evaluation's mean return, as model.safetensors records it.
+fn end_score(path: &Path) -> Result<f64> {
+    Checkpoint::load(path)?
+        .meta
+        .get("eval_return_mean")
+        .and_then(|v| v.as_f64())
+        .ok_or_else(|| Error::BadFile {
+            path: path.into(),
+            message: "records no final evaluation (eval_return_mean)".into(),
+        })
+}
+
+/// Renames the earlier end's final model and episodes after its timesteps, out of the new
+/// end's way (the final episodes first: model.safetensors says the end is still there).
+fn retire_end(dir: &Path, timesteps: u64) -> Result<()> {
+    for (name, ext) in [("final_episodes", "csv"), ("model", "safetensors")] {
+        let from = dir.join(format!("{name}.{ext}"));
+        if from.exists() {
+            let to = dir.join(format!("{name}-{timesteps}.{ext}"));
+            std::fs::rename(&from, &to).map_err(|e| Error::io(&from, e))?;
+        }
+    }
+    Ok(())
+}
