@@ -33,12 +33,17 @@ pub enum Error {
     /// Training diverged or another run-time failure that is not the user's input.
     #[error("{0}")]
     Runtime(String),
+    /// The user stopped the run (Ctrl-C); the message says how to continue it.
+    #[error("{0}")]
+    Interrupted(String),
 }
 
 impl Error {
-    /// 2 for anything the user's input caused, 1 for failures at run time.
+    /// 2 for anything the user's input caused, 1 for failures at run time, 130 for a run the
+    /// user stopped (128 + SIGINT, as a shell reports it).
     pub fn exit_code(&self) -> u8 {
         match self {
+            Error::Interrupted(_) => 130,
             Error::Usage(_) | Error::BadFile { .. } | Error::Env(_) => 2,
             Error::Io { source, .. } if user_caused(source.kind()) => 2,
             Error::Io { .. } | Error::Tensor(_) | Error::Render(_) | Error::Runtime(_) => 1,

@@ -784,3 +784,66 @@ fn a_finished_run_extends_to_a_larger_total_as_if_it_had_been_set_from_the_start
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[cfg(unix)]
+#[test]
+fn ctrl_c_stops_after_the_update_with_a_checkpoint_and_resumes_exactly() {
+    use std::io::BufRead;
+    let dir = tmp("test-ctrl-c");
+    let cfg = small_config(&dir, "");
+    let text_cfg = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("checkpoint_every = 1", "checkpoint_every = 100");
+    std::fs::write(&cfg, text_cfg).unwrap();
+    let whole = dir.join("whole");
+    let out = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&whole)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let cut = dir.join("cut");
+    let mut child = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&cut)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut last = String::new();
+    let mut sent = false;
+    for l in lines {
+        last = l.unwrap();
+        if !sent && last.starts_with("update     3") {
+            let pid = child.id().to_string();
+            let kill = std::process::Command::new("kill")
+                .args(["-INT", &pid])
+                .status();
+            assert!(kill.unwrap().success());
+            sent = true;
+        }
+    }
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{last}");
+    assert!(
+        last.contains("--resume") && last.contains(&cut.display().to_string()),
+        "{last}"
+    );
+    // The checkpoint was written at the update it stopped after (none was due before 100).
+    use crane_rl::run::checkpoint::Checkpoint;
+    let ck = cut.join("checkpoint.safetensors");
+    let updates = Checkpoint::load(&ck)
+        .unwrap()
+        .u64_meta(&ck, "updates")
+        .unwrap();
+    assert_eq!(updates as usize + 1, progress_rows(&cut));
+    assert!(updates >= 3 && !cut.join("model.safetensors").exists());
+    resume(&cut);
+    assert_same_run(&whole, &cut, "stopped by Ctrl-C");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

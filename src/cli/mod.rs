@@ -42,7 +42,8 @@ enum Command {
 }
 
 /// Parses the process arguments, runs the command, and maps errors to one line and an exit
-/// code (2 for bad input, 1 for run-time failures, 0 on success or a closed pipe).
+/// code (2 for bad input, 1 for run-time failures, 130 for a run stopped by Ctrl-C, 0 on success
+/// or a closed pipe).
 pub fn main() -> ExitCode {
     // candle's matmul is slower with two threads on PPO-sized matrices (measured here): keep
     // the network math on one thread; environments get their own pool (train.env_threads).
@@ -69,6 +70,10 @@ pub fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::BrokenPipe => {
             ExitCode::SUCCESS
+        }
+        Err(e @ Error::Interrupted(_)) => {
+            eprintln!("crane-rl: {e}");
+            ExitCode::from(e.exit_code())
         }
         Err(e) => {
             eprintln!("crane-rl: error: {e}");

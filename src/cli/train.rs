@@ -2,6 +2,8 @@
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -89,6 +91,19 @@ impl Observer for Reporter {
     }
 }
 
+/// A flag the first Ctrl-C sets (the run stops after the update under way, with a checkpoint);
+/// a second one ends the process at once, with the same exit code 130.
+fn ctrl_c() -> Result<Arc<AtomicBool>> {
+    use signal_hook::consts::SIGINT;
+    let flag = Arc::new(AtomicBool::new(false));
+    let failed = |e: std::io::Error| Error::Runtime(format!("cannot handle Ctrl-C: {e}"));
+    // The shutdown goes first: it acts only once the flag is already set.
+    signal_hook::flag::register_conditional_shutdown(SIGINT, 130, Arc::clone(&flag))
+        .map_err(failed)?;
+    signal_hook::flag::register(SIGINT, Arc::clone(&flag)).map_err(failed)?;
+    Ok(flag)
+}
+
 pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<()> {
     let mut trainer = match (&args.resume, &args.config) {
         (Some(dir), _) => Trainer::resume(dir, &args.set)?,
@@ -117,6 +132,7 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<()> {
         b.set_position(trainer.timesteps());
         b
     });
+    trainer.stop_on(ctrl_c()?);
     let mut rep = Reporter { bar };
     let result = trainer.run(&mut rep);
     if let Some(b) = &rep.bar {

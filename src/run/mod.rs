@@ -12,7 +12,8 @@
 //! Resume is exact: the checkpoint holds the weights, Adam's moments, the normalisers, the RNG
 //! state, the counters and each environment's replay cursor, and the logs are cut back to the
 //! checkpoint, so a killed and resumed run ends with the same files as an uninterrupted one
-//! (see `resume.rs`, which also extends a finished run).
+//! (see `resume.rs`, which also extends a finished run). [`Trainer::stop_on`] stops a run at
+//! the next update with a checkpoint (Ctrl-C).
 
 pub mod checkpoint;
 pub mod files;
@@ -20,6 +21,8 @@ mod resume;
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 use checkpoint::{Array, Checkpoint};
@@ -178,6 +181,8 @@ pub struct Trainer {
     started: Instant,
     progress: CsvLog,
     evals: CsvLog,
+    /// Set by Ctrl-C: stop after the update under way.
+    interrupt: Option<Arc<AtomicBool>>,
 }
 
 /// A trained policy loaded from a run's `model.safetensors` or `best_model.safetensors`, acting
@@ -333,6 +338,7 @@ impl Trainer {
             started: Instant::now(),
             progress,
             evals,
+            interrupt: None,
             dir,
             cfg,
         })
@@ -461,6 +467,18 @@ impl Trainer {
         (o.actor_lr * f, o.critic_lr * f)
     }
 
+    /// Asks the run to stop at its next safe point (after the update under way) once `flag` is
+    /// set, as Ctrl-C does: it writes a checkpoint and returns [`Error::Interrupted`].
+    pub fn stop_on(&mut self, flag: Arc<AtomicBool>) {
+        self.interrupt = Some(flag);
+    }
+
+    fn interrupted(&self) -> bool {
+        self.interrupt
+            .as_ref()
+            .is_some_and(|f| f.load(Ordering::SeqCst))
+    }
+
     /// Trains to `total_timesteps`, evaluating and checkpointing on the way.
     pub fn run(&mut self, observer: &mut dyn Observer) -> Result<RunSummary> {
         let total = self.cfg.train.total_timesteps;
@@ -479,15 +497,25 @@ impl Trainer {
                 self.last_eval = Some(self.timesteps);
                 (control, last) = (c, Some(s));
             }
+            let interrupted = self.interrupted();
             if self.updates.is_multiple_of(self.cfg.train.checkpoint_every)
                 || self.timesteps >= total
                 || control == Control::Stop
+                || interrupted
             {
                 self.checkpoint()?
                     .save(&self.dir.join("checkpoint.safetensors"))?;
             }
             if let (Control::Stop, Some(s)) = (control, last) {
                 return Ok(self.summary(s, Some(self.timesteps)));
+            }
+            if interrupted {
+                return Err(Error::Interrupted(format!(
+                    "interrupted after update {} ({} timesteps), checkpoint written; continue with: crane-rl train --resume {}",
+                    self.updates,
+                    self.timesteps,
+                    self.dir.display()
+                )));
             }
         }
         let (final_eval, _) = self.evaluate(self.cfg.train.final_eval_episodes, true, observer)?;
