@@ -366,11 +366,17 @@ fn progress_values(run: &Path) -> Vec<String> {
 
 /// Starts a training run and kills it once `ready(run folder)` holds (or after a minute).
 fn train_and_kill(cfg: &Path, run: &Path, ready: impl Fn(&Path) -> bool) {
-    let mut child = bin()
-        .args(["train", "--no-progress", "--config"])
+    let mut cmd = bin();
+    cmd.args(["train", "--no-progress", "--config"])
         .arg(cfg)
         .arg("--out")
-        .arg(run)
+        .arg(run);
+    kill_when(cmd, run, ready);
+}
+
+/// Runs `cmd` and kills it (SIGKILL) once `ready(run folder)` holds (or after a minute).
+fn kill_when(mut cmd: std::process::Command, run: &Path, ready: impl Fn(&Path) -> bool) {
+    let mut child = cmd
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -509,5 +515,335 @@ fn a_diverging_run_stops_naming_the_update_and_keeps_its_checkpoint() {
         "the last checkpoint is left as it was"
     );
     assert!(Checkpoint::load(&ck).is_ok());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A CSV file without the columns that measure time.
+fn csv_values(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let timing = ["steps_per_s", "rollout_s", "env_s", "update_s", "wall_s"];
+    text.lines()
+        .map(|l| {
+            l.split(',')
+                .zip(&header)
+                .filter(|(_, h)| !timing.contains(h))
+                .map(|(v, _)| v)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect()
+}
+
+/// Every file a finished run leaves, compared between two run folders.
+fn assert_same_run(a: &Path, b: &Path, what: &str) {
+    for f in ["progress.csv", "eval.csv", "final_episodes.csv"] {
+        assert_eq!(
+            csv_values(&a.join(f)),
+            csv_values(&b.join(f)),
+            "{what}: {f}"
+        );
+    }
+    for f in ["model.safetensors", "best_model.safetensors"] {
+        let same = std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap();
+        assert!(same, "{what}: {f} differs");
+    }
+}
+
+/// A copy of a run folder, as a run killed later or earlier would have left it.
+fn copy_run(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+    }
+}
+
+/// `train --resume run`, which must succeed.
+fn resume(run: &Path) {
+    let out = bin()
+        .args(["train", "--no-progress", "--resume"])
+        .arg(run)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+}
+
+/// The rows of eval.csv whose `final` column is 1, without the wall-clock column.
+fn final_rows(run: &Path) -> Vec<String> {
+    let rows = csv_values(&run.join("eval.csv"));
+    let col = rows[0].split(',').position(|h| h == "final").unwrap();
+    rows.into_iter()
+        .filter(|l| l.split(',').nth(col) == Some("1"))
+        .collect()
+}
+
+/// A small run with both normalisers, a linear learning rate and target_kl: 6 updates,
+/// checkpoints after updates 4 and 6 (the end), evaluations at 1024, 2048 and the final one.
+fn resume_config(dir: &Path) -> PathBuf {
+    let cfg = small_config(dir, "");
+    let text_cfg = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("total_timesteps = 16384", "total_timesteps = 3072")
+        .replace("eval_freq = 4096", "eval_freq = 1024")
+        .replace("checkpoint_every = 1", "checkpoint_every = 4")
+        .replace(
+            "gamma = 0.99\n",
+            "gamma = 0.99\nnormalize_obs = true\nnormalize_reward = true\nlr_schedule = \"linear\"\ntarget_kl = 0.01\n",
+        );
+    std::fs::write(&cfg, text_cfg).unwrap();
+    cfg
+}
+
+#[test]
+fn resume_is_exact_with_normalisers_lr_schedule_and_target_kl() {
+    let dir = tmp("resume-all");
+    let cfg = resume_config(&dir);
+    let whole = dir.join("whole");
+    let out = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&whole)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(final_rows(&whole).len(), 1);
+    // Killed between the last checkpoint (the end's) and model.safetensors: before the final
+    // evaluation, halfway through writing its row, and after it (with final_episodes.csv and
+    // best_model written). The final evaluation is redone, never doubled.
+    let eval = std::fs::read_to_string(whole.join("eval.csv")).unwrap();
+    let last = eval.trim_end().rfind('\n').unwrap() + 1;
+    let ends: [(&str, &str, bool); 3] = [
+        ("before-final", &eval[..last], false),
+        ("half-final-row", &eval[..last + 12], false),
+        ("after-final", &eval, true),
+    ];
+    for (name, eval_text, episodes) in ends {
+        let run = dir.join(name);
+        copy_run(&whole, &run);
+        std::fs::remove_file(run.join("model.safetensors")).unwrap();
+        std::fs::write(run.join("eval.csv"), eval_text).unwrap();
+        if !episodes {
+            std::fs::remove_file(run.join("final_episodes.csv")).unwrap();
+        }
+        resume(&run);
+        assert_same_run(&whole, &run, name);
+    }
+    // Killed during training: before the first checkpoint, about it, past it and about the end.
+    for rows in [2, 4, 5, 6] {
+        let cut = dir.join(format!("cut{rows}"));
+        train_and_kill(&cfg, &cut, |r| progress_rows(r) > rows);
+        if !cut.join("model.safetensors").exists() {
+            resume(&cut);
+        }
+        assert_same_run(&whole, &cut, &format!("killed after {rows} progress rows"));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Every file in a folder, by name.
+fn folder_bytes(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            let name = e.file_name().to_string_lossy().into_owned();
+            (name, std::fs::read(e.path()).unwrap())
+        })
+        .collect()
+}
+
+/// The weights a model file holds (its metadata names the config, whose total may differ).
+fn weights(path: &Path) -> Vec<(String, Vec<f32>)> {
+    use crane_rl::run::checkpoint::{Array, Checkpoint};
+    Checkpoint::load(path)
+        .unwrap()
+        .arrays
+        .into_iter()
+        .filter_map(|(k, a)| match a {
+            Array::F32(_, v) => Some((k, v)),
+            Array::F64(..) => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_finished_run_extends_to_a_larger_total_as_if_it_had_been_set_from_the_start() {
+    let dir = tmp("test-extend");
+    let cfg = small_config(&dir, "");
+    let text_cfg = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("total_timesteps = 16384", "total_timesteps = 2048")
+        .replace("eval_freq = 4096", "eval_freq = 1024")
+        .replace("checkpoint_every = 1", "checkpoint_every = 3");
+    std::fs::write(&cfg, text_cfg).unwrap();
+    let train = |out: &Path, sets: &[&str]| {
+        let mut cmd = bin();
+        cmd.args(["train", "--no-progress", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(out);
+        for s in sets {
+            cmd.args(["--set", s]);
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success(), "{}", text(&out));
+    };
+    let short = dir.join("short");
+    train(&short, &[]);
+    let direct = dir.join("direct");
+    train(&direct, &["train.total_timesteps=4096"]);
+    let extend = |run: &Path, sets: &[&str]| {
+        let mut cmd = bin();
+        cmd.args(["train", "--no-progress", "--resume"]).arg(run);
+        for s in sets {
+            cmd.args(["--set", s]);
+        }
+        cmd.output().unwrap()
+    };
+    // Refused with one line and exit 2, the folder untouched: not beyond the end, another key.
+    let before = folder_bytes(&short);
+    for (set, needle) in [
+        ("train.total_timesteps=2048", "more than 2048"),
+        ("train.total_timesteps=1000", "more than 2048"),
+        ("ppo.ent_coef=0.01", "only train.total_timesteps"),
+        ("train.total_timesteps=-5", "total_timesteps"),
+    ] {
+        let out = extend(&short, &[set]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{set}: {}", text(&out));
+        assert!(
+            err.contains(needle) && err.trim().lines().count() == 1,
+            "{set}: {err}"
+        );
+        assert!(
+            folder_bytes(&short) == before,
+            "{set} changed the run folder"
+        );
+    }
+    let ext = dir.join("ext");
+    copy_run(&short, &ext);
+    let out = extend(&ext, &["train.total_timesteps=4096"]);
+    assert!(out.status.success(), "{}", text(&out));
+    // Same training as a run set to 4096 from the start (constant learning rate).
+    assert!(
+        std::fs::read(ext.join("model.safetensors")).unwrap()
+            == std::fs::read(direct.join("model.safetensors")).unwrap()
+    );
+    assert_eq!(
+        csv_values(&ext.join("progress.csv")),
+        csv_values(&direct.join("progress.csv"))
+    );
+    assert_eq!(
+        csv_values(&ext.join("final_episodes.csv")),
+        csv_values(&direct.join("final_episodes.csv"))
+    );
+    assert_eq!(
+        weights(&ext.join("best_model.safetensors")),
+        weights(&direct.join("best_model.safetensors"))
+    );
+    // The earlier end stays on record under its timesteps; its final row counts as the
+    // evaluation at 2048, where the direct run has a periodic one.
+    assert!(
+        std::fs::read(ext.join("model-2048.safetensors")).unwrap()
+            == std::fs::read(short.join("model.safetensors")).unwrap()
+    );
+    assert_eq!(
+        csv_values(&ext.join("final_episodes-2048.csv")),
+        csv_values(&short.join("final_episodes.csv"))
+    );
+    let finals = final_rows(&ext);
+    assert_eq!(finals.len(), 2, "{finals:?}");
+    assert_eq!(finals[0], final_rows(&short)[0]);
+    let without_2048 = |run: &Path| -> Vec<String> {
+        csv_values(&run.join("eval.csv"))
+            .into_iter()
+            .filter(|r| !r.starts_with("2048,"))
+            .collect()
+    };
+    assert_eq!(without_2048(&ext), without_2048(&direct));
+    // An extension killed half-way resumes to the same files.
+    for rows in [5, 7] {
+        let cut = dir.join(format!("cut{rows}"));
+        copy_run(&short, &cut);
+        let mut cmd = bin();
+        cmd.args(["train", "--no-progress", "--resume"])
+            .arg(&cut)
+            .args(["--set", "train.total_timesteps=4096"]);
+        kill_when(cmd, &cut, |r| progress_rows(r) > rows);
+        // Killed after the earlier end was renamed, before the new end.
+        if !cut.join("model.safetensors").exists() {
+            resume(&cut);
+        }
+        assert_same_run(&ext, &cut, &format!("extension killed after {rows} rows"));
+        assert_eq!(final_rows(&cut), finals);
+    }
+    // The extended run has finished too.
+    let out = extend(&ext, &[]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[cfg(unix)]
+#[test]
+fn ctrl_c_stops_after_the_update_with_a_checkpoint_and_resumes_exactly() {
+    use std::io::BufRead;
+    let dir = tmp("test-ctrl-c");
+    let cfg = small_config(&dir, "");
+    let text_cfg = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("checkpoint_every = 1", "checkpoint_every = 100");
+    std::fs::write(&cfg, text_cfg).unwrap();
+    let whole = dir.join("whole");
+    let out = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&whole)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let cut = dir.join("cut");
+    let mut child = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&cut)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut last = String::new();
+    let mut sent = false;
+    for l in lines {
+        last = l.unwrap();
+        if !sent && last.starts_with("update     3") {
+            let pid = child.id().to_string();
+            let kill = std::process::Command::new("kill")
+                .args(["-INT", &pid])
+                .status();
+            assert!(kill.unwrap().success());
+            sent = true;
+        }
+    }
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{last}");
+    assert!(
+        last.contains("--resume") && last.contains(&cut.display().to_string()),
+        "{last}"
+    );
+    // The checkpoint was written at the update it stopped after (none was due before 100).
+    use crane_rl::run::checkpoint::Checkpoint;
+    let ck = cut.join("checkpoint.safetensors");
+    let updates = Checkpoint::load(&ck)
+        .unwrap()
+        .u64_meta(&ck, "updates")
+        .unwrap();
+    assert_eq!(updates as usize + 1, progress_rows(&cut));
+    assert!(updates >= 3 && !cut.join("model.safetensors").exists());
+    resume(&cut);
+    assert_same_run(&whole, &cut, "stopped by Ctrl-C");
     std::fs::remove_dir_all(&dir).unwrap();
 }

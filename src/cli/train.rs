@@ -2,6 +2,8 @@
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -24,12 +26,9 @@ pub struct TrainArgs {
     /// Run folder (default: runs/<env>-<distribution>-seed<seed>).
     #[arg(long, conflicts_with = "resume")]
     pub out: Option<PathBuf>,
-    /// Override a config value, e.g. --set ppo.ent_coef=0.01 (repeatable).
-    #[arg(
-        long = "set",
-        value_name = "TABLE.KEY=VALUE",
-        conflicts_with = "resume"
-    )]
+    /// Override a config value, e.g. --set ppo.ent_coef=0.01 (repeatable). With --resume, only
+    /// train.total_timesteps, beyond the run's end: that extends the run.
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
     pub set: Vec<String>,
     /// Plain log lines even on a terminal.
     #[arg(long)]
@@ -92,9 +91,22 @@ impl Observer for Reporter {
     }
 }
 
+/// A flag the first Ctrl-C sets (the run stops after the update under way, with a checkpoint);
+/// a second one ends the process at once, with the same exit code 130.
+fn ctrl_c() -> Result<Arc<AtomicBool>> {
+    use signal_hook::consts::SIGINT;
+    let flag = Arc::new(AtomicBool::new(false));
+    let failed = |e: std::io::Error| Error::Runtime(format!("cannot handle Ctrl-C: {e}"));
+    // The shutdown goes first: it acts only once the flag is already set.
+    signal_hook::flag::register_conditional_shutdown(SIGINT, 130, Arc::clone(&flag))
+        .map_err(failed)?;
+    signal_hook::flag::register(SIGINT, Arc::clone(&flag)).map_err(failed)?;
+    Ok(flag)
+}
+
 pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<()> {
     let mut trainer = match (&args.resume, &args.config) {
-        (Some(dir), _) => Trainer::resume(dir)?,
+        (Some(dir), _) => Trainer::resume(dir, &args.set)?,
         (None, Some(path)) => {
             let mut sets = args.set.clone();
             if let Some(seed) = args.seed {
@@ -120,11 +132,13 @@ pub fn run(args: &TrainArgs, out: &mut dyn Write) -> Result<()> {
         b.set_position(trainer.timesteps());
         b
     });
+    trainer.stop_on(ctrl_c()?);
     let mut rep = Reporter { bar };
-    let summary = trainer.run(&mut rep)?;
+    let result = trainer.run(&mut rep);
     if let Some(b) = &rep.bar {
         b.finish_and_clear();
     }
+    let summary = result?;
     let s = &summary.final_eval;
     let mut text = format!(
         "run {}\nupdates {}  timesteps {}  wall {:.1} s\nfinal eval: return {:.2} ± {:.2} over {} episodes",

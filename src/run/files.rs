@@ -97,6 +97,34 @@ impl CsvLog {
     }
 }
 
+/// Drops the rows whose columns read the given values, all of them (a resumed run redoes the
+/// final evaluation of its end, so the row a killed run left for it must go).
+pub fn drop_rows_where(path: &Path, cells: &[(&str, &str)]) -> Result<()> {
+    let text = crate::error::read_text(path)?;
+    let mut lines = text.split_inclusive('\n');
+    let header = lines.next().unwrap_or("");
+    let names: Vec<&str> = header.trim_end().split(',').collect();
+    let mut wanted = Vec::new();
+    for (col, value) in cells {
+        let idx = names
+            .iter()
+            .position(|c| c == col)
+            .ok_or_else(|| Error::BadFile {
+                path: path.into(),
+                message: format!("no `{col}` column in the header"),
+            })?;
+        wanted.push((idx, *value));
+    }
+    let mut out = String::from(header);
+    for l in lines {
+        let fields: Vec<&str> = l.trim_end().split(',').collect();
+        if !wanted.iter().all(|(i, v)| fields.get(*i) == Some(v)) {
+            out.push_str(l);
+        }
+    }
+    write_atomic(path, out.as_bytes())
+}
+
 /// A number for a CSV cell: empty for NaN (a metric the environment does not report).
 pub fn cell(x: f64) -> String {
     if x.is_nan() {
@@ -132,6 +160,9 @@ mod tests {
             fs::read_to_string(&p).unwrap(),
             "update,x\n1,0.5\n2,0.5\n3,0.5\n"
         );
+        drop_rows_where(&p, &[("x", "0.5"), ("update", "2")]).unwrap();
+        assert_eq!(fs::read_to_string(&p).unwrap(), "update,x\n1,0.5\n3,0.5\n");
+        assert!(drop_rows_where(&p, &[("y", "1")]).is_err());
         fs::remove_dir_all(&dir).unwrap();
     }
 }
