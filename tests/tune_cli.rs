@@ -92,6 +92,26 @@ fn bad_spaces_and_storage_files_are_refused_before_any_trial() {
     assert!(err.contains("not an Optuna study"), "{err}");
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(!dir.join("junk-study").exists());
+    // --set reaches the training config only; a [tune] key says where the budget is set.
+    let o = bin()
+        .args([
+            "tune",
+            "--trials",
+            "2",
+            "--set",
+            "tune.total_timesteps=512",
+            "--config",
+        ])
+        .arg(tiny(&dir, SPACE))
+        .arg("--out")
+        .arg(dir.join("set-study"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(err.contains("--set train.total_timesteps=N"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(!dir.join("set-study").exists());
 }
 
 #[test]

@@ -12,20 +12,25 @@
 //! Resume is exact: the checkpoint holds the weights, Adam's moments, the normalisers, the RNG
 //! state, the counters and each environment's replay cursor, and the logs are cut back to the
 //! checkpoint, so a killed and resumed run ends with the same files as an uninterrupted one
-//! (see `resume.rs`, which also extends a finished run). [`Trainer::stop_on`] stops a run at
+//! (see `resume.rs`, which also extends a finished run). `weights.rs` holds the model files'
+//! format: written at the end and for the best model, read back as a [`TrainedPolicy`]. [`Trainer::stop_on`] stops a run at
 //! the next update with a checkpoint (Ctrl-C).
 
 pub mod checkpoint;
 pub mod files;
+mod logs;
 mod resume;
+mod weights;
 
-use std::collections::VecDeque;
+use logs::Window;
+pub use logs::{ProgressRow, EVAL_HEADER, PROGRESS_HEADER};
+pub use weights::TrainedPolicy;
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
-use checkpoint::{Array, Checkpoint};
 use files::{cell, write_atomic, CsvLog};
 
 use crate::config::{Config, LrSchedule};
@@ -34,71 +39,8 @@ use crate::error::{Error, Result};
 use crate::eval::{self, EvalSummary};
 use crate::nn::network::NetSpec;
 use crate::ppo::rollout::RolloutState;
-use crate::ppo::{
-    collect_rollout, ObsNormalizer, Ppo, RewardScaler, RolloutBuffer, UpdateError, UpdateStats,
-};
+use crate::ppo::{collect_rollout, ObsNormalizer, Ppo, RewardScaler, RolloutBuffer, UpdateError};
 use crate::rng::{derive_seed, Rng};
-
-pub const PROGRESS_HEADER: &[&str] = &[
-    "update",
-    "timesteps",
-    "episodes",
-    "ep_return_mean",
-    "ep_length_mean",
-    "ep_success_rate",
-    "policy_loss",
-    "value_loss",
-    "entropy",
-    "approx_kl",
-    "clip_fraction",
-    "explained_variance",
-    "grad_norm",
-    "grad_var",
-    "epochs_done",
-    "actor_lr",
-    "critic_lr",
-    "steps_per_s",
-    "rollout_s",
-    "env_s",
-    "update_s",
-    "wall_s",
-];
-
-pub const EVAL_HEADER: &[&str] = &[
-    "timesteps",
-    "update",
-    "episodes",
-    "return_mean",
-    "return_std",
-    "length_mean",
-    "success_rate",
-    "collision_rate",
-    "success_length_mean",
-    "final",
-    "wall_s",
-];
-
-/// How many finished training episodes the `ep_*` columns average over (SB3: 100).
-const WINDOW: usize = 100;
-
-/// One update, as logged.
-#[derive(Clone, Debug)]
-pub struct ProgressRow {
-    pub update: u64,
-    pub timesteps: u64,
-    pub total_timesteps: u64,
-    pub episodes: u64,
-    pub ep_return_mean: f64,
-    pub ep_length_mean: f64,
-    pub ep_success_rate: f64,
-    pub stats: UpdateStats,
-    pub lrs: (f64, f64),
-    pub steps_per_s: f64,
-    pub rollout_s: f64,
-    pub env_s: f64,
-    pub update_s: f64,
-    pub wall_s: f64,
-}
 
 /// What an [`Observer`] tells the run after an evaluation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -129,36 +71,6 @@ pub struct RunSummary {
     pub wall_s: f64,
 }
 
-#[derive(Clone, Debug, Default)]
-struct Window {
-    returns: VecDeque<f64>,
-    lengths: VecDeque<f64>,
-    success: VecDeque<f64>,
-}
-
-impl Window {
-    fn push(&mut self, r: f64, l: f64, s: f64) {
-        for (q, v) in [
-            (&mut self.returns, r),
-            (&mut self.lengths, l),
-            (&mut self.success, s),
-        ] {
-            q.push_back(v);
-            if q.len() > WINDOW {
-                q.pop_front();
-            }
-        }
-    }
-
-    fn mean(q: &VecDeque<f64>) -> f64 {
-        if q.is_empty() {
-            f64::NAN
-        } else {
-            q.iter().sum::<f64>() / q.len() as f64
-        }
-    }
-}
-
 pub struct Trainer {
     cfg: Config,
     dir: PathBuf,
@@ -183,96 +95,6 @@ pub struct Trainer {
     evals: CsvLog,
     /// Set by Ctrl-C: stop after the update under way.
     interrupt: Option<Arc<AtomicBool>>,
-}
-
-/// A trained policy loaded from a run's `model.safetensors` or `best_model.safetensors`, acting
-/// deterministically as in evaluation.
-pub struct TrainedPolicy {
-    pub config: Config,
-    ppo: Ppo,
-    obs_norm: ObsNormalizer,
-}
-
-impl TrainedPolicy {
-    pub fn load(path: &Path) -> Result<Self> {
-        let bad = |message: String| Error::BadFile {
-            path: path.into(),
-            message,
-        };
-        let ck = Checkpoint::load(path)?;
-        let text = ck
-            .meta
-            .get("config")
-            .and_then(|v| v.as_str())
-            .ok_or_else(|| bad("no config in the model's metadata".into()))?;
-        let config = crate::config::parse(path, text, &[])?;
-        let env = config.env.make()?;
-        let (od, ad) = (env.observation_space().dim(), env.action_space().dim());
-        let dist =
-            crate::policy::by_name(&config.policy.distribution).map_err(|e| bad(e.to_string()))?;
-        let mut rng = Rng::seed_from(0);
-        let ppo = Ppo::new(
-            net_spec(&config, od, ad),
-            dist,
-            config.ppo.clone(),
-            &mut rng,
-        )?;
-        load_params(&ppo, &ck, path)?;
-        let mut obs_norm = ObsNormalizer::new(config.ppo.normalize_obs, od);
-        if let Some(r) = obs_norm.rms.as_mut() {
-            r.mean = ck.f64s(path, "obs_rms.mean")?.to_vec();
-            r.var = ck.f64s(path, "obs_rms.var")?.to_vec();
-        }
-        Ok(TrainedPolicy {
-            config,
-            ppo,
-            obs_norm,
-        })
-    }
-
-    /// Plays episodes of `set` on `env` (normalising observations as in training).
-    pub fn episodes(
-        &self,
-        env: &mut dyn Env,
-        mode: eval::Mode,
-        set: eval::SeedSet,
-        range: (u64, u64),
-        histogram: Option<&mut eval::ActionHistogram>,
-    ) -> Result<Vec<eval::EpisodeResult>> {
-        eval::run_episodes(&self.ppo, env, &self.obs_norm, mode, set, range, histogram)
-    }
-
-    /// The deterministic action for one observation.
-    pub fn act(&self, obs: &[f32]) -> Result<Vec<f32>> {
-        let mut x = obs.to_vec();
-        self.obs_norm.normalize(&mut x);
-        Ok(self
-            .ppo
-            .act_deterministic(&x, 1, self.config.policy.deterministic)?)
-    }
-}
-
-/// Sets the network's weights from a checkpoint's `param.*` arrays, checking their sizes.
-fn load_params(ppo: &Ppo, ck: &Checkpoint, path: &Path) -> Result<()> {
-    for (name, var) in &ppo.net.params.vars {
-        let w = ck.f32s(path, &format!("param.{name}"))?;
-        if w.len() != var.elem_count() {
-            return Err(Error::BadFile {
-                path: path.into(),
-                message: format!(
-                    "param.{name} has {} values, the network needs {}",
-                    w.len(),
-                    var.elem_count()
-                ),
-            });
-        }
-        var.set(&candle_core::Tensor::from_slice(
-            w,
-            var.shape(),
-            var.device(),
-        )?)?;
-    }
-    Ok(())
 }
 
 /// Most memory the rollout buffer may take; a config that needs more is refused before the
@@ -595,60 +417,19 @@ impl Trainer {
     }
 
     fn log_progress(&mut self, r: &ProgressRow) -> Result<()> {
-        let s = &r.stats;
-        self.progress.row(&[
-            r.update.to_string(),
-            r.timesteps.to_string(),
-            r.episodes.to_string(),
-            cell(r.ep_return_mean),
-            cell(r.ep_length_mean),
-            cell(r.ep_success_rate),
-            cell(s.policy_loss),
-            cell(s.value_loss),
-            cell(s.entropy),
-            cell(s.approx_kl),
-            cell(s.clip_fraction),
-            cell(s.explained_variance),
-            cell(s.grad_norm),
-            cell(s.grad_var),
-            s.epochs_done.to_string(),
-            cell(r.lrs.0),
-            cell(r.lrs.1),
-            format!("{:.1}", r.steps_per_s),
-            format!("{:.4}", r.rollout_s),
-            format!("{:.4}", r.env_s),
-            format!("{:.4}", r.update_s),
-            format!("{:.3}", r.wall_s),
-        ])
+        self.progress.row(&r.cells())
     }
 
     /// Weights and observation statistics (the final or the best model), with the evaluation
     /// that scored them.
     fn save_weights(&self, file: &str, scored: Option<&EvalSummary>) -> Result<()> {
-        let mut ck = Checkpoint::default();
-        for (name, var) in &self.ppo.net.params.vars {
-            ck.arrays.insert(
-                format!("param.{name}"),
-                Array::F32(var.dims().to_vec(), var.flatten_all()?.to_vec1::<f32>()?),
-            );
-        }
-        if let Some(r) = &self.obs_norm.rms {
-            ck.arrays.insert(
-                "obs_rms.mean".into(),
-                Array::F64(vec![r.mean.len()], r.mean.clone()),
-            );
-            ck.arrays.insert(
-                "obs_rms.var".into(),
-                Array::F64(vec![r.var.len()], r.var.clone()),
-            );
-        }
-        ck.meta.insert("config".into(), self.cfg.to_toml()?.into());
-        ck.set_u64("timesteps", self.timesteps);
-        if let Some(s) = scored {
-            ck.meta
-                .insert("eval_return_mean".into(), s.return_mean.into());
-            ck.meta.insert("eval_episodes".into(), s.episodes.into());
-        }
-        ck.save(&self.dir.join(file))
+        weights::save(
+            &self.ppo,
+            &self.obs_norm,
+            &self.cfg,
+            self.timesteps,
+            scored,
+            &self.dir.join(file),
+        )
     }
 }

@@ -261,7 +261,7 @@ impl Trainer {
             path: path.into(),
             message,
         };
-        super::load_params(&self.ppo, ck, path)?;
+        super::weights::load_params(&self.ppo, ck, path)?;
         for (k, (name, var)) in self.ppo.net.params.vars.iter().enumerate() {
             let n = var.elem_count();
             self.ppo.adam.m[k] = ck.f32s(path, &format!("adam.m.{name}"))?.to_vec();

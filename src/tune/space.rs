@@ -240,6 +240,12 @@ pub fn load(path: &Path, sets: &[String]) -> Result<(TuneFile, Config)> {
     let tune = parse_tune(raw).map_err(|m| bad(format!("[tune] {m}")))?;
     let train_text =
         blank_tune(&text).unwrap_or_else(|| toml::to_string(&table).unwrap_or_default());
+    if let Some(s) = sets.iter().find(|s| s.trim_start().starts_with("tune.")) {
+        return Err(Error::usage(format!(
+            "--set {s}: --set changes the training config, not the [tune] table; the trials' \
+             budget is --set train.total_timesteps=N"
+        )));
+    }
     let mut all: Vec<String> = tune.budget_override().into_iter().collect();
     all.extend_from_slice(sets);
     let cfg = crate::config::parse(path, &train_text, &all)?;
