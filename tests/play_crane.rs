@@ -1,31 +1,8 @@
 //! `crane-rl play --env crane` end to end: CSV output, pinned episodes, action replay, traces
 //! and the errors for bad action files.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
-
-fn crane_rl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_crane-rl"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir =
-        std::env::temp_dir().join(format!("crane-rl-play-crane-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod common;
+use common::{crane_rl, stderr, stdout, tmp};
 
 #[test]
 fn crane_csv_has_header_and_one_row_per_episode() {
@@ -107,7 +84,7 @@ fn crane_table_has_summary_and_pinned_start_and_goal() {
 
 #[test]
 fn crane_replay_writes_trace() {
-    let dir = scratch("replay");
+    let dir = tmp("replay");
     let actions = dir.join("actions.csv");
     let mut text = String::from("slew,luff,telescope,hoist\n");
     for _ in 0..10 {
@@ -159,7 +136,7 @@ fn crane_replay_writes_trace() {
 
 #[test]
 fn crane_bad_action_files_exit_2_naming_the_row() {
-    let dir = scratch("bad");
+    let dir = tmp("bad");
     for (name, body, expect) in [
         (
             "columns.csv",

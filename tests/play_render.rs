@@ -1,25 +1,7 @@
 //! `crane-rl play --render`: pictures of an episode, refused arguments, same bytes twice.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
-
-fn crane_rl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_crane-rl"))
-        .args(args)
-        .output()
-        .expect("run crane-rl")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("crane-rl-render-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod common;
+use common::{crane_rl, stderr, tmp};
 
 /// The GIF's size and its number of frames, as the gif crate's decoder reads them.
 fn gif_summary(bytes: &[u8]) -> (u16, u16, usize) {
@@ -34,7 +16,7 @@ fn gif_summary(bytes: &[u8]) -> (u16, u16, usize) {
 
 #[test]
 fn lunar_heuristic_renders_a_600_by_400_gif_the_same_twice() {
-    let dir = scratch("lunar");
+    let dir = tmp("lunar");
     let (a, b) = (dir.join("a.gif"), dir.join("b.gif"));
     for path in [&a, &b] {
         let o = crane_rl(&[
@@ -93,7 +75,7 @@ fn lunar_heuristic_renders_a_600_by_400_gif_the_same_twice() {
 
 #[test]
 fn crane_scripted_renders_gif_svg_and_png() {
-    let dir = scratch("crane");
+    let dir = tmp("crane");
     for name in ["c.gif", "c.svg", "c.png"] {
         let path = dir.join(name);
         let o = crane_rl(&[
@@ -126,7 +108,7 @@ fn crane_scripted_renders_gif_svg_and_png() {
 
 #[test]
 fn bad_render_arguments_are_refused_with_one_line_and_nothing_written() {
-    let dir = scratch("bad");
+    let dir = tmp("bad");
     let trace = dir.join("trace.csv");
     let missing = dir.join("no-such-folder").join("x.gif");
     let folder = dir.join("a-folder.gif");

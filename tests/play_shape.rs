@@ -1,30 +1,10 @@
 //! `crane-rl play` has one shape for both environments: one action-file reader, traces with
 //! a step-0 row, --config/--set, refusals before anything is written.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
+use std::process::Output;
 
-fn crane_rl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_crane-rl"))
-        .args(args)
-        .output()
-        .expect("run crane-rl")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("crane-rl-shape-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
+use common::{crane_rl, stderr, stdout, tmp};
 
 fn refused(o: &Output, expect: &str) {
     let err = stderr(o);
@@ -40,7 +20,7 @@ fn refused(o: &Output, expect: &str) {
 
 #[test]
 fn both_action_readers_apply_the_same_rules() {
-    let dir = scratch("actions");
+    let dir = tmp("actions");
     for (env, width, good) in [("crane", 4, "0,0,0,0"), ("lunar", 2, "0,0")] {
         let semicolons = dir.join(format!("{env}-semicolons.csv"));
         std::fs::write(&semicolons, good.replace(',', ";") + "\n").unwrap();
@@ -91,7 +71,7 @@ fn both_action_readers_apply_the_same_rules() {
 
 #[test]
 fn policy_together_with_actions_is_refused() {
-    let dir = scratch("both");
+    let dir = tmp("both");
     let a = dir.join("a.csv");
     std::fs::write(&a, "0,0\n").unwrap();
     let o = crane_rl(&[
@@ -116,7 +96,7 @@ fn a_nan_start_or_goal_is_not_a_number() {
 
 #[test]
 fn both_traces_start_with_the_reset_state() {
-    let dir = scratch("trace");
+    let dir = tmp("trace");
     for (env, policy) in [("crane", "scripted"), ("lunar", "heuristic")] {
         let trace = dir.join(format!("{env}.csv"));
         let o = crane_rl(&[
@@ -152,7 +132,7 @@ fn both_traces_start_with_the_reset_state() {
 
 #[test]
 fn lunar_writes_nothing_when_a_later_check_fails() {
-    let dir = scratch("lunar-late");
+    let dir = tmp("lunar-late");
     let trace = dir.join("trace.csv");
     // The trace path is fine, the config is not: no header, no trace.
     let o = crane_rl(&[
@@ -179,7 +159,7 @@ fn lunar_writes_nothing_when_a_later_check_fails() {
 
 #[test]
 fn set_and_config_change_the_environment_that_is_played() {
-    let dir = scratch("config");
+    let dir = tmp("config");
     let calm = crane_rl(&[
         "play",
         "--env",

@@ -1,25 +1,10 @@
 //! `crane-rl report` as a user runs it: on two small synthetic sweeps (no training), and on bad
 //! input (one line naming the path, exit code 2, nothing written).
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
+use common::{bin, stderr, tmp};
 
 use crane_rl::report::fixture::{write_sweep, Spec};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_crane-rl"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("crane-rl-report-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 fn sweep(dir: &std::path::Path, env: &str, base: &str, swap: &str) {
     write_sweep(
