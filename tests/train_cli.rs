@@ -847,3 +847,56 @@ fn ctrl_c_stops_after_the_update_with_a_checkpoint_and_resumes_exactly() {
     assert_same_run(&whole, &cut, "stopped by Ctrl-C");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `lr_schedule = "linear"` as SB3 applies it: each update's learning rates are the initial
+/// ones times the fraction of the budget left after its rollout (1 - timesteps / total), so
+/// the last update of a run that ends on a rollout boundary steps with 0.
+#[test]
+fn a_linear_schedule_scales_each_update_by_the_budget_left() {
+    let dir = tmp("lr-linear");
+    let run = dir.join("run");
+    let o = bin()
+        .args(["train", "--config"])
+        .arg(small_config(&dir, ""))
+        .args(["--out"])
+        .arg(&run)
+        .args([
+            "--set",
+            "ppo.lr_schedule=\"linear\"",
+            "--set",
+            "ppo.actor_lr=0.001",
+            "--set",
+            "ppo.critic_lr=0.0005",
+            "--set",
+            "train.total_timesteps=2048",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let text = std::fs::read_to_string(run.join("progress.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| {
+            l.split(',')
+                .map(|v| v.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
+    assert_eq!(rows.len(), 4, "{text}");
+    for (k, r) in rows.iter().enumerate() {
+        let t = r[col("timesteps")];
+        assert_eq!(t, 512.0 * (k + 1) as f64);
+        let left = 1.0 - t / 2048.0;
+        for (name, lr) in [("actor_lr", 0.001), ("critic_lr", 0.0005)] {
+            let got = r[col(name)];
+            assert!(
+                (got - lr * left).abs() <= 1e-15,
+                "update {}: {name} {got}",
+                k + 1
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
