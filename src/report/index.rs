@@ -78,8 +78,10 @@ impl Page {
         };
         let _ = write!(
             t,
-            "\n## {}\n\n### {which}\n\nAlso as [CSV](tables/{}.csv), full precision.\n\n{table}",
-            env.env, env.env
+            "\n## {}\n\n### {which}\n\nAlso as [CSV](tables/{}.csv), full precision. {}\n\n{table}",
+            env.env,
+            env.env,
+            paper(&env.env)
         );
         let _ = write!(
             t,
@@ -137,6 +139,23 @@ impl Page {
 
     pub fn finish(self) -> String {
         self.text
+    }
+}
+
+/// What the paper reported for the environment (Picchi and Brell-Çokcan 2025, Tables 5 and 6),
+/// to read beside the table.
+fn paper(env: &str) -> &'static str {
+    match env {
+        "lunar" => {
+            "The paper reported (test score, mean ± std across 10 seeds): Gaussian 244.9 ± 10.9, \
+             Kumaraswamy 240.8 ± 23.8, Beta 219.8 ± 5.2 (its second-ranked Beta 233.0 ± 14.5)."
+        }
+        "crane" => {
+            "The paper reported success rates of 0.93–0.99 (Gaussian), 0.80–0.84 (Kumaraswamy; \
+             0.97 with the Gaussian's hyperparameters) and 0.78–0.87 (Beta), collision rates \
+             ≤ 0.04, and Beta episodes 4–5× longer than the Gaussian's."
+        }
+        _ => "",
     }
 }
 

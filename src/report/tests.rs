@@ -143,6 +143,7 @@ fn report_writes_every_table_and_figure_and_they_parse() {
         assert!(index.contains(e.as_str()), "index.md does not show {e}");
     }
     assert!(index.contains("Table 5") && index.contains("Table 6"));
+    assert!(index.contains("Gaussian 244.9 ± 10.9") && index.contains("0.93–0.99 (Gaussian)"));
     assert!(index.contains("agree with it") && !index.contains("differ from summary.csv"));
     assert!(index.contains("Per-action histograms"));
     let _ = std::fs::remove_dir_all(&root);
