@@ -135,3 +135,41 @@ fn bad_arguments_get_one_line_and_exit_2() {
         assert!(err.contains(needle), "{args:?}: {err}");
     }
 }
+
+/// Near ±1 `dist` keeps its digits: the squashed N(0, 1) at ±0.999999 is its own mirror (it was
+/// 1.2e-11 off with `f64::atanh`), and the Kumaraswamy(2, 5) at 0.999999 matches a 50-digit
+/// reference (Python mpmath 1.4.1, mp.dps = 50, x = (1 + mpf(0.999999))/2:
+/// ln 2 + ln 5 + ln x + 4 ln(1 - x²) - ln 2), which `((1 + a)/2).ln()` missed by 4.4e-10.
+#[test]
+fn log_probs_near_the_ends_keep_their_digits() {
+    let (code, out, err) = dist(&[
+        "--family",
+        "gaussian",
+        "--mu",
+        "0",
+        "--sigma",
+        "1",
+        "--at",
+        "-0.999999,0.999999",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (lo, hi) = (
+        value(&out, "log_prob", "-0.999999"),
+        value(&out, "log_prob", "0.999999"),
+    );
+    assert!((lo - hi).abs() <= 1e-15 * hi.abs(), "{lo} vs {hi}");
+    let (code, out, err) = dist(&[
+        "--family",
+        "kumaraswamy",
+        "--alpha",
+        "2",
+        "--beta",
+        "5",
+        "--at",
+        "0.999999",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let lp = value(&out, "log_prob", "0.999999");
+    let want = -53.652_605_819_308_223_427;
+    assert!((lp - want).abs() <= 2e-15 * want.abs(), "{lp} vs {want}");
+}

@@ -1,14 +1,15 @@
 //! `crane-rl dist`: the shape of one action distribution, in action space: the log-density at
-//! chosen actions, the entropy, the mean and the mode.
+//! chosen actions, the entropy, the mean and the mode. Log-densities and entropies come from
+//! the code training runs (the fused kernels), not from a second copy of the formulas.
 
 use std::io::Write;
-
-use candle_core::{Device, Tensor};
 
 use super::emit;
 use crate::error::{Error, Result};
 use crate::nn::ops::LN_2;
-use crate::policy::{beta, gaussian, kumaraswamy, ActionDistribution, SquashedGaussian};
+use crate::policy::{
+    self, beta, gaussian, kumaraswamy, ActionDistribution, Beta, Kumaraswamy, SquashedGaussian,
+};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DistFormat {
@@ -110,41 +111,27 @@ fn parse_family(args: &DistArgs) -> Result<Family> {
     }
 }
 
-fn column(v: &[f64]) -> Result<Tensor> {
-    Ok(Tensor::from_slice(v, (v.len(), 1), &Device::Cpu)?)
-}
-
-/// Log-densities at actions strictly inside (-1, 1), through the same tensor code the learner
-/// uses.
-fn interior_log_probs(f: &Family, actions: &[f64]) -> Result<Vec<f64>> {
-    if actions.is_empty() {
-        return Ok(Vec::new());
+impl Family {
+    fn distribution(&self) -> Box<dyn ActionDistribution> {
+        match self {
+            Family::Kumaraswamy { .. } => Box::new(Kumaraswamy),
+            Family::Beta { .. } => Box::new(Beta),
+            Family::Gaussian { .. } => Box::new(SquashedGaussian),
+        }
     }
-    let per_dim = match *f {
-        Family::Kumaraswamy { a, b } => {
-            let lx: Vec<f64> = actions.iter().map(|x| ((x + 1.0) / 2.0).ln()).collect();
-            let sa = column(&vec![a - 1.0; actions.len()])?;
-            let sb = column(&vec![b - 1.0; actions.len()])?;
-            (kumaraswamy::log_pdf_x(&sa, &sb, &column(&lx)?)? - LN_2)?
+
+    /// (α, β) or (μ, σ).
+    fn params(&self) -> (f64, f64) {
+        match *self {
+            Family::Kumaraswamy { a, b } | Family::Beta { a, b } => (a, b),
+            Family::Gaussian { mu, sigma } => (mu, sigma),
         }
-        Family::Beta { a, b } => {
-            let t: Vec<f64> = actions.iter().map(|x| 2.0 * x.atanh()).collect();
-            let sa = column(&vec![a - 1.0; actions.len()])?;
-            let sb = column(&vec![b - 1.0; actions.len()])?;
-            (beta::log_pdf_x(&sa, &sb, &column(&t)?)? - LN_2)?
-        }
-        Family::Gaussian { mu, sigma } => {
-            let u: Vec<f64> = actions.iter().map(|x| x.atanh()).collect();
-            let m = column(&vec![mu; actions.len()])?;
-            let ls = column(&vec![sigma.ln(); actions.len()])?;
-            SquashedGaussian.log_prob_per_dim(&m, &ls, &column(&u)?)?
-        }
-    };
-    Ok(per_dim.flatten_all()?.to_vec1::<f64>()?)
+    }
 }
 
-/// The log-density at act = ±1: the limit of the formula. Kumaraswamy and Beta are finite at
-/// -1 only when α = 1 (then ln β - ln 2) and at +1 only when β = 1 (then ln α - ln 2).
+/// The log-density at act = ±1: the limit of the formula (the training path never sees it: a
+/// sample's latent is always inside). Kumaraswamy and Beta are finite at -1 only when α = 1
+/// (then ln β - ln 2) and at +1 only when β = 1 (then ln α - ln 2).
 fn boundary_log_prob(f: &Family, action: f64) -> f64 {
     match *f {
         Family::Kumaraswamy { a, b } | Family::Beta { a, b } => {
@@ -159,6 +146,30 @@ fn boundary_log_prob(f: &Family, action: f64) -> f64 {
     }
 }
 
+/// Log-densities at the interior actions and the entropy, through the code PPO's loss runs
+/// ([`policy::evaluate`]: the family's `log_prob_and_entropy`, its fused kernel if it has one)
+/// at the raw heads that give the parameters. The squashed Gaussian's training entropy is that
+/// of u, so its action-space entropy is integrated instead.
+fn training_path(f: &Family, interior: &[f64]) -> Result<(Vec<f64>, f64)> {
+    let d = f.distribution();
+    let (p, q) = f.params();
+    let [h0, h1] = d.heads_of(p, q);
+    // The centre is appended for the entropy, which does not depend on the action.
+    let latents: Vec<f64> = interior
+        .iter()
+        .chain([&0.0])
+        .map(|&x| d.latent_of_action(x))
+        .collect();
+    let n = latents.len();
+    let (mut lp, en) = policy::evaluate(&*d, &vec![h0; n], &vec![h1; n], &latents)?;
+    lp.truncate(n - 1);
+    let entropy = match *f {
+        Family::Gaussian { mu, sigma } => gaussian::action_entropy(mu, sigma),
+        _ => en[n - 1],
+    };
+    Ok((lp, entropy))
+}
+
 fn shape(f: &Family, at: &[f64]) -> Result<Shape> {
     for (i, &x) in at.iter().enumerate() {
         if !(-1.0..=1.0).contains(&x) {
@@ -169,7 +180,8 @@ fn shape(f: &Family, at: &[f64]) -> Result<Shape> {
         }
     }
     let interior: Vec<f64> = at.iter().copied().filter(|x| x.abs() < 1.0).collect();
-    let mut inner = interior_log_probs(f, &interior)?.into_iter();
+    let (inner, entropy) = training_path(f, &interior)?;
+    let mut inner = inner.into_iter();
     let log_prob = at
         .iter()
         .map(|&x| {
@@ -182,25 +194,13 @@ fn shape(f: &Family, at: &[f64]) -> Result<Shape> {
         })
         .collect();
     let to_action = |x: f64| 2.0 * x - 1.0;
-    let (entropy, mean, mode) = match *f {
-        Family::Kumaraswamy { a, b } => {
-            let h = kumaraswamy::entropy_x(&column(&[a - 1.0])?, &column(&[b - 1.0])?)?;
-            (
-                h.flatten_all()?.to_vec1::<f64>()?[0] + LN_2,
-                to_action(kumaraswamy::mean_x(a, b)),
-                to_action(kumaraswamy::mode_x(a, b)),
-            )
-        }
-        Family::Beta { a, b } => {
-            let h = beta::entropy_x(&column(&[a - 1.0])?, &column(&[b - 1.0])?)?;
-            (
-                h.flatten_all()?.to_vec1::<f64>()?[0] + LN_2,
-                to_action(beta::mean_x(a, b)),
-                to_action(beta::mode_x(a, b)),
-            )
-        }
+    let (mean, mode) = match *f {
+        Family::Kumaraswamy { a, b } => (
+            to_action(kumaraswamy::mean_x(a, b)),
+            to_action(kumaraswamy::mode_x(a, b)),
+        ),
+        Family::Beta { a, b } => (to_action(beta::mean_x(a, b)), to_action(beta::mode_x(a, b))),
         Family::Gaussian { mu, sigma } => (
-            gaussian::action_entropy(mu, sigma),
             gaussian::action_mean(mu, sigma),
             gaussian::action_mode_u(mu, sigma).tanh(),
         ),

@@ -14,7 +14,7 @@ use candle_core::{Result, Tensor};
 
 use super::fused::{self, Elem, Kernel};
 use super::{alpha_beta, deterministic_ab, sum_dims, ActionDistribution, Deterministic};
-use crate::nn::ops::scalar::{ln_gamma_digamma_trigamma, softplus_sigmoid};
+use crate::nn::ops::scalar::{ln_gamma_digamma_trigamma, softplus_inv, softplus_sigmoid};
 use crate::nn::ops::{self, LN_2};
 use crate::rng::Rng;
 
@@ -98,7 +98,11 @@ impl ActionDistribution for Beta {
     }
 
     fn latent_of_action(&self, action: f64) -> f64 {
-        2.0 * action.atanh()
+        super::two_atanh(action)
+    }
+
+    fn heads_of(&self, a: f64, b: f64) -> [f64; 2] {
+        [softplus_inv(a - 1.0), softplus_inv(b - 1.0)]
     }
 
     fn log_prob_per_dim(&self, za: &Tensor, zb: &Tensor, t: &Tensor) -> Result<Tensor> {
@@ -272,6 +276,12 @@ mod tests {
     fn finite_everywhere_on_the_grid_and_deterministic() {
         no_non_finite(&Beta);
         seeded_sampling_is_deterministic(&Beta);
+    }
+
+    #[test]
+    fn training_path_is_finite_and_normalised_at_extreme_heads() {
+        training_path_is_finite(&Beta);
+        training_path_quadrature_ab(&Beta, mean_x, mode_x);
     }
 
     #[test]

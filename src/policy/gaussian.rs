@@ -126,7 +126,11 @@ impl ActionDistribution for SquashedGaussian {
     }
 
     fn latent_of_action(&self, action: f64) -> f64 {
-        action.atanh()
+        0.5 * super::two_atanh(action)
+    }
+
+    fn heads_of(&self, mu: f64, sigma: f64) -> [f64; 2] {
+        [mu, sigma.ln()]
     }
 
     fn log_prob_per_dim(&self, mu: &Tensor, log_std: &Tensor, u: &Tensor) -> Result<Tensor> {
@@ -269,6 +273,46 @@ mod tests {
     fn finite_everywhere_on_the_grid_and_deterministic() {
         no_non_finite(&SquashedGaussian);
         seeded_sampling_is_deterministic(&SquashedGaussian);
+    }
+
+    /// Through the training path at μ up to ±999: ∫ π(act) d act = 1 (in u, with the Jacobian
+    /// sech² u written independently as −2 ln cosh u), E[act] is the Gaussian-weight quadrature
+    /// [`action_mean`], and −E[ln π] is [`action_entropy`] (the scalar formula `dist` shows).
+    #[test]
+    fn training_path_is_finite_and_normalised_at_extreme_heads() {
+        training_path_is_finite(&SquashedGaussian);
+        let ln_sech2 = |u: f64| -2.0 * (u.abs() - LN_2 + (-2.0 * u.abs()).exp().ln_1p());
+        for &mu in &[-999.0f64, -10.0, 0.0, 0.3, 3.0, 999.0] {
+            for &log_std in &[-20.0, -3.0, 0.0, 2.0] {
+                let sigma: f64 = f64::exp(log_std);
+                // Where σ spans fewer than 1e9 ulps of μ, u itself cannot resolve the density
+                // (the test's limit, not the formula's: the finiteness grid covers it).
+                if sigma < mu.abs() * f64::EPSILON * 1e9 {
+                    continue;
+                }
+                let lp = |u: f64| training_log_prob(&SquashedGaussian, mu, log_std, u).0;
+                let (lo, hi) = u_range(mu, sigma);
+                let breaks: Vec<f64> = (-8..=8).map(|k| mu + k as f64 * sigma).collect();
+                let quad = |g: &dyn Fn(f64, f64) -> f64| {
+                    let mut f = |u: f64| {
+                        let l = lp(u);
+                        let w = (l + ln_sech2(u)).exp();
+                        if w == 0.0 {
+                            0.0
+                        } else {
+                            w * g(u, l)
+                        }
+                    };
+                    integrate(&mut f, lo, hi, &breaks, 1e-12)
+                };
+                let what = format!("μ = {mu}, ln σ = {log_std}");
+                assert_close(quad(&|_, _| 1.0), 1.0, 1e-9, &format!("∫ π, {what}"));
+                let mean = quad(&|u, _| u.tanh());
+                assert_close(mean, action_mean(mu, sigma), 1e-9, &format!("E, {what}"));
+                let h = quad(&|_, l| -l);
+                assert_close(h, action_entropy(mu, sigma), 1e-9, &format!("H, {what}"));
+            }
+        }
     }
 
     #[test]

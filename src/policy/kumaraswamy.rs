@@ -117,7 +117,11 @@ impl ActionDistribution for Kumaraswamy {
     }
 
     fn latent_of_action(&self, action: f64) -> f64 {
-        ((action + 1.0) / 2.0).ln()
+        super::ln_half_1p(action)
+    }
+
+    fn heads_of(&self, a: f64, b: f64) -> [f64; 2] {
+        [scalar::softplus_inv(a - 1.0), scalar::softplus_inv(b - 1.0)]
     }
 
     fn log_prob_per_dim(&self, za: &Tensor, zb: &Tensor, lx: &Tensor) -> Result<Tensor> {
@@ -307,6 +311,12 @@ mod tests {
     fn finite_everywhere_on_the_grid_and_deterministic() {
         no_non_finite(&Kumaraswamy);
         seeded_sampling_is_deterministic(&Kumaraswamy);
+    }
+
+    #[test]
+    fn training_path_is_finite_and_normalised_at_extreme_heads() {
+        training_path_is_finite(&Kumaraswamy);
+        training_path_quadrature_ab(&Kumaraswamy, mean_x, mode_x);
     }
 
     #[test]

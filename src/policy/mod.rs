@@ -76,8 +76,14 @@ pub trait ActionDistribution: Send + Sync {
     /// The action a stored latent stands for.
     fn action_of_latent(&self, latent: f64) -> f64;
 
-    /// The latent of an action strictly inside (-1, 1) (for looking at densities).
+    /// The latent of an action strictly inside (-1, 1) (for looking at densities), written
+    /// with `ln_1p` so that no digits are lost near ±1 (see [`ln_half_1p`]).
     fn latent_of_action(&self, action: f64) -> f64;
+
+    /// The raw heads that give the natural parameters `(α, β)` (Kumaraswamy, Beta) or
+    /// `(μ, σ)` (the squashed Gaussian): how `crane-rl dist` and the report's density figure
+    /// reach the training formulas from the numbers a reader knows.
+    fn heads_of(&self, p: f64, q: f64) -> [f64; 2];
 
     /// ln π(action) of stored latents, summed over the action dimensions: shape `[batch]`.
     fn log_prob(&self, p0: &Tensor, p1: &Tensor, latent: &Tensor) -> Result<Tensor>;
@@ -147,6 +153,37 @@ pub fn by_name(name: &str) -> std::result::Result<Box<dyn ActionDistribution>, U
         .ok_or_else(|| UnknownFamily(name.to_string()))
 }
 
+/// Log-probabilities and entropies of one-dimensional samples (element i has heads `p0[i]`,
+/// `p1[i]` and latent `latent[i]`) through [`ActionDistribution::log_prob_and_entropy`], the
+/// path PPO's loss runs: the fused kernels for the families that have one.
+pub fn evaluate(
+    d: &dyn ActionDistribution,
+    p0: &[f64],
+    p1: &[f64],
+    latent: &[f64],
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let column = |v: &[f64]| Tensor::from_slice(v, (v.len(), 1), &candle_core::Device::Cpu);
+    let (lp, en) = d.log_prob_and_entropy(&column(p0)?, &column(p1)?, &column(latent)?)?;
+    Ok((lp.to_vec1::<f64>()?, en.to_vec1::<f64>()?))
+}
+
+/// `ln((1 + a)/2)` without losing digits at either end: `ln_1p(a) - ln 2` near -1 (where
+/// 1 + a is exact) and `ln_1p(-(1 - a)/2)` near +1 (where 1 - a is exact and `ln_1p(a) - ln 2`
+/// would cancel, leaving an absolute error of ulp(ln 2) ≈ 1e-16 on a value ≈ (a - 1)/2).
+pub fn ln_half_1p(a: f64) -> f64 {
+    if a > 0.0 {
+        (-(1.0 - a) / 2.0).ln_1p()
+    } else {
+        a.ln_1p() - ops::LN_2
+    }
+}
+
+/// `2 atanh(a) = ln_1p(a) - ln_1p(-a)`: each term is exact where the other is large, where
+/// `f64::atanh`'s `ln_1p(2a/(1-a))` loses ~1e-10 relative at a = -0.999999.
+pub fn two_atanh(a: f64) -> f64 {
+    a.ln_1p() - (-a).ln_1p()
+}
+
 /// Sums `[batch, d]` per-dimension values to `[batch]`.
 fn sum_dims(per_dim: Tensor) -> Result<Tensor> {
     per_dim.sum(candle_core::D::Minus1)
@@ -201,5 +238,133 @@ mod tests {
             e.to_string(),
             "unknown distribution `cauchy` (known: gaussian, kumaraswamy, beta)"
         );
+    }
+
+    fn rel(got: f64, want: f64) -> f64 {
+        (got - want).abs() / want.abs()
+    }
+
+    /// Actions near ±1 as f64 holds them: 0.999999 and 1 - 2⁻⁴⁰, each with its mirror, and
+    /// -0.4 (x = 0.3).
+    const ACTIONS: [f64; 5] = [
+        0.999_999,
+        -0.999_999,
+        1.0 - 1.0 / (1u64 << 40) as f64,
+        -(1.0 - 1.0 / (1u64 << 40) as f64),
+        -0.4,
+    ];
+
+    // References computed with Python's mpmath 1.4.1 at 50 digits (mp.dps = 50) from the
+    // textbook formulas, each action taken as its exact double (mpf(a)): atanh(a),
+    // ln((1+a)/2), and the action-space log-densities, with x = (1+a)/2,
+    //   N(0,1) squashed: -atanh(a)²/2 - ln √(2π) - ln(1 - a²)
+    //   Beta(2, 5):      (α-1) ln x + (β-1) ln(1-x) - ln B(α, β) - ln 2
+    //   Kumaraswamy(2, 5): ln α + ln β + (α-1) ln x + (β-1) ln(1 - x^α) - ln 2
+    // The digits past f64's are kept as mpmath printed them.
+    #[allow(clippy::excessive_precision)]
+    const ATANH: [f64; 5] = [
+        7.2543286192476693673,
+        -7.2543286192476693673,
+        14.209517201478651469,
+        -14.209517201478651469,
+        -0.42364893019360183329,
+    ];
+    #[allow(clippy::excessive_precision)]
+    const LN_HALF_1P: [f64; 5] = [
+        -5.0000012501441950613e-7,
+        -14.508657738495463749,
+        -4.5474735088656751653e-13,
+        -28.419034402957757686,
+        -1.2039728043259360296,
+    ];
+    #[allow(clippy::excessive_precision)]
+    const LOG_PROB: [(&str, f64, f64, [f64; 5]); 3] = [
+        (
+            "gaussian",
+            0.0,
+            1.0,
+            [
+                -14.109216513846873157,
+                -14.109216513846873157,
+                -74.841388040925194415,
+                -74.841388040925194415,
+                -0.83432435408698662747,
+            ],
+        ),
+        (
+            "beta",
+            2.0,
+            5.0,
+            [
+                -55.326581252879769944,
+                -11.800609537393753741,
+                -110.96808741072927543,
+                -25.71098420185736661,
+                0.077377621021344584157,
+            ],
+        ),
+        (
+            "kumaraswamy",
+            2.0,
+            5.0,
+            [
+                -53.652605819308223427,
+                -12.899219826062363374,
+                -109.29411097715851337,
+                -26.809596490523657312,
+                0.028222390223199066743,
+            ],
+        ),
+    ];
+
+    /// The latents of actions near ±1 keep their digits: `ln_half_1p` and `two_atanh` against
+    /// 50-digit references (`f64::atanh` is 1e-11 off at -0.999999, `((1+a)/2).ln()` 2e-10 at
+    /// +0.999999).
+    #[test]
+    fn latents_near_the_ends_match_high_precision_references() {
+        for (k, &a) in ACTIONS.iter().enumerate() {
+            assert!(rel(0.5 * two_atanh(a), ATANH[k]) <= 1e-15, "atanh({a})");
+            assert!(rel(ln_half_1p(a), LN_HALF_1P[k]) <= 1e-15, "ln((1+{a})/2)");
+        }
+        // Mirror symmetry is exact, not approximate.
+        assert_eq!(two_atanh(-0.999_999), -two_atanh(0.999_999));
+    }
+
+    /// Log-densities near ±1 through the training path, from actions as `dist` takes them:
+    /// against 50-digit references, and the squashed N(0, 1) and Beta(2, 5) ↔ Beta(5, 2)
+    /// mirrored to 1e-15 relative.
+    #[test]
+    fn log_probs_near_the_ends_match_references_and_mirror() {
+        let at = |family: &str, p: f64, q: f64, a: f64| {
+            let d = by_name(family).unwrap();
+            let [h0, h1] = d.heads_of(p, q);
+            evaluate(&*d, &[h0], &[h1], &[d.latent_of_action(a)])
+                .unwrap()
+                .0[0]
+        };
+        for (family, p, q, want) in LOG_PROB {
+            for (k, &a) in ACTIONS.iter().enumerate() {
+                let got = at(family, p, q, a);
+                // Relative to the value, or to 1 where terms of order 1 cancel to a smaller one.
+                let err = (got - want[k]).abs() / want[k].abs().max(1.0);
+                assert!(
+                    err <= 2e-15,
+                    "{family} at {a}: {got:e} vs {:e} ({err:.1e})",
+                    want[k]
+                );
+            }
+        }
+        for a in [0.999_999, 1.0 - 1e-12, 0.5] {
+            let (g, gm) = (at("gaussian", 0.0, 1.0, a), at("gaussian", 0.0, 1.0, -a));
+            assert!(
+                rel(gm, g) <= 1e-15,
+                "squashed N(0, 1) at ±{a}: {g:e} vs {gm:e}"
+            );
+            let (b, bm) = (at("beta", 2.0, 5.0, a), at("beta", 5.0, 2.0, -a));
+            assert!(
+                rel(bm, b) <= 1e-15,
+                "Beta(2, 5) at {a} vs Beta(5, 2) at -{a}"
+            );
+        }
     }
 }

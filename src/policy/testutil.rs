@@ -211,3 +211,126 @@ pub fn seeded_sampling_is_deterministic(d: &dyn ActionDistribution) {
     assert_eq!(run(5), run(5));
     assert_ne!(run(5), run(6));
 }
+
+/// Raw heads the training-path grids cover: far past anything a network emits.
+pub const EXTREME_HEADS: &[f64] = &[-999.0, -40.0, -10.0, 0.0, 3.0, 7.0, 40.0, 999.0];
+
+/// Raw ln σ heads for the squashed Gaussian: beyond about ±350, σ² over- or underflows
+/// (`exp(-2 ln σ)`), so the grid stops at ±40 (σ from 4e-18 to 2e17).
+pub const GAUSSIAN_LOG_STD_HEADS: &[f64] = &[-40.0, -20.0, -3.0, 0.0, 2.0, 40.0];
+
+/// The second heads a family's grid uses.
+pub fn second_heads(d: &dyn ActionDistribution) -> &'static [f64] {
+    if d.name() == "gaussian" {
+        GAUSSIAN_LOG_STD_HEADS
+    } else {
+        EXTREME_HEADS
+    }
+}
+
+/// The latent of x = (act + 1)/2 given x and 1 - x (each exact where it is small), written
+/// independently of the families' `latent_of_action`.
+pub fn latent_of_x(d: &dyn ActionDistribution, x: f64, one_minus_x: f64) -> f64 {
+    let (ln_x, ln_1mx) = if x < 0.5 {
+        (x.ln(), (-x).ln_1p())
+    } else {
+        ((-one_minus_x).ln_1p(), one_minus_x.ln())
+    };
+    match d.name() {
+        "kumaraswamy" => ln_x,
+        "beta" => ln_x - ln_1mx,
+        _ => 0.5 * (ln_x - ln_1mx),
+    }
+}
+
+/// (x, 1 - x) at the ends of (0, 1) and inside: 1e-300 is far below f32's range, and 1 - 1e-16
+/// is closer to 1 than f64 can hold as x itself.
+pub const ENDS_OF_UNIT: &[(f64, f64)] = &[
+    (1e-300, 1.0),
+    (1e-12, 1.0 - 1e-12),
+    (0.3, 0.7),
+    (1.0 - 1e-12, 1e-12),
+    (1.0, 1e-16),
+];
+
+/// Through the training path ([`super::evaluate`], the fused kernels where a family has one):
+/// log-probs, entropies and the gradients of both are free of NaN and infinity at
+/// [`EXTREME_HEADS`] and latents at the ends of (0, 1), and at samples drawn there.
+pub fn training_path_is_finite(d: &dyn ActionDistribution) {
+    let mut rng = Rng::seed_from(7);
+    for &p0 in EXTREME_HEADS {
+        for &p1 in second_heads(d) {
+            let mut lat: Vec<f64> = ENDS_OF_UNIT
+                .iter()
+                .map(|&(x, y)| latent_of_x(d, x, y))
+                .collect();
+            let (mut a, mut l) = ([0.0], [0.0]);
+            for _ in 0..20 {
+                d.sample(&[p0], &[p1], &mut rng, &mut a, &mut l);
+                lat.push(l[0]);
+            }
+            let n = lat.len();
+            let dev = Device::Cpu;
+            let v0 = Var::from_tensor(&Tensor::full(p0, (n, 1), &dev).unwrap()).unwrap();
+            let v1 = Var::from_tensor(&Tensor::full(p1, (n, 1), &dev).unwrap()).unwrap();
+            let latent = Tensor::from_slice(&lat, (n, 1), &dev).unwrap();
+            let (lp, en) = d
+                .log_prob_and_entropy(v0.as_tensor(), v1.as_tensor(), &latent)
+                .unwrap();
+            let what = |k: usize| format!("{} heads ({p0}, {p1}) latent {}", d.name(), lat[k]);
+            for (k, (l, e)) in lp
+                .to_vec1::<f64>()
+                .unwrap()
+                .iter()
+                .zip(en.to_vec1::<f64>().unwrap())
+                .enumerate()
+            {
+                assert!(l.is_finite() && e.is_finite(), "{}: {l}, {e}", what(k));
+            }
+            let g = (lp + en).unwrap().sum_all().unwrap().backward().unwrap();
+            for v in [&v0, &v1] {
+                let Some(gr) = g.get(v.as_tensor()) else {
+                    continue;
+                };
+                let gr = gr.flatten_all().unwrap().to_vec1::<f64>().unwrap();
+                for (k, x) in gr.iter().enumerate() {
+                    assert!(x.is_finite(), "gradient at {}: {x}", what(k));
+                }
+            }
+        }
+    }
+}
+
+/// ln π(act) and the entropy at one latent, through the training path.
+pub fn training_log_prob(d: &dyn ActionDistribution, p0: f64, p1: f64, latent: f64) -> (f64, f64) {
+    let (lp, en) = super::evaluate(d, &[p0], &[p1], &[latent]).unwrap();
+    (lp[0], en[0])
+}
+
+/// Raw heads of the quadrature grids (α, β from 1 to 1000).
+pub const QUADRATURE_HEADS: &[f64] = &[-999.0, -10.0, 0.0, 3.0, 999.0];
+
+/// For an (α, β) family over [`QUADRATURE_HEADS`]², through the training path: the density of
+/// x (the action's plus ln 2) integrates to 1, its mean is the closed form `mean_x`, and the
+/// entropy the loss uses is −∫ f ln f of that same density (minus ln 2).
+pub fn training_path_quadrature_ab(
+    d: &dyn ActionDistribution,
+    mean_x: fn(f64, f64) -> f64,
+    mode_x: fn(f64, f64) -> f64,
+) {
+    use crate::nn::ops::LN_2;
+    for &p0 in QUADRATURE_HEADS {
+        for &p1 in QUADRATURE_HEADS {
+            let (a, b) = super::alpha_beta(p0, p1);
+            let mode = Some(mode_x(a, b)).filter(|m| !m.is_nan()).unwrap_or(0.5);
+            let lnf = |x: f64| training_log_prob(d, p0, p1, latent_of_x(d, x, 1.0 - x)).0 + LN_2;
+            let (mass, h) = mass_and_entropy(lnf, mode);
+            let mean = integrate_x(|x| x * lnf(x).exp(), mode);
+            let entropy = training_log_prob(d, p0, p1, latent_of_x(d, 0.5, 0.5)).1 - LN_2;
+            let what = format!("{} heads ({p0}, {p1}), α = {a}, β = {b}", d.name());
+            assert_close(mass, 1.0, 1e-9, &format!("∫ f of {what}"));
+            assert_close(mean, mean_x(a, b), 1e-9, &format!("E[x] of {what}"));
+            assert_close(entropy, h, 1e-8, &format!("H of {what}"));
+        }
+    }
+}

@@ -20,7 +20,6 @@ use super::figures::{group_colours, render, text, Draw, DrawResult, Figure};
 use super::{EnvReport, Group};
 use crate::error::{Error, Result};
 use crate::eval::stats;
-use crate::nn::ops::scalar::softplus_inv;
 use crate::policy;
 
 /// A line with an optional band: (x, y, band low, band high); NaN y breaks the line, NaN band
@@ -720,11 +719,7 @@ const DENSITY_CAP: f64 = 4.0;
 /// uses), with raw heads that give (p, q).
 pub fn action_density(family: &str, p: f64, q: f64, actions: &[f64]) -> Result<Vec<f64>> {
     let dist = policy::by_name(family).map_err(|e| Error::Runtime(e.to_string()))?;
-    let (h0, h1) = if family == "gaussian" {
-        (p, q.ln())
-    } else {
-        (softplus_inv(p - 1.0), softplus_inv(q - 1.0))
-    };
+    let [h0, h1] = dist.heads_of(p, q);
     let n = actions.len();
     let latent: Vec<f64> = actions.iter().map(|a| dist.latent_of_action(*a)).collect();
     let t = |v: Vec<f64>| Tensor::from_vec(v, (n, 1), &Device::Cpu);
