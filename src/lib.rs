@@ -1,7 +1,7 @@
 //! crane-rl: PPO with squashed-Gaussian, Kumaraswamy and Beta policies on a mini-crane
 //! simulator (rapier3d) and a LunarLanderContinuous port (rapier2d).
 //!
-//! Layers, bottom up: [`rng`], [`env`], [`nn`] (ops, layers, MLPs) and [`policy`] (the
+//! Layers, bottom up: [`rng`] and [`json`] (non-finite numbers in JSON), [`env`], [`nn`] (ops, layers, MLPs) and [`policy`] (the
 //! distributions, on `nn`'s ops) know nothing of the layers above; `ppo` knows the Env and
 //! distribution traits; [`cli`] maps commands onto the library. `main.rs` only calls
 //! [`cli::main`].
@@ -11,6 +11,7 @@ pub mod config;
 pub mod env;
 pub mod error;
 pub mod eval;
+pub mod json;
 pub mod nn;
 pub mod policy;
 pub mod ppo;

@@ -85,8 +85,8 @@ fn gaussian_and_beta_and_json() {
     ]);
     assert_eq!(code, 0);
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert!(
-        v["log_prob"][0]["log_prob"].is_null(),
+    assert_eq!(
+        v["log_prob"][0]["log_prob"], "-inf",
         "density 0 at -1 for α > 1: ln is -inf"
     );
     let lp = v["log_prob"][1]["log_prob"].as_f64().unwrap();
@@ -172,4 +172,35 @@ fn log_probs_near_the_ends_keep_their_digits() {
     let lp = value(&out, "log_prob", "0.999999");
     let want = -53.652_605_819_308_223_427;
     assert!((lp - want).abs() <= 2e-15 * want.abs(), "{lp} vs {want}");
+}
+
+/// JSON tells −∞ from NaN: Kumaraswamy(2, 5) has density 0 at -1 ("-inf"), the uniform
+/// Kumaraswamy(1, 1) has no mode ("nan") and a finite density at -1; neither is null.
+#[test]
+fn json_tells_minus_infinity_from_nan() {
+    let json = |alpha: &str, beta: &str| {
+        let (code, out, err) = dist(&[
+            "--family",
+            "kumaraswamy",
+            "--alpha",
+            alpha,
+            "--beta",
+            beta,
+            "--at",
+            "-1,1",
+            "--format",
+            "json",
+        ]);
+        assert_eq!(code, 0, "{err}");
+        serde_json::from_str::<serde_json::Value>(&out).unwrap()
+    };
+    let v = json("2", "5");
+    assert_eq!(v["log_prob"][0]["log_prob"], "-inf");
+    assert_eq!(v["log_prob"][1]["log_prob"], "-inf");
+    assert!(v["mode"].is_number());
+    let v = json("1", "1");
+    assert_eq!(v["mode"], "nan");
+    let ln_half = -std::f64::consts::LN_2;
+    assert!((v["log_prob"][0]["log_prob"].as_f64().unwrap() - ln_half).abs() < 1e-15);
+    assert!((v["log_prob"][1]["log_prob"].as_f64().unwrap() - ln_half).abs() < 1e-15);
 }

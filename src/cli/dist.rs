@@ -6,6 +6,7 @@ use std::io::Write;
 
 use super::emit;
 use crate::error::{Error, Result};
+use crate::json;
 use crate::nn::ops::LN_2;
 use crate::policy::{
     self, beta, gaussian, kumaraswamy, ActionDistribution, Beta, Kumaraswamy, SquashedGaussian,
@@ -213,10 +214,6 @@ fn shape(f: &Family, at: &[f64]) -> Result<Shape> {
     })
 }
 
-fn json_number(v: f64) -> serde_json::Value {
-    serde_json::Number::from_f64(v).map_or(serde_json::Value::Null, serde_json::Value::Number)
-}
-
 pub fn run(args: &DistArgs, out: &mut dyn Write) -> Result<()> {
     let family = parse_family(args)?;
     let s = shape(&family, &args.at)?;
@@ -242,16 +239,16 @@ pub fn run(args: &DistArgs, out: &mut dyn Write) -> Result<()> {
             let lp: Vec<_> = s
                 .log_prob
                 .iter()
-                .map(|(x, v)| serde_json::json!({"action": x, "log_prob": json_number(*v)}))
+                .map(|(x, v)| serde_json::json!({"action": x, "log_prob": json::number(*v)}))
                 .collect();
             let doc = serde_json::json!({
                 "family": args.family,
                 "params": params,
                 "space": "action",
                 "log_prob": lp,
-                "entropy": json_number(s.entropy),
-                "mean": json_number(s.mean),
-                "mode": json_number(s.mode),
+                "entropy": json::number(s.entropy),
+                "mean": json::number(s.mean),
+                "mode": json::number(s.mode),
             });
             format!("{doc:#}\n")
         }

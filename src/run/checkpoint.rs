@@ -147,6 +147,16 @@ impl Checkpoint {
     pub fn set_u64(&mut self, key: &str, v: u64) {
         self.meta.insert(key.into(), v.to_string().into());
     }
+
+    /// Stores a float; −∞, +∞ and NaN as distinct strings ([`crate::json`]), not as `null`.
+    pub fn set_f64(&mut self, key: &str, v: f64) {
+        self.meta.insert(key.into(), crate::json::number(v));
+    }
+
+    /// A float [`set_f64`](Self::set_f64) stored; `None` if the key is absent or not one.
+    pub fn f64_meta(&self, key: &str) -> Option<f64> {
+        self.meta.get(key).and_then(crate::json::to_f64)
+    }
 }
 
 #[cfg(test)]
@@ -186,6 +196,22 @@ mod tests {
         }
         assert_eq!(d.arrays, c.arrays);
         assert_eq!(d.u64_meta(&p, "rng0").unwrap(), u64::MAX);
+        // Non-finite floats come back as themselves, not as one indistinct null.
+        for (k, v) in [
+            ("lo", f64::NEG_INFINITY),
+            ("hi", f64::INFINITY),
+            ("nan", f64::NAN),
+        ] {
+            c.set_f64(k, v);
+        }
+        c.set_f64("third", 1.0 / 3.0);
+        c.save(&p).unwrap();
+        let d = Checkpoint::load(&p).unwrap();
+        assert_eq!(d.f64_meta("lo"), Some(f64::NEG_INFINITY));
+        assert_eq!(d.f64_meta("hi"), Some(f64::INFINITY));
+        assert!(d.f64_meta("nan").is_some_and(f64::is_nan));
+        assert_eq!(d.f64_meta("third"), Some(1.0 / 3.0));
+        assert_eq!(d.f64_meta("absent"), None);
         std::fs::write(&p, b"garbage").unwrap();
         let e = Checkpoint::load(&p).unwrap_err().to_string();
         assert!(e.contains("not a safetensors checkpoint"), "{e}");

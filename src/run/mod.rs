@@ -645,8 +645,7 @@ impl Trainer {
         ck.meta.insert("config".into(), self.cfg.to_toml()?.into());
         ck.set_u64("timesteps", self.timesteps);
         if let Some(s) = scored {
-            ck.meta
-                .insert("eval_return_mean".into(), s.return_mean.into());
+            ck.set_f64("eval_return_mean", s.return_mean);
             ck.meta.insert("eval_episodes".into(), s.episodes.into());
         }
         ck.save(&self.dir.join(file))

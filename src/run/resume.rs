@@ -167,7 +167,7 @@ impl Trainer {
                         format!("{prefix}.var"),
                         Array::F64(vec![r.var.len()], r.var.clone()),
                     );
-                    meta.insert(format!("{prefix}.count"), r.count.into());
+                    meta.insert(format!("{prefix}.count"), crate::json::number(r.count));
                 }
             };
         let mut meta = serde_json::Map::new();
@@ -216,7 +216,7 @@ impl Trainer {
                 .into(),
         );
         ck.meta.insert("config".into(), self.cfg.to_toml()?.into());
-        ck.meta.insert("wall_s".into(), self.wall_s().into());
+        ck.set_f64("wall_s", self.wall_s());
         ck.set_u64("updates", self.updates);
         ck.set_u64("timesteps", self.timesteps);
         ck.set_u64("episodes", self.episodes);
@@ -225,7 +225,7 @@ impl Trainer {
             ck.set_u64("last_eval", l);
         }
         if let Some(b) = self.best_eval {
-            ck.meta.insert("best_eval".into(), b.into());
+            ck.set_f64("best_eval", b);
         }
         Ok(ck)
     }
@@ -279,9 +279,7 @@ impl Trainer {
                 r.mean = ck.f64s(path, &format!("{prefix}.mean"))?.to_vec();
                 r.var = ck.f64s(path, &format!("{prefix}.var"))?.to_vec();
                 r.count = ck
-                    .meta
-                    .get(&format!("{prefix}.count"))
-                    .and_then(|v| v.as_f64())
+                    .f64_meta(&format!("{prefix}.count"))
                     .ok_or_else(|| bad(format!("metadata lacks {prefix}.count")))?;
             }
         }
@@ -340,12 +338,8 @@ impl Trainer {
         self.timesteps = ck.u64_meta(path, "timesteps")?;
         self.episodes = ck.u64_meta(path, "episodes")?;
         self.last_eval = ck.u64_meta(path, "last_eval").ok();
-        self.best_eval = ck.meta.get("best_eval").and_then(|v| v.as_f64());
-        self.wall_offset = ck
-            .meta
-            .get("wall_s")
-            .and_then(|v| v.as_f64())
-            .unwrap_or(0.0);
+        self.best_eval = ck.f64_meta("best_eval");
+        self.wall_offset = ck.f64_meta("wall_s").unwrap_or(0.0);
         let q = |name: &str| -> Result<VecDeque<f64>> {
             Ok(ck
                 .f64s(path, &format!("window.{name}"))?
@@ -410,9 +404,7 @@ fn extension(
 /// The final evaluation's mean return, as model.safetensors records it.
 fn end_score(path: &Path) -> Result<f64> {
     Checkpoint::load(path)?
-        .meta
-        .get("eval_return_mean")
-        .and_then(|v| v.as_f64())
+        .f64_meta("eval_return_mean")
         .ok_or_else(|| Error::BadFile {
             path: path.into(),
             message: "records no final evaluation (eval_return_mean)".into(),
