@@ -847,3 +847,63 @@ fn ctrl_c_stops_after_the_update_with_a_checkpoint_and_resumes_exactly() {
     assert_same_run(&whole, &cut, "stopped by Ctrl-C");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A checkpoint written under another replay fingerprint (crate version, environment and
+/// learner replay versions), or under none, is refused on `--resume` with one line naming both,
+/// exit code 2, and nothing in the folder changes, even for an extension that would write.
+#[test]
+fn resume_refuses_a_checkpoint_of_another_replay_fingerprint() {
+    use crane_rl::run::checkpoint::Checkpoint;
+    let dir = tmp("test-fingerprint");
+    let cfg = small_config(&dir, "");
+    let text_cfg = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("total_timesteps = 16384", "total_timesteps = 1024")
+        .replace("eval_freq = 4096", "eval_freq = 0");
+    std::fs::write(&cfg, text_cfg).unwrap();
+    let run = dir.join("run");
+    let out = bin()
+        .args(["train", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let ckpt = run.join("checkpoint.safetensors");
+    let mut ck = Checkpoint::load(&ckpt).unwrap();
+    let ours = ck.meta["replay_fingerprint"].as_str().unwrap().to_string();
+    assert!(
+        ours.starts_with(&format!(
+            "crane-rl {} env lunar r",
+            env!("CARGO_PKG_VERSION")
+        )) && ours.contains(" learner r"),
+        "{ours}"
+    );
+    let theirs = ours.replace("learner r", "learner r9");
+    for (stored, needles) in [
+        (Some(theirs.as_str()), vec![theirs.as_str(), ours.as_str()]),
+        (None, vec!["records no replay fingerprint", ours.as_str()]),
+    ] {
+        match stored {
+            Some(s) => ck.meta.insert("replay_fingerprint".into(), s.into()),
+            None => ck.meta.remove("replay_fingerprint"),
+        };
+        ck.save(&ckpt).unwrap();
+        let before = folder_bytes(&run);
+        let out = bin()
+            .args(["train", "--no-progress", "--resume"])
+            .arg(&run)
+            .args(["--set", "train.total_timesteps=2048"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+        assert_eq!(err.lines().count(), 1, "{err}");
+        for n in needles {
+            assert!(err.contains(n), "{err} lacks {n}");
+        }
+        assert!(folder_bytes(&run) == before, "the refused resume wrote");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

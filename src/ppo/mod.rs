@@ -4,6 +4,14 @@
 //! [`ActionDistribution`](crate::policy::ActionDistribution) trait, never a concrete environment
 //! or family. It does not print: the run layer logs what [`UpdateStats`] reports.
 
+/// The replay version of the learner: the rollout, GAE, the update, Adam, the normalisers and
+/// the networks and distributions they run. A checkpoint resumes only under the version it was
+/// written with (`run::resume`'s fingerprint). Bump it in any commit that changes what a seed
+/// and a sequence of observations and rewards produce (a formula, an op order, an RNG draw, a
+/// default); a change that keeps every number bit-identical (a refactor, a faster path checked
+/// equal) leaves it.
+pub const REPLAY_VERSION: u32 = 1;
+
 pub mod adam;
 pub mod buffer;
 pub mod learner;

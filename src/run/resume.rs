@@ -19,7 +19,7 @@ use std::path::Path;
 use super::checkpoint::{Array, Checkpoint};
 use super::files::{self, write_atomic, CsvLog};
 use super::{Trainer, Window};
-use crate::config::Config;
+use crate::config::{Config, EnvConfig};
 use crate::env::vec_env::EnvCursor;
 use crate::error::{Error, Result};
 use crate::ppo::RunningMeanStd;
@@ -27,6 +27,46 @@ use crate::rng::Rng;
 
 /// The one key `--set` may change on resume.
 const EXTENDABLE: &str = "train.total_timesteps";
+
+/// The checkpoint metadata key of [`replay_fingerprint`].
+const FINGERPRINT: &str = "replay_fingerprint";
+
+/// What replaying from a checkpoint depends on besides the checkpoint: the crate version and
+/// the `REPLAY_VERSION` of the run's environment and of the learner (each bumped when its code
+/// changes what a seed produces). A resume under another fingerprint would continue into a
+/// different trajectory than the run's own, so it is refused.
+pub(super) fn replay_fingerprint(cfg: &Config) -> String {
+    let env = match cfg.env {
+        EnvConfig::Lunar(_) => crate::env::lunar::REPLAY_VERSION,
+        EnvConfig::Crane(_) => crate::env::crane::REPLAY_VERSION,
+    };
+    format!(
+        "crane-rl {} env {} r{env} learner r{}",
+        env!("CARGO_PKG_VERSION"),
+        cfg.env.id(),
+        crate::ppo::REPLAY_VERSION
+    )
+}
+
+/// Refuses a checkpoint written under another replay fingerprint, or under none: a checkpoint
+/// from before fingerprints existed cannot say which code it replays with, and a resume that
+/// silently diverges is the failure this check exists to prevent.
+fn check_fingerprint(ck: &Checkpoint, path: &Path, cfg: &Config) -> Result<()> {
+    let ours = replay_fingerprint(cfg);
+    let message = match ck.meta.get(FINGERPRINT).and_then(|v| v.as_str()) {
+        Some(theirs) if theirs == ours => return Ok(()),
+        Some(theirs) => format!(
+            "written by `{theirs}`, this binary replays as `{ours}`: resume it with the binary that wrote it"
+        ),
+        None => format!(
+            "records no replay fingerprint (written before crane-rl recorded one), this binary replays as `{ours}`: resume it with the binary that wrote it"
+        ),
+    };
+    Err(Error::BadFile {
+        path: path.into(),
+        message,
+    })
+}
 
 /// Where a run folder stands against its end.
 struct Standing {
@@ -58,6 +98,9 @@ impl Trainer {
             true => Some(Checkpoint::load(&ckpt_path)?),
             false => None,
         };
+        if let Some(ck) = &ck {
+            check_fingerprint(ck, &ckpt_path, &cfg)?;
+        }
         let reached = match &ck {
             Some(ck) => ck.u64_meta(&ckpt_path, "timesteps")?,
             None => 0,
@@ -216,6 +259,8 @@ impl Trainer {
                 .into(),
         );
         ck.meta.insert("config".into(), self.cfg.to_toml()?.into());
+        ck.meta
+            .insert(FINGERPRINT.into(), replay_fingerprint(&self.cfg).into());
         ck.set_f64("wall_s", self.wall_s());
         ck.set_u64("updates", self.updates);
         ck.set_u64("timesteps", self.timesteps);

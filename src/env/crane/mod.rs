@@ -40,6 +40,12 @@ pub use kinematics::{forward, ChainPose, JointMotion, Joints, Point};
 pub use scripted::Scripted;
 pub use sway::Sway;
 
+/// The replay version of the crane. A checkpoint resumes only under the version it was written
+/// with (`run::resume`'s fingerprint). Bump it in any commit that changes what a seed and a
+/// sequence of actions produce (dynamics, substeps, collisions, rewards, resets, observations);
+/// a change that keeps every number bit-identical (a refactor) leaves it.
+pub const REPLAY_VERSION: u32 = 1;
+
 /// The action components in order (each a joint's speed command in [-1, 1]).
 pub const ACTION_NAMES: [&str; 4] = ["slew", "luff", "telescope", "hoist"];
 
