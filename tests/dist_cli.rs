@@ -85,8 +85,8 @@ fn gaussian_and_beta_and_json() {
     ]);
     assert_eq!(code, 0);
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert!(
-        v["log_prob"][0]["log_prob"].is_null(),
+    assert_eq!(
+        v["log_prob"][0]["log_prob"], "-inf",
         "density 0 at -1 for α > 1: ln is -inf"
     );
     let lp = v["log_prob"][1]["log_prob"].as_f64().unwrap();
@@ -134,4 +134,73 @@ fn bad_arguments_get_one_line_and_exit_2() {
         assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
         assert!(err.contains(needle), "{args:?}: {err}");
     }
+}
+
+/// Near ±1 `dist` keeps its digits: the squashed N(0, 1) at ±0.999999 is its own mirror (it was
+/// 1.2e-11 off with `f64::atanh`), and the Kumaraswamy(2, 5) at 0.999999 matches a 50-digit
+/// reference (Python mpmath 1.4.1, mp.dps = 50, x = (1 + mpf(0.999999))/2:
+/// ln 2 + ln 5 + ln x + 4 ln(1 - x²) - ln 2), which `((1 + a)/2).ln()` missed by 4.4e-10.
+#[test]
+fn log_probs_near_the_ends_keep_their_digits() {
+    let (code, out, err) = dist(&[
+        "--family",
+        "gaussian",
+        "--mu",
+        "0",
+        "--sigma",
+        "1",
+        "--at",
+        "-0.999999,0.999999",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (lo, hi) = (
+        value(&out, "log_prob", "-0.999999"),
+        value(&out, "log_prob", "0.999999"),
+    );
+    assert!((lo - hi).abs() <= 1e-15 * hi.abs(), "{lo} vs {hi}");
+    let (code, out, err) = dist(&[
+        "--family",
+        "kumaraswamy",
+        "--alpha",
+        "2",
+        "--beta",
+        "5",
+        "--at",
+        "0.999999",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let lp = value(&out, "log_prob", "0.999999");
+    let want = -53.652_605_819_308_223_427;
+    assert!((lp - want).abs() <= 2e-15 * want.abs(), "{lp} vs {want}");
+}
+
+/// JSON tells −∞ from NaN: Kumaraswamy(2, 5) has density 0 at -1 ("-inf"), the uniform
+/// Kumaraswamy(1, 1) has no mode ("nan") and a finite density at -1; neither is null.
+#[test]
+fn json_tells_minus_infinity_from_nan() {
+    let json = |alpha: &str, beta: &str| {
+        let (code, out, err) = dist(&[
+            "--family",
+            "kumaraswamy",
+            "--alpha",
+            alpha,
+            "--beta",
+            beta,
+            "--at",
+            "-1,1",
+            "--format",
+            "json",
+        ]);
+        assert_eq!(code, 0, "{err}");
+        serde_json::from_str::<serde_json::Value>(&out).unwrap()
+    };
+    let v = json("2", "5");
+    assert_eq!(v["log_prob"][0]["log_prob"], "-inf");
+    assert_eq!(v["log_prob"][1]["log_prob"], "-inf");
+    assert!(v["mode"].is_number());
+    let v = json("1", "1");
+    assert_eq!(v["mode"], "nan");
+    let ln_half = -std::f64::consts::LN_2;
+    assert!((v["log_prob"][0]["log_prob"].as_f64().unwrap() - ln_half).abs() < 1e-15);
+    assert!((v["log_prob"][1]["log_prob"].as_f64().unwrap() - ln_half).abs() < 1e-15);
 }

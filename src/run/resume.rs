@@ -19,7 +19,7 @@ use std::path::Path;
 use super::checkpoint::{Array, Checkpoint};
 use super::files::{self, write_atomic, CsvLog};
 use super::{Trainer, Window};
-use crate::config::Config;
+use crate::config::{Config, EnvConfig};
 use crate::env::vec_env::EnvCursor;
 use crate::error::{Error, Result};
 use crate::ppo::RunningMeanStd;
@@ -27,6 +27,46 @@ use crate::rng::Rng;
 
 /// The one key `--set` may change on resume.
 const EXTENDABLE: &str = "train.total_timesteps";
+
+/// The checkpoint metadata key of [`replay_fingerprint`].
+const FINGERPRINT: &str = "replay_fingerprint";
+
+/// What replaying from a checkpoint depends on besides the checkpoint: the crate version and
+/// the `REPLAY_VERSION` of the run's environment and of the learner (each bumped when its code
+/// changes what a seed produces). A resume under another fingerprint would continue into a
+/// different trajectory than the run's own, so it is refused.
+pub(super) fn replay_fingerprint(cfg: &Config) -> String {
+    let env = match cfg.env {
+        EnvConfig::Lunar(_) => crate::env::lunar::REPLAY_VERSION,
+        EnvConfig::Crane(_) => crate::env::crane::REPLAY_VERSION,
+    };
+    format!(
+        "crane-rl {} env {} r{env} learner r{}",
+        env!("CARGO_PKG_VERSION"),
+        cfg.env.id(),
+        crate::ppo::REPLAY_VERSION
+    )
+}
+
+/// Refuses a checkpoint written under another replay fingerprint, or under none: a checkpoint
+/// from before fingerprints existed cannot say which code it replays with, and a resume that
+/// silently diverges is the failure this check exists to prevent.
+fn check_fingerprint(ck: &Checkpoint, path: &Path, cfg: &Config) -> Result<()> {
+    let ours = replay_fingerprint(cfg);
+    let message = match ck.meta.get(FINGERPRINT).and_then(|v| v.as_str()) {
+        Some(theirs) if theirs == ours => return Ok(()),
+        Some(theirs) => format!(
+            "written by `{theirs}`, this binary replays as `{ours}`: resume it with the binary that wrote it"
+        ),
+        None => format!(
+            "records no replay fingerprint (written before crane-rl recorded one), this binary replays as `{ours}`: resume it with the binary that wrote it"
+        ),
+    };
+    Err(Error::BadFile {
+        path: path.into(),
+        message,
+    })
+}
 
 /// Where a run folder stands against its end.
 struct Standing {
@@ -58,6 +98,9 @@ impl Trainer {
             true => Some(Checkpoint::load(&ckpt_path)?),
             false => None,
         };
+        if let Some(ck) = &ck {
+            check_fingerprint(ck, &ckpt_path, &cfg)?;
+        }
         let reached = match &ck {
             Some(ck) => ck.u64_meta(&ckpt_path, "timesteps")?,
             None => 0,
@@ -167,7 +210,7 @@ impl Trainer {
                         format!("{prefix}.var"),
                         Array::F64(vec![r.var.len()], r.var.clone()),
                     );
-                    meta.insert(format!("{prefix}.count"), r.count.into());
+                    meta.insert(format!("{prefix}.count"), crate::json::number(r.count));
                 }
             };
         let mut meta = serde_json::Map::new();
@@ -216,7 +259,9 @@ impl Trainer {
                 .into(),
         );
         ck.meta.insert("config".into(), self.cfg.to_toml()?.into());
-        ck.meta.insert("wall_s".into(), self.wall_s().into());
+        ck.meta
+            .insert(FINGERPRINT.into(), replay_fingerprint(&self.cfg).into());
+        ck.set_f64("wall_s", self.wall_s());
         ck.set_u64("updates", self.updates);
         ck.set_u64("timesteps", self.timesteps);
         ck.set_u64("episodes", self.episodes);
@@ -225,7 +270,7 @@ impl Trainer {
             ck.set_u64("last_eval", l);
         }
         if let Some(b) = self.best_eval {
-            ck.meta.insert("best_eval".into(), b.into());
+            ck.set_f64("best_eval", b);
         }
         Ok(ck)
     }
@@ -279,9 +324,7 @@ impl Trainer {
                 r.mean = ck.f64s(path, &format!("{prefix}.mean"))?.to_vec();
                 r.var = ck.f64s(path, &format!("{prefix}.var"))?.to_vec();
                 r.count = ck
-                    .meta
-                    .get(&format!("{prefix}.count"))
-                    .and_then(|v| v.as_f64())
+                    .f64_meta(&format!("{prefix}.count"))
                     .ok_or_else(|| bad(format!("metadata lacks {prefix}.count")))?;
             }
         }
@@ -340,12 +383,8 @@ impl Trainer {
         self.timesteps = ck.u64_meta(path, "timesteps")?;
         self.episodes = ck.u64_meta(path, "episodes")?;
         self.last_eval = ck.u64_meta(path, "last_eval").ok();
-        self.best_eval = ck.meta.get("best_eval").and_then(|v| v.as_f64());
-        self.wall_offset = ck
-            .meta
-            .get("wall_s")
-            .and_then(|v| v.as_f64())
-            .unwrap_or(0.0);
+        self.best_eval = ck.f64_meta("best_eval");
+        self.wall_offset = ck.f64_meta("wall_s").unwrap_or(0.0);
         let q = |name: &str| -> Result<VecDeque<f64>> {
             Ok(ck
                 .f64s(path, &format!("window.{name}"))?
@@ -410,9 +449,7 @@ fn extension(
 /// The final evaluation's mean return, as model.safetensors records it.
 fn end_score(path: &Path) -> Result<f64> {
     Checkpoint::load(path)?
-        .meta
-        .get("eval_return_mean")
-        .and_then(|v| v.as_f64())
+        .f64_meta("eval_return_mean")
         .ok_or_else(|| Error::BadFile {
             path: path.into(),
             message: "records no final evaluation (eval_return_mean)".into(),

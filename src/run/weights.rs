@@ -133,8 +133,7 @@ pub(super) fn save(
     ck.meta.insert("config".into(), cfg.to_toml()?.into());
     ck.set_u64("timesteps", timesteps);
     if let Some(s) = scored {
-        ck.meta
-            .insert("eval_return_mean".into(), s.return_mean.into());
+        ck.set_f64("eval_return_mean", s.return_mean);
         ck.meta.insert("eval_episodes".into(), s.episodes.into());
     }
     ck.save(path)
