@@ -237,12 +237,15 @@ fn train(
             Ok(()) => "done".to_string(),
             Err(e) => format!("FAILED: {e}"),
         };
+        // A sweep that only scores finished runs trains nothing: no rate to show.
+        let pace = if remaining == 0 {
+            String::new()
+        } else {
+            format!("  ({rate:.0} steps/s, eta {})", eta(remaining, steps, rate))
+        };
         log(format!(
-            "[{done}/{total} runs] {} seed {} {what}  ({:.0} steps/s, eta {})",
-            job.variant,
-            job.seed,
-            rate,
-            eta(remaining, steps, rate)
+            "[{done}/{total} runs] {} seed {} {what}{pace}",
+            job.variant, job.seed
         ));
     };
     let failures = std::thread::scope(|s| {
