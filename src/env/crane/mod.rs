@@ -93,6 +93,25 @@ pub struct Crane {
     sway: Option<Sway>,
 }
 
+/// Refuses a config whose fastest motion would need more than [`MAX_SUBSTEPS`] collision checks
+/// in one step (every joint at its top speed, the boom fully out), rather than capping the
+/// checks and letting a part pass through an obstacle unseen.
+fn check_substeps(cfg: &CraneConfig, substep_travel: f64) -> Result<(), EnvError> {
+    let top = cfg.joints().map(|j| j.max_speed);
+    let boom_max = cfg.boom_base_length + cfg.telescope.max;
+    let worst = kinematics::max_point_travel(&top, boom_max, cfg.dt_s);
+    let needed = (worst / substep_travel).ceil();
+    if needed > MAX_SUBSTEPS as f64 {
+        return Err(EnvError::Config(format!(
+            "at the joints' max_speed a point of the crane moves up to {worst:.3} m in one \
+             dt_s = {} s step, which needs {needed} collision checks of {substep_travel:.4} m; \
+             at most {MAX_SUBSTEPS} are allowed: lower the max_speed values or dt_s",
+            cfg.dt_s
+        )));
+    }
+    Ok(())
+}
+
 impl Crane {
     /// Builds the environment; refuses an invalid config.
     pub fn new(cfg: CraneConfig) -> Result<Self, EnvError> {
@@ -106,6 +125,7 @@ impl Crane {
         // δ for the hook and the boom.
         let graze = (8.0 * cfg.hook_radius.min(cfg.boom_radius) * GRAZE_DEPTH_M).sqrt();
         let substep_travel = (world.thinnest_obstacle() + thinnest_part).min(graze);
+        check_substeps(&cfg, substep_travel)?;
         // A placeholder until the first reset.
         let q = [0.0, cfg.luff.min, cfg.telescope.min, cfg.hoist.min];
         let pose = forward(&cfg, &q);

@@ -131,11 +131,13 @@ fn crane_rope_hits_turret() {
 #[test]
 fn crane_no_tunnelling_through_thin_wall_at_coarse_dt() {
     // With dt = 0.5 s the hook jumps from x = 0.67 to x = 1.37 in one step, clean across the
-    // east wall (x 0.8..0.9, plus the hook's 0.1): only the swept checks can see it.
-    let cfg = CraneConfig {
+    // east wall (x 0.8..0.9, plus the hook's 0.1): only the swept checks can see it. The hoist
+    // is slowed (it does not move here) so the worst case fits the 64 checks a step may take.
+    let mut cfg = CraneConfig {
         dt_s: 0.5,
         ..CraneConfig::default()
     };
+    cfg.hoist.max_speed = 0.4;
     let luff: f64 = 0.6;
     let start = [
         std::f64::consts::FRAC_PI_2,
@@ -500,4 +502,24 @@ fn crane_sway_is_deterministic_across_histories() {
         rollout(&mut a, 7, &none, 300),
         rollout(&mut b, 7, &none, 300)
     );
+}
+
+/// A config whose fastest motion needs more collision checks than one step may take is refused
+/// when the environment is made, not run with the checks silently capped.
+#[test]
+fn a_config_needing_more_than_the_allowed_checks_is_refused() {
+    // Default: 0.234 m of travel at most, 7 checks of 0.036 m.
+    assert!(Crane::new(CraneConfig::default()).is_ok());
+    let mut fast = CraneConfig::default();
+    // Slew at 20 rad/s sweeps the ~4.6 m boom tip ~4.6 m in a step: about 130 checks.
+    fast.slew.max_speed = 20.0;
+    let err = Crane::new(fast).err().expect("refused").to_string();
+    assert!(
+        err.contains("collision checks") && err.contains("max_speed"),
+        "{err}"
+    );
+    // Just under the limit is accepted: 64 checks of 0.036 m is 2.3 m per step.
+    let mut edge = CraneConfig::default();
+    edge.slew.max_speed = 9.0;
+    assert!(Crane::new(edge).is_ok());
 }
