@@ -149,13 +149,7 @@ fn bad_configs_and_flags_exit_2_and_write_nothing() {
         let p = dir.join(format!("bad{i}.toml"));
         std::fs::write(&p, cfg).unwrap();
         let run = dir.join(format!("run{i}"));
-        let out = bin()
-            .args(["train", "--no-progress", "--config"])
-            .arg(&p)
-            .arg("--out")
-            .arg(&run)
-            .output()
-            .unwrap();
+        let out = train_cmd(&p, &run).output().unwrap();
         assert_eq!(out.status.code(), Some(2), "{}", text(&out));
         let msg = String::from_utf8_lossy(&out.stderr);
         assert!(
@@ -184,13 +178,7 @@ fn bad_configs_and_flags_exit_2_and_write_nothing() {
     let run = dir.join("taken");
     std::fs::create_dir_all(&run).unwrap();
     std::fs::write(run.join("config.toml"), "precious").unwrap();
-    let out = bin()
-        .args(["train", "--no-progress", "--config"])
-        .arg(&good)
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .unwrap();
+    let out = train_cmd(&good, &run).output().unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
     assert_eq!(
@@ -324,11 +312,7 @@ fn sizes_are_checked_before_anything_is_written() {
         &["line 12", "batch_size = 100"],
     );
     assert!(!run.exists());
-    let out = bin()
-        .args(["train", "--no-progress", "--config"])
-        .arg(&bad)
-        .arg("--out")
-        .arg(&run)
+    let out = train_cmd(&bad, &run)
         .args([
             "--set",
             "ppo.batch_size=128",
@@ -364,14 +348,25 @@ fn progress_values(run: &Path) -> Vec<String> {
         .collect()
 }
 
-/// Starts a training run and kills it once `ready(run folder)` holds (or after a minute).
-fn train_and_kill(cfg: &Path, run: &Path, ready: impl Fn(&Path) -> bool) {
+/// `train --no-progress --config cfg --out run`, to add flags to and run.
+fn train_cmd(cfg: &Path, run: &Path) -> std::process::Command {
     let mut cmd = bin();
     cmd.args(["train", "--no-progress", "--config"])
         .arg(cfg)
         .arg("--out")
         .arg(run);
-    kill_when(cmd, run, ready);
+    cmd
+}
+
+/// Trains `cfg` into `run`, which must succeed.
+fn train_ok(cfg: &Path, run: &Path) {
+    let out = train_cmd(cfg, run).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+}
+
+/// Starts a training run and kills it once `ready(run folder)` holds (or after a minute).
+fn train_and_kill(cfg: &Path, run: &Path, ready: impl Fn(&Path) -> bool) {
+    kill_when(train_cmd(cfg, run), run, ready);
 }
 
 /// Runs `cmd` and kills it (SIGKILL) once `ready(run folder)` holds (or after a minute).
@@ -400,14 +395,7 @@ fn a_killed_run_resumes_to_the_same_weights_and_rows() {
     let dir = tmp("test-resume");
     let cfg = small_config(&dir, "");
     let whole = dir.join("whole");
-    let out = bin()
-        .args(["train", "--no-progress", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&whole)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", text(&out));
+    train_ok(&cfg, &whole);
 
     let cut = dir.join("cut");
     // Kill it mid-run, after a few checkpoints.
@@ -454,14 +442,7 @@ fn a_run_killed_before_its_first_checkpoint_resumes_from_the_start() {
         .replace("checkpoint_every = 1", "checkpoint_every = 1000");
     std::fs::write(&cfg, text_cfg).unwrap();
     let whole = dir.join("whole");
-    let out = bin()
-        .args(["train", "--no-progress", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&whole)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", text(&out));
+    train_ok(&cfg, &whole);
     let cut = dir.join("cut");
     train_and_kill(&cfg, &cut, |r| progress_rows(r) >= 3);
     assert!(
@@ -600,14 +581,7 @@ fn resume_is_exact_with_normalisers_lr_schedule_and_target_kl() {
     let dir = tmp("resume-all");
     let cfg = resume_config(&dir);
     let whole = dir.join("whole");
-    let out = bin()
-        .args(["train", "--no-progress", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&whole)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", text(&out));
+    train_ok(&cfg, &whole);
     assert_eq!(final_rows(&whole).len(), 1);
     // Killed between the last checkpoint (the end's) and model.safetensors: before the final
     // evaluation, halfway through writing its row, and after it (with final_episodes.csv and
@@ -679,11 +653,7 @@ fn a_finished_run_extends_to_a_larger_total_as_if_it_had_been_set_from_the_start
         .replace("checkpoint_every = 1", "checkpoint_every = 3");
     std::fs::write(&cfg, text_cfg).unwrap();
     let train = |out: &Path, sets: &[&str]| {
-        let mut cmd = bin();
-        cmd.args(["train", "--no-progress", "--config"])
-            .arg(&cfg)
-            .arg("--out")
-            .arg(out);
+        let mut cmd = train_cmd(&cfg, out);
         for s in sets {
             cmd.args(["--set", s]);
         }
@@ -796,20 +766,9 @@ fn ctrl_c_stops_after_the_update_with_a_checkpoint_and_resumes_exactly() {
         .replace("checkpoint_every = 1", "checkpoint_every = 100");
     std::fs::write(&cfg, text_cfg).unwrap();
     let whole = dir.join("whole");
-    let out = bin()
-        .args(["train", "--no-progress", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&whole)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", text(&out));
+    train_ok(&cfg, &whole);
     let cut = dir.join("cut");
-    let mut child = bin()
-        .args(["train", "--no-progress", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&cut)
+    let mut child = train_cmd(&cfg, &cut)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -915,14 +874,7 @@ fn resume_refuses_a_checkpoint_of_another_replay_fingerprint() {
         .replace("eval_freq = 4096", "eval_freq = 0");
     std::fs::write(&cfg, text_cfg).unwrap();
     let run = dir.join("run");
-    let out = bin()
-        .args(["train", "--no-progress", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", text(&out));
+    train_ok(&cfg, &run);
     let ckpt = run.join("checkpoint.safetensors");
     let mut ck = Checkpoint::load(&ckpt).unwrap();
     let ours = ck.meta["replay_fingerprint"].as_str().unwrap().to_string();

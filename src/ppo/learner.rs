@@ -162,7 +162,8 @@ impl Ppo {
                     epoch,
                     minibatch,
                 };
-                let mb = Minibatch::gather(buf, rows, h.normalize_advantage)?;
+                let mb =
+                    Minibatch::gather(buf, rows, h.normalize_advantage, h.clip_range_vf.is_some())?;
                 let l = self.losses(&mb)?;
                 // Diagnostics before the step (SB3 checks target_kl here).
                 let (kl, clipped) = kl_and_clip_fraction(&l.log_ratio, h.clip_range)?;
@@ -211,9 +212,9 @@ impl Ppo {
         let policy = surr1.minimum(&surr2)?.mean_all()?.neg()?;
         // Value: optionally clipped around the rollout's values (SB3's clip_range_vf).
         let v = self.net.value(&mb.obs)?;
-        let v_pred = match h.clip_range_vf {
-            Some(c) => (&mb.old_value + (&v - &mb.old_value)?.clamp(-c, c)?)?,
-            None => v,
+        let v_pred = match (h.clip_range_vf, &mb.old_value) {
+            (Some(c), Some(ov)) => (ov + (&v - ov)?.clamp(-c, c)?)?,
+            _ => v,
         };
         let value = (&mb.returns - v_pred)?.sqr()?.mean_all()?;
         Ok(Losses {
@@ -241,7 +242,8 @@ struct Minibatch {
     obs: Tensor,
     latent: Tensor,
     old_log_prob: Tensor,
-    old_value: Tensor,
+    /// The rollout's values, gathered only when the value loss is clipped around them.
+    old_value: Option<Tensor>,
     returns: Tensor,
     advantage: Tensor,
 }
@@ -251,6 +253,7 @@ impl Minibatch {
         buf: &RolloutBuffer,
         rows: &[usize],
         normalize_advantage: bool,
+        with_old_values: bool,
     ) -> candle_core::Result<Self> {
         let (b, od, ad) = (rows.len(), buf.obs_dim, buf.act_dim);
         let obs: Vec<f32> = rows
@@ -274,7 +277,9 @@ impl Minibatch {
                 b,
                 dev,
             )?,
-            old_value: Tensor::from_vec(rows.iter().map(|&k| buf.values[k]).collect(), b, dev)?,
+            old_value: with_old_values
+                .then(|| Tensor::from_vec(rows.iter().map(|&k| buf.values[k]).collect(), b, dev))
+                .transpose()?,
             returns: Tensor::from_vec(
                 rows.iter().map(|&k| buf.returns[k] as f32).collect(),
                 b,

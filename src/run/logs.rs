@@ -71,15 +71,14 @@ pub struct ProgressRow {
 impl ProgressRow {
     /// The row's progress.csv cells, in [`PROGRESS_HEADER`] order.
     pub fn cells(&self) -> Vec<String> {
-        let r = self;
-        let s = &r.stats;
+        let s = &self.stats;
         vec![
-            r.update.to_string(),
-            r.timesteps.to_string(),
-            r.episodes.to_string(),
-            cell(r.ep_return_mean),
-            cell(r.ep_length_mean),
-            cell(r.ep_success_rate),
+            self.update.to_string(),
+            self.timesteps.to_string(),
+            self.episodes.to_string(),
+            cell(self.ep_return_mean),
+            cell(self.ep_length_mean),
+            cell(self.ep_success_rate),
             cell(s.policy_loss),
             cell(s.value_loss),
             cell(s.entropy),
@@ -89,13 +88,13 @@ impl ProgressRow {
             cell(s.grad_norm),
             cell(s.grad_var),
             s.epochs_done.to_string(),
-            cell(r.lrs.0),
-            cell(r.lrs.1),
-            format!("{:.1}", r.steps_per_s),
-            format!("{:.4}", r.rollout_s),
-            format!("{:.4}", r.env_s),
-            format!("{:.4}", r.update_s),
-            format!("{:.3}", r.wall_s),
+            cell(self.lrs.0),
+            cell(self.lrs.1),
+            format!("{:.1}", self.steps_per_s),
+            format!("{:.4}", self.rollout_s),
+            format!("{:.4}", self.env_s),
+            format!("{:.4}", self.update_s),
+            format!("{:.3}", self.wall_s),
         ]
     }
 }

@@ -491,15 +491,20 @@ impl Storage {
         }
     }
 
+    /// A transaction that takes the write lock at once (SQLite's IMMEDIATE), so that workers
+    /// sharing the file serialise their read-then-write steps.
+    fn write_tx(&mut self) -> Result<rusqlite::Transaction<'_>> {
+        self.conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(|e| sql_err(&self.path, e))
+    }
+
     /// The id of study `name`, created with `direction` if new; a stored study with another
     /// direction is refused.
     pub fn study(&mut self, name: &str, direction: Direction) -> Result<i64> {
         let path = self.path.clone();
         let e = |e| sql_err(&path, e);
-        let tx = self
-            .conn
-            .transaction_with_behavior(TransactionBehavior::Immediate)
-            .map_err(e)?;
+        let tx = self.write_tx()?;
         let id: Option<i64> = tx
             .query_row(
                 "SELECT study_id FROM studies WHERE study_name = ?1",
@@ -516,7 +521,7 @@ impl Storage {
                     .map_err(e)?;
                 if dirs != [direction.optuna_name()] {
                     return Err(Error::BadFile {
-                        path: self.path.clone(),
+                        path: path.clone(),
                         message: format!(
                             "study `{name}` has direction(s) {dirs:?}, the config asks {}",
                             direction.optuna_name()
@@ -551,10 +556,7 @@ impl Storage {
     pub fn fail_stale(&mut self, study: i64, grace_s: u64) -> Result<Vec<u64>> {
         let path = self.path.clone();
         let e = |e| sql_err(&path, e);
-        let tx = self
-            .conn
-            .transaction_with_behavior(TransactionBehavior::Immediate)
-            .map_err(e)?;
+        let tx = self.write_tx()?;
         let stale: Vec<i64> = tx
             .prepare(
                 "SELECT t.trial_id FROM trials t JOIN trial_heartbeats h ON h.trial_id = t.trial_id
@@ -613,10 +615,7 @@ impl Storage {
     {
         let path = self.path.clone();
         let e = |e| sql_err(&path, e);
-        let tx = self
-            .conn
-            .transaction_with_behavior(TransactionBehavior::Immediate)
-            .map_err(e)?;
+        let tx = self.write_tx()?;
         let all = load_trials(&tx, study).map_err(e)?;
         let finished = all.iter().filter(|t| t.state.is_finished_ok()).count() as u64;
         let running = all
@@ -667,10 +666,7 @@ impl Storage {
     pub fn enqueue(&mut self, study: i64, fixed: &serde_json::Map<String, Value>) -> Result<u64> {
         let path = self.path.clone();
         let e = |e| sql_err(&path, e);
-        let tx = self
-            .conn
-            .transaction_with_behavior(TransactionBehavior::Immediate)
-            .map_err(e)?;
+        let tx = self.write_tx()?;
         let t = insert_trial(&tx, study, TrialState::Waiting, None).map_err(e)?;
         set_attr_in(
             &tx,
@@ -722,10 +718,7 @@ impl Storage {
     ) -> Result<bool> {
         let path = self.path.clone();
         let e = |e| sql_err(&path, e);
-        let tx = self
-            .conn
-            .transaction_with_behavior(TransactionBehavior::Immediate)
-            .map_err(e)?;
+        let tx = self.write_tx()?;
         let current: Option<String> = tx
             .query_row(
                 "SELECT state FROM trials WHERE trial_id = ?1",
