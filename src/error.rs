@@ -24,6 +24,10 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    /// A study database that cannot be opened or used: the file or server (never a password)
+    /// and what went wrong.
+    #[error("{at}: {message}")]
+    Storage { at: String, message: String },
     #[error(transparent)]
     Env(#[from] EnvError),
     #[error("rendering: {0}")]
@@ -44,7 +48,7 @@ impl Error {
     pub fn exit_code(&self) -> u8 {
         match self {
             Error::Interrupted(_) => 130,
-            Error::Usage(_) | Error::BadFile { .. } | Error::Env(_) => 2,
+            Error::Usage(_) | Error::BadFile { .. } | Error::Storage { .. } | Error::Env(_) => 2,
             Error::Io { source, .. } if user_caused(source.kind()) => 2,
             Error::Io { .. } | Error::Tensor(_) | Error::Render(_) | Error::Runtime(_) => 1,
         }

@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use crane_rl::tune::db::Location;
 use crane_rl::tune::space::{Direction, Distribution};
 use crane_rl::tune::storage::{distribution_json, Ask, Storage, StoredParam, TrialState};
 use serde_json::{json, Value};
@@ -79,7 +80,7 @@ fn optuna_loads_a_study_crane_rl_wrote() {
     let Some(py) = python() else { return };
     let dir = tmp("read");
     let db = dir.join("study.db");
-    let mut s = Storage::open(&db).unwrap();
+    let mut s = Storage::open(&Location::Sqlite(db.clone())).unwrap();
     let id = s.study("interop", Direction::Maximize).unwrap();
     let sp = space();
     // (internal values, final state, value, intermediate values)
@@ -215,7 +216,7 @@ fn crane_rl_reads_a_study_optuna_wrote() {
         String::from_utf8_lossy(&out.stderr)
     );
     let want: Vec<Value> = serde_json::from_slice(&out.stdout).unwrap();
-    let mut s = Storage::open(&db).unwrap();
+    let mut s = Storage::open(&Location::Sqlite(db.clone())).unwrap();
     let id = s.study("from-optuna", Direction::Maximize).unwrap();
     assert!(s.study("from-optuna", Direction::Minimize).is_err());
     let got = s.trials(id).unwrap();

@@ -3,39 +3,19 @@
 //! one study.
 
 mod common;
-use common::{bin, text, tmp};
+use common::{bin, text, tiny_study as tiny, tmp, TINY_SPACE as SPACE};
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
+use crane_rl::tune::db::Location;
 use crane_rl::tune::space::Direction;
 use crane_rl::tune::storage::{Storage, TrialState};
 
-/// A tiny lunar study: 8 updates of 512 steps per trial, an evaluation every 1024 steps.
-fn tiny(dir: &Path, params: &str) -> PathBuf {
-    let p = dir.join("tiny.toml");
-    std::fs::write(
-        &p,
-        format!(
-            "[env]\nid = \"lunar\"\n\n[policy]\ndistribution = \"gaussian\"\nactor_hidden = [16, 16]\ncritic_hidden = [16, 16]\n\n\
-             [ppo]\nn_envs = 4\nn_steps = 128\nbatch_size = 64\nn_epochs = 1\n\n\
-             [train]\ntotal_timesteps = 100000\neval_freq = 1024\neval_episodes = 1\nfinal_eval_episodes = 1\ncheckpoint_every = 4\n\n\
-             [tune]\nmetric = \"return_mean\"\ntotal_timesteps = 4096\nn_startup_trials = 2\nheartbeat_interval_s = 1\ngrace_period_s = 2\n\n\
-             [tune.params]\n{params}"
-        ),
-    )
-    .unwrap();
-    p
-}
-
-const SPACE: &str =
-    "\"ppo.actor_lr\" = { type = \"float\", low = 1e-5, high = 1e-3, log = true }\n\
-                     \"ppo.batch_size\" = { type = \"categorical\", choices = [64, 128] }\n";
-
 /// (finished, numbers in order, states) of the study in `db`.
 fn study(db: &Path, name: &str) -> (usize, Vec<u64>, Vec<TrialState>) {
-    let mut s = Storage::open(db).unwrap();
+    let mut s = Storage::open(&Location::Sqlite(db.to_path_buf())).unwrap();
     let id = s.study(name, Direction::Maximize).unwrap();
     let t = s.trials(id).unwrap();
     let finished = t.iter().filter(|t| t.state.is_finished_ok()).count();

@@ -10,9 +10,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use super::emit;
 use crate::error::{Error, Result};
+use crate::eval::queue::SweepQueue;
 use crate::eval::summary;
 use crate::eval::sweep::{self, job_state, JobState, RunJob, Scoring, SweepProgress, SweepSpec};
 use crate::policy::Deterministic;
+use crate::tune::db::Location;
 
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
@@ -47,17 +49,19 @@ pub struct EvalArgs {
     /// Plain log lines even on a terminal.
     #[arg(long)]
     pub no_progress: bool,
+    /// Run the sweep through a shared study (an SQLite file or postgresql://user@host/db):
+    /// each run becomes a trial that any `crane-rl worker --storage ... --study ...` on any
+    /// host may take; this command works too (--jobs) and writes the summary at the end.
+    #[arg(long, requires = "study", conflicts_with = "run")]
+    pub storage: Option<String>,
+    /// The study's name in --storage.
+    #[arg(long, requires = "storage")]
+    pub study: Option<String>,
 }
 
 fn parse_deterministic(text: &str) -> Result<Deterministic> {
-    match text {
-        "mean" => Ok(Deterministic::Mean),
-        "mode" => Ok(Deterministic::Mode),
-        "median" => Ok(Deterministic::Median),
-        _ => Err(Error::usage(format!(
-            "--deterministic {text}: one of mean, mode, median"
-        ))),
-    }
+    Deterministic::parse(text)
+        .ok_or_else(|| Error::usage(format!("--deterministic {text}: one of mean, mode, median")))
 }
 
 /// `10` → 0..9; `3,5,7` → [3, 5, 7].
@@ -114,7 +118,22 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
         Some(config) => plan_sweep(args, config)?,
         None => plan_runs(args)?,
     };
-    let failures = train(&runs, jobs, scoring, args)?;
+    let failures = match (&args.storage, &args.study) {
+        (Some(at), Some(name)) => {
+            let at = Location::parse(at)?;
+            let mut q = SweepQueue::open(&at, name)?;
+            let new = q.enqueue(&dir, &runs, scoring.deterministic)?;
+            eprintln!(
+                "study `{name}` in {at}: {} runs enqueued, {} already there",
+                new.len(),
+                runs.len() - new.len()
+            );
+            drop(q);
+            work_queue(&at, name, jobs)?;
+            queue_failures(&SweepQueue::open(&at, name)?, &dir, &runs)?
+        }
+        _ => train(&runs, jobs, scoring, args)?,
+    };
     let written = summary::write_sweep(&dir, &runs)?;
     emit(out, &written.markdown)?;
     emit(
@@ -269,6 +288,64 @@ fn train(
         f
     });
     Ok(failures)
+}
+
+/// Runs `jobs` workers of a sweep study in threads, each with its own connection, until no run
+/// is waiting or running; one line per finished run.
+pub fn work_queue(at: &Location, name: &str, jobs: usize) -> Result<()> {
+    let progress = SweepProgress::default();
+    let results: Vec<Result<()>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..jobs.max(1))
+            .map(|_| {
+                s.spawn(|| {
+                    let mut q = SweepQueue::open(at, name)?;
+                    q.work(&progress, &mut |d| {
+                        let what = match &d.result {
+                            Ok(v) => format!("done (final test return {v:.2})"),
+                            Err(e) => format!("FAILED: {e}"),
+                        };
+                        eprintln!(
+                            "trial {}: {} seed {} {what}",
+                            d.number, d.run.variant, d.run.seed
+                        );
+                    })
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(Error::Runtime("a worker panicked".into())))
+            })
+            .collect()
+    });
+    results.into_iter().collect()
+}
+
+/// The runs of a queued sweep that failed (and were not redone), or are still unfinished.
+fn queue_failures(q: &SweepQueue, dir: &Path, runs: &[RunJob]) -> Result<Vec<sweep::Failure>> {
+    let st = q.status(dir)?;
+    if st.open > 0 {
+        return Err(Error::Runtime(format!(
+            "{} runs of {} are still waiting or running in the study",
+            st.open,
+            dir.display()
+        )));
+    }
+    Ok(st
+        .failed
+        .into_iter()
+        .map(|(r, error)| sweep::Failure {
+            dir: runs
+                .iter()
+                .find(|j| j.variant == r.variant && j.seed == r.seed)
+                .map_or_else(|| r.dir.clone(), |j| j.dir.clone()),
+            variant: r.variant,
+            seed: r.seed,
+            error,
+        })
+        .collect())
 }
 
 /// Time left at `rate` for the steps not yet taken; unknown ("?") until a step is measured.

@@ -14,6 +14,7 @@ mod play;
 mod report;
 mod train;
 mod tune;
+mod worker;
 
 /// PPO with squashed-Gaussian, Kumaraswamy and Beta policies on a mini-crane and
 /// LunarLanderContinuous.
@@ -39,6 +40,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Tune a config's [tune] search space with TPE, in an Optuna-compatible study file.
     Tune(tune::TuneArgs),
+    /// Take the runs of sweeps enqueued in a shared study (`eval --storage`), on any host.
+    Worker(worker::WorkerArgs),
 }
 
 /// Parses the process arguments, runs the command, and maps errors to one line and an exit
@@ -90,6 +93,7 @@ fn run(cli: Cli, out: &mut dyn Write) -> Result<()> {
         Command::Report(args) => report::run(&args, out),
         Command::Train(args) => train::run(&args, out),
         Command::Tune(args) => tune::run(&args, out),
+        Command::Worker(args) => worker::run(&args, out),
     }
 }
 

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use super::emit;
 use crate::error::{Error, Result};
+use crate::tune::db::Location;
 use crate::tune::storage::TrialState;
 use crate::tune::study::{Event, Study, StudyOptions};
 
@@ -17,9 +18,10 @@ pub struct TuneArgs {
     /// The number of finished (complete or pruned) trials the study should hold.
     #[arg(long, default_value_t = 100)]
     pub trials: u64,
-    /// The study file (default: <out>/study.db).
+    /// The study: an SQLite file (default: <out>/study.db) or a PostgreSQL database,
+    /// postgresql://user@host:port/db (password from the URL, PGPASSWORD or ~/.pgpass).
     #[arg(long)]
-    pub storage: Option<PathBuf>,
+    pub storage: Option<String>,
     /// The study's name in the file (default: the config's file name).
     #[arg(long)]
     pub study: Option<String>,
@@ -62,7 +64,10 @@ fn options(args: &TuneArgs) -> Result<StudyOptions> {
     Ok(StudyOptions {
         config: args.config.clone(),
         sets: args.set.clone(),
-        storage: args.storage.clone().unwrap_or_else(|| dir.join("study.db")),
+        storage: match &args.storage {
+            Some(s) => Location::parse(s)?,
+            None => Location::Sqlite(dir.join("study.db")),
+        },
         name,
         dir,
         n_trials: args.trials,
@@ -127,7 +132,7 @@ pub fn run(args: &TuneArgs, out: &mut dyn Write) -> Result<()> {
         let mut text = format!(
             "study `{}` in {}: {} trials\ntrials.csv in {}\n",
             opts.name,
-            opts.storage.display(),
+            opts.storage,
             study.trials()?.len(),
             opts.dir.display()
         );

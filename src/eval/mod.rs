@@ -18,6 +18,7 @@ use crate::policy::Deterministic;
 use crate::ppo::{ObsNormalizer, Ppo};
 use crate::rng::{derive_seed, Rng};
 
+pub mod queue;
 pub mod stats;
 pub mod summary;
 pub mod sweep;

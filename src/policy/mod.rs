@@ -57,6 +57,13 @@ impl Deterministic {
             Deterministic::Median => "median",
         }
     }
+
+    /// The kind a [`Deterministic::name`] spells.
+    pub fn parse(name: &str) -> Option<Self> {
+        [Self::Mean, Self::Mode, Self::Median]
+            .into_iter()
+            .find(|d| d.name() == name)
+    }
 }
 
 /// One family of action distributions over [-1, 1]^d.

@@ -7,6 +7,7 @@
 //! runs trials through [`crate::run::Trainer`]. Nothing here prints: progress goes through
 //! the caller's callback.
 
+pub mod db;
 pub mod parzen;
 pub mod pruner;
 pub mod random;

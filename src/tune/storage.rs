@@ -1,8 +1,11 @@
-//! The study as an SQLite file in Optuna's RDB schema (schema version 12, alembic head
-//! v3.2.0.a, as Optuna 5.1.0 writes it), so `optuna.load_study` and optuna-dashboard open it.
+//! The study in Optuna's RDB schema (schema version 12, alembic head v3.2.0.a, as Optuna 5.1.0
+//! writes it), in an SQLite file or a PostgreSQL database, so `optuna.load_study` and
+//! optuna-dashboard open it. The SQL is written once; [`super::db`] runs it on either.
 //!
-//! Several worker processes may share one file. A trial is numbered, sampled and given its
-//! parameters inside one `BEGIN IMMEDIATE` transaction, so numbers stay unique and contiguous
+//! Several worker processes may share one study, on one host (the file) or many (the server).
+//! A trial is numbered, sampled and given its parameters inside one transaction that holds
+//! the study's lock (the file's write lock; the study's row on PostgreSQL), so numbers stay
+//! unique and contiguous
 //! and every other worker sees the parameters of running trials (the constant liar needs
 //! them). Running trials write heartbeats; a trial whose heartbeat is older than the grace
 //! period is marked FAIL by the next worker that asks and its parameters are re-queued once as
@@ -11,13 +14,15 @@
 //!
 //! Times are UTC, written as SQLAlchemy writes DATETIME columns (`YYYY-MM-DD HH:MM:SS.ffffff`).
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
-use rusqlite::{params, Connection, OptionalExtension, TransactionBehavior};
 use serde_json::{json, Value};
 
+use super::db::{Db, DbError, DbResult, Location, Lock, Val};
 use super::space::{Direction, Distribution};
 use crate::error::{Error, Result};
 
@@ -143,6 +148,127 @@ CREATE TABLE alembic_version (
 );
 "#;
 
+/// The same schema on PostgreSQL, as Optuna 5.1.0 creates it there (`pg_dump --schema-only`
+/// of a study it made, written back as CREATE statements): its enums are PostgreSQL enum
+/// types and its ids SERIAL columns.
+const PG_SCHEMA: &str = r#"
+CREATE TYPE studydirection AS ENUM ('NOT_SET', 'MINIMIZE', 'MAXIMIZE');
+CREATE TYPE trialintermediatevaluetype AS ENUM ('FINITE', 'INF_POS', 'INF_NEG', 'NAN');
+CREATE TYPE trialstate AS ENUM ('RUNNING', 'COMPLETE', 'PRUNED', 'FAIL', 'WAITING');
+CREATE TYPE trialvaluetype AS ENUM ('FINITE', 'INF_POS', 'INF_NEG');
+CREATE TABLE studies (
+	study_id SERIAL NOT NULL,
+	study_name VARCHAR(512) NOT NULL,
+	PRIMARY KEY (study_id)
+);
+CREATE UNIQUE INDEX ix_studies_study_name ON studies (study_name);
+CREATE TABLE version_info (
+	version_info_id INTEGER NOT NULL,
+	schema_version INTEGER,
+	library_version VARCHAR(256),
+	PRIMARY KEY (version_info_id),
+	CHECK (version_info_id=1)
+);
+CREATE TABLE study_directions (
+	study_direction_id SERIAL NOT NULL,
+	direction studydirection NOT NULL,
+	study_id INTEGER NOT NULL,
+	objective INTEGER NOT NULL,
+	PRIMARY KEY (study_direction_id),
+	UNIQUE (study_id, objective),
+	FOREIGN KEY(study_id) REFERENCES studies (study_id)
+);
+CREATE TABLE study_user_attributes (
+	study_user_attribute_id SERIAL NOT NULL,
+	study_id INTEGER,
+	key VARCHAR(512),
+	value_json TEXT,
+	PRIMARY KEY (study_user_attribute_id),
+	UNIQUE (study_id, key),
+	FOREIGN KEY(study_id) REFERENCES studies (study_id)
+);
+CREATE TABLE study_system_attributes (
+	study_system_attribute_id SERIAL NOT NULL,
+	study_id INTEGER,
+	key VARCHAR(512),
+	value_json TEXT,
+	PRIMARY KEY (study_system_attribute_id),
+	UNIQUE (study_id, key),
+	FOREIGN KEY(study_id) REFERENCES studies (study_id)
+);
+CREATE TABLE trials (
+	trial_id SERIAL NOT NULL,
+	number INTEGER,
+	study_id INTEGER,
+	state trialstate NOT NULL,
+	datetime_start TIMESTAMP WITHOUT TIME ZONE,
+	datetime_complete TIMESTAMP WITHOUT TIME ZONE,
+	PRIMARY KEY (trial_id),
+	FOREIGN KEY(study_id) REFERENCES studies (study_id)
+);
+CREATE INDEX ix_trials_study_id ON trials (study_id);
+CREATE TABLE trial_user_attributes (
+	trial_user_attribute_id SERIAL NOT NULL,
+	trial_id INTEGER,
+	key VARCHAR(512),
+	value_json TEXT,
+	PRIMARY KEY (trial_user_attribute_id),
+	UNIQUE (trial_id, key),
+	FOREIGN KEY(trial_id) REFERENCES trials (trial_id)
+);
+CREATE TABLE trial_system_attributes (
+	trial_system_attribute_id SERIAL NOT NULL,
+	trial_id INTEGER,
+	key VARCHAR(512),
+	value_json TEXT,
+	PRIMARY KEY (trial_system_attribute_id),
+	UNIQUE (trial_id, key),
+	FOREIGN KEY(trial_id) REFERENCES trials (trial_id)
+);
+CREATE TABLE trial_params (
+	param_id SERIAL NOT NULL,
+	trial_id INTEGER,
+	param_name VARCHAR(512),
+	param_value DOUBLE PRECISION,
+	distribution_json TEXT,
+	PRIMARY KEY (param_id),
+	UNIQUE (trial_id, param_name),
+	FOREIGN KEY(trial_id) REFERENCES trials (trial_id)
+);
+CREATE TABLE trial_values (
+	trial_value_id SERIAL NOT NULL,
+	trial_id INTEGER NOT NULL,
+	objective INTEGER NOT NULL,
+	value DOUBLE PRECISION,
+	value_type trialvaluetype NOT NULL,
+	PRIMARY KEY (trial_value_id),
+	UNIQUE (trial_id, objective),
+	FOREIGN KEY(trial_id) REFERENCES trials (trial_id)
+);
+CREATE TABLE trial_intermediate_values (
+	trial_intermediate_value_id SERIAL NOT NULL,
+	trial_id INTEGER NOT NULL,
+	step INTEGER NOT NULL,
+	intermediate_value DOUBLE PRECISION,
+	intermediate_value_type trialintermediatevaluetype NOT NULL,
+	PRIMARY KEY (trial_intermediate_value_id),
+	UNIQUE (trial_id, step),
+	FOREIGN KEY(trial_id) REFERENCES trials (trial_id)
+);
+CREATE TABLE trial_heartbeats (
+	trial_heartbeat_id SERIAL NOT NULL,
+	trial_id INTEGER NOT NULL,
+	heartbeat TIMESTAMP WITHOUT TIME ZONE NOT NULL,
+	PRIMARY KEY (trial_heartbeat_id),
+	UNIQUE (trial_id),
+	FOREIGN KEY(trial_id) REFERENCES trials (trial_id)
+);
+CREATE TABLE alembic_version (
+	version_num VARCHAR(32) NOT NULL,
+	CONSTRAINT alembic_version_pkc PRIMARY KEY (version_num)
+);
+"#;
+
 /// Optuna's TrialState names.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum TrialState {
@@ -221,14 +347,10 @@ pub enum Ask {
     Done,
 }
 
-/// An open study file.
+/// An open study database.
 pub struct Storage {
-    conn: Connection,
-    path: PathBuf,
-}
-
-fn sql_err(path: &Path, e: rusqlite::Error) -> Error {
-    Error::Runtime(format!("{}: {e}", path.display()))
+    db: RefCell<Db>,
+    at: Location,
 }
 
 /// Now in UTC as `YYYY-MM-DD HH:MM:SS.ffffff`.
@@ -236,7 +358,11 @@ pub fn now_utc() -> String {
     let d = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap_or_default();
-    let secs = d.as_secs() as i64;
+    format_utc(d.as_secs() as i64, d.subsec_micros())
+}
+
+/// Seconds since 1970-01-01 (UTC) and microseconds as `YYYY-MM-DD HH:MM:SS.ffffff`.
+pub fn format_utc(secs: i64, micros: u32) -> String {
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
     let z = days + 719_468;
@@ -249,14 +375,12 @@ pub fn now_utc() -> String {
     let month = if mp < 10 { mp + 3 } else { mp - 9 };
     let year = yoe + era * 400 + i64::from(month <= 2);
     format!(
-        "{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02}.{:06}",
+        "{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02}.{micros:06}",
         rem / 3600,
         rem / 60 % 60,
         rem % 60,
-        d.subsec_micros()
     )
 }
-
 /// A float as Python's `repr` writes it (json.dumps uses it): `1e-05`, `0.0003`, `1.0`.
 pub fn py_float(x: f64) -> String {
     if !x.is_finite() {
@@ -382,53 +506,49 @@ pub fn same_distribution(a: &str, b: &str) -> bool {
     }
 }
 
-fn stored_float(v: f64) -> (Option<f64>, &'static str) {
+fn stored_float(v: f64) -> (Val, &'static str) {
     if v.is_nan() {
-        (None, "NAN")
+        (Val::Null, "NAN")
     } else if v == f64::INFINITY {
-        (None, "INF_POS")
+        (Val::Null, "INF_POS")
     } else if v == f64::NEG_INFINITY {
-        (None, "INF_NEG")
+        (Val::Null, "INF_NEG")
     } else {
-        (Some(v), "FINITE")
+        (Val::Float(v), "FINITE")
     }
 }
 
-fn loaded_float(v: Option<f64>, kind: &str) -> f64 {
-    match kind {
-        "INF_POS" => f64::INFINITY,
-        "INF_NEG" => f64::NEG_INFINITY,
-        "NAN" => f64::NAN,
-        _ => v.unwrap_or(f64::NAN),
+fn loaded_float(v: &Val, kind: &Val) -> f64 {
+    match kind.text() {
+        Some("INF_POS") => f64::INFINITY,
+        Some("INF_NEG") => f64::NEG_INFINITY,
+        Some("NAN") => f64::NAN,
+        _ => v.float().unwrap_or(f64::NAN),
     }
 }
 
 impl Storage {
-    /// Opens a study file, creating the schema in a new or empty file; refuses a file that is
-    /// not an Optuna study database, or one in another schema version.
-    pub fn open(path: &Path) -> Result<Self> {
-        let fresh = std::fs::metadata(path)
-            .map(|m| m.len() == 0)
-            .unwrap_or(true);
-        let not_study = |why: &str| Error::BadFile {
-            path: path.to_path_buf(),
+    /// Opens a study database (an SQLite file or a PostgreSQL database), creating the schema
+    /// in a new or empty one; refuses one that is not an Optuna study database, or one in
+    /// another schema version.
+    pub fn open(at: &Location) -> Result<Self> {
+        let fresh = match at {
+            Location::Sqlite(path) => std::fs::metadata(path)
+                .map(|m| m.len() == 0)
+                .unwrap_or(true),
+            Location::Postgres(_) => true,
+        };
+        let not_study = |why: &str| Error::Storage {
+            at: at.to_string(),
             message: format!("not an Optuna study database ({why})"),
         };
-        let conn = Connection::open(path).map_err(|e| sql_err(path, e))?;
-        conn.busy_timeout(Duration::from_secs(120))
-            .map_err(|e| sql_err(path, e))?;
         let s = Storage {
-            conn,
-            path: path.to_path_buf(),
+            db: RefCell::new(Db::connect(at)?),
+            at: at.clone(),
         };
-        let tables: Vec<String> = match s
-            .conn
-            .prepare("SELECT name FROM sqlite_master WHERE type = 'table'")
-            .and_then(|mut q| {
-                q.query_map([], |r| r.get::<_, String>(0))?
-                    .collect::<std::result::Result<Vec<_>, _>>()
-            }) {
+        let tables = match s.db.borrow_mut().tables() {
             Ok(t) => t,
+            Err(e) if at.is_postgres() => return Err(s.open_err(e)),
             Err(_) => return Err(not_study("not an SQLite file")),
         };
         if tables.is_empty() && fresh {
@@ -446,15 +566,14 @@ impl Storage {
                 return Err(not_study(&format!("no `{t}` table")));
             }
         }
-        let version: Option<i64> = s
-            .conn
-            .query_row("SELECT schema_version FROM version_info", [], |r| r.get(0))
-            .optional()
-            .map_err(|_| not_study("unreadable version_info"))?
-            .flatten();
+        let version =
+            s.db.borrow_mut()
+                .query_one("SELECT schema_version FROM version_info", &[])
+                .map_err(|_| not_study("unreadable version_info"))?
+                .and_then(|v| v.int());
         if version != Some(SCHEMA_VERSION) {
-            return Err(Error::BadFile {
-                path: path.to_path_buf(),
+            return Err(Error::Storage {
+                at: at.to_string(),
                 message: format!(
                     "Optuna schema version {} (crane-rl reads and writes {SCHEMA_VERSION}, \
                      Optuna {OPTUNA_VERSION}); upgrade it with `optuna storage upgrade`",
@@ -465,246 +584,288 @@ impl Storage {
         Ok(s)
     }
 
-    pub fn path(&self) -> &Path {
-        &self.path
+    /// Where the study lives (a password never shows).
+    pub fn location(&self) -> &Location {
+        &self.at
     }
 
-    fn create_schema(&self) -> Result<()> {
-        let sql = format!(
-            "BEGIN IMMEDIATE; {SCHEMA}
-             INSERT INTO version_info (version_info_id, schema_version, library_version)
-                 VALUES (1, {SCHEMA_VERSION}, '{OPTUNA_VERSION}');
-             INSERT INTO alembic_version (version_num) VALUES ('{ALEMBIC_HEAD}');
-             COMMIT;"
-        );
-        match self.conn.execute_batch(&sql) {
-            Ok(()) => Ok(()),
-            Err(e) => {
-                let _ = self.conn.execute_batch("ROLLBACK");
-                // Another worker created it first.
-                if e.to_string().contains("already exists") {
-                    Ok(())
-                } else {
-                    Err(sql_err(&self.path, e))
-                }
-            }
+    /// A failure while opening: the user's storage argument is wrong (exit 2).
+    fn open_err(&self, e: DbError) -> Error {
+        Error::Storage {
+            at: self.at.to_string(),
+            message: e.message,
         }
     }
 
-    /// A transaction that takes the write lock at once (SQLite's IMMEDIATE), so that workers
-    /// sharing the file serialise their read-then-write steps.
-    fn write_tx(&mut self) -> Result<rusqlite::Transaction<'_>> {
-        self.conn
-            .transaction_with_behavior(TransactionBehavior::Immediate)
-            .map_err(|e| sql_err(&self.path, e))
+    /// A failure while the study runs (exit 1); a lost connection says so.
+    fn err(&self, e: DbError) -> Error {
+        if e.lost {
+            Error::Runtime(format!(
+                "{}: the database went away ({}); the study is kept, run the same command \
+                 again when it is back",
+                self.at, e.message
+            ))
+        } else {
+            Error::Runtime(format!("{}: {}", self.at, e.message))
+        }
+    }
+
+    fn create_schema(&self) -> Result<()> {
+        let mut db = self.db.borrow_mut();
+        let fill = format!(
+            "INSERT INTO version_info (version_info_id, schema_version, library_version)
+                 VALUES (1, {SCHEMA_VERSION}, '{OPTUNA_VERSION}');
+             INSERT INTO alembic_version (version_num) VALUES ('{ALEMBIC_HEAD}');"
+        );
+        let r = db.transaction(Lock::Global, |db| {
+            // Another worker may have created it while this one waited for the lock.
+            if !db.tables()?.is_empty() {
+                return Ok(());
+            }
+            db.create(
+                &format!("{SCHEMA}\n{fill}"),
+                &format!("{PG_SCHEMA}\n{fill}"),
+            )
+        });
+        match r {
+            Ok(()) => Ok(()),
+            // Two workers creating one SQLite file: the first one's tables stand.
+            Err(e) if e.message.contains("already exists") => Ok(()),
+            Err(e) => Err(self.open_err(e)),
+        }
+    }
+
+    /// Runs `f` in a write transaction holding `lock`.
+    fn write<T>(&self, lock: Lock, f: impl FnOnce(&mut Db) -> DbResult<T>) -> Result<T> {
+        self.db
+            .borrow_mut()
+            .transaction(lock, f)
+            .map_err(|e| self.err(e))
     }
 
     /// The id of study `name`, created with `direction` if new; a stored study with another
     /// direction is refused.
     pub fn study(&mut self, name: &str, direction: Direction) -> Result<i64> {
-        let path = self.path.clone();
-        let e = |e| sql_err(&path, e);
-        let tx = self.write_tx()?;
-        let id: Option<i64> = tx
-            .query_row(
-                "SELECT study_id FROM studies WHERE study_name = ?1",
-                [name],
-                |r| r.get(0),
-            )
-            .optional()
-            .map_err(e)?;
-        let id = match id {
-            Some(id) => {
-                let dirs: Vec<String> = tx
-                    .prepare("SELECT direction FROM study_directions WHERE study_id = ?1 ORDER BY objective")
-                    .and_then(|mut q| q.query_map([id], |r| r.get(0))?.collect())
-                    .map_err(e)?;
-                if dirs != [direction.optuna_name()] {
-                    return Err(Error::BadFile {
-                        path: path.clone(),
-                        message: format!(
-                            "study `{name}` has direction(s) {dirs:?}, the config asks {}",
-                            direction.optuna_name()
-                        ),
-                    });
-                }
-                id
-            }
-            None => {
-                tx.execute("INSERT INTO studies (study_name) VALUES (?1)", [name])
-                    .map_err(e)?;
-                let id = tx.last_insert_rowid();
-                tx.execute(
-                    "INSERT INTO study_directions (direction, study_id, objective) VALUES (?1, ?2, 0)",
-                    params![direction.optuna_name(), id],
-                )
-                .map_err(e)?;
-                id
-            }
-        };
-        tx.commit().map_err(e)?;
+        let found = self.write(Lock::Global, |db| {
+            let id = db
+                .query_one(
+                    "SELECT study_id FROM studies WHERE study_name = ?1",
+                    &[name.into()],
+                )?
+                .and_then(|v| v.int());
+            let Some(id) = id else {
+                let id = db
+                    .query_one(
+                        "INSERT INTO studies (study_name) VALUES (?1) RETURNING study_id",
+                        &[name.into()],
+                    )?
+                    .and_then(|v| v.int())
+                    .unwrap_or(0);
+                db.execute(
+                    "INSERT INTO study_directions (direction, study_id, objective)
+                     VALUES (?1, ?2, 0)",
+                    &[direction.optuna_name().into(), id.into()],
+                )?;
+                return Ok((id, vec![direction.optuna_name().to_string()]));
+            };
+            let dirs = db
+                .query(
+                    "SELECT CAST(direction AS TEXT) FROM study_directions WHERE study_id = ?1
+                     ORDER BY objective",
+                    &[id.into()],
+                )?
+                .into_iter()
+                .filter_map(|r| r.first()?.text().map(str::to_owned))
+                .collect::<Vec<String>>();
+            Ok((id, dirs))
+        })?;
+        let (id, dirs) = found;
+        if dirs != [direction.optuna_name()] {
+            return Err(Error::Storage {
+                at: self.at.to_string(),
+                message: format!(
+                    "study `{name}` has direction(s) {dirs:?}, the config asks {}",
+                    direction.optuna_name()
+                ),
+            });
+        }
         Ok(id)
     }
 
     /// Every trial of a study, in number order.
     pub fn trials(&self, study: i64) -> Result<Vec<TrialRecord>> {
-        load_trials(&self.conn, study).map_err(|e| sql_err(&self.path, e))
+        load_trials(&mut self.db.borrow_mut(), study).map_err(|e| self.err(e))
     }
 
     /// Marks RUNNING trials whose heartbeat is older than `grace_s` as FAIL and re-queues each
     /// once (a trial that is itself a retry is not retried again). Returns the failed numbers.
     pub fn fail_stale(&mut self, study: i64, grace_s: u64) -> Result<Vec<u64>> {
-        let path = self.path.clone();
-        let e = |e| sql_err(&path, e);
-        let tx = self.write_tx()?;
-        let stale: Vec<i64> = tx
-            .prepare(
+        self.write(Lock::Study(study), |db| {
+            let sql = format!(
                 "SELECT t.trial_id FROM trials t JOIN trial_heartbeats h ON h.trial_id = t.trial_id
-                 WHERE t.study_id = ?1 AND t.state = 'RUNNING'
-                   AND (julianday('now') - julianday(h.heartbeat)) * 86400.0 > ?2
+                 WHERE t.study_id = ?1 AND CAST(t.state AS TEXT) = 'RUNNING' AND {}
                  ORDER BY t.trial_id",
-            )
-            .and_then(|mut q| {
-                q.query_map(params![study, grace_s as f64], |r| r.get(0))?
-                    .collect()
-            })
-            .map_err(e)?;
-        let mut failed = Vec::new();
-        let all = load_trials(&tx, study).map_err(e)?;
-        for id in stale {
-            let Some(t) = all.iter().find(|t| t.trial_id == id) else {
-                continue;
-            };
-            let reason = format!("heartbeat older than {grace_s} s: the worker running it stopped");
-            finish_in(&tx, id, TrialState::Fail, None, Some(&reason)).map_err(e)?;
-            failed.push(t.number);
-            // RetryFailedTrialCallback(max_retry=1).
-            let mut sys = t.system_attrs.clone();
-            sys.entry("failed_trial".into()).or_insert(json!(t.number));
-            let mut history = sys
-                .get("retry_history")
-                .and_then(|v| v.as_array().cloned())
-                .unwrap_or_default();
-            history.push(json!(t.number));
-            if history.len() > 1 {
-                continue;
+                db.older_than_sql(2)
+            );
+            let stale: Vec<i64> = db
+                .query(&sql, &[study.into(), (grace_s as f64).into()])?
+                .iter()
+                .filter_map(|r| r.first()?.int())
+                .collect();
+            if stale.is_empty() {
+                return Ok(Vec::new());
             }
-            sys.insert("retry_history".into(), Value::Array(history));
-            let new = insert_trial(&tx, study, TrialState::Waiting, None).map_err(e)?;
-            for (k, p) in &t.params {
-                set_param_in(&tx, new.trial_id, k, p).map_err(e)?;
+            let all = load_trials(db, study)?;
+            let mut failed = Vec::new();
+            for t in stale
+                .iter()
+                .filter_map(|id| all.iter().find(|t| t.trial_id == *id))
+            {
+                requeue_stale(db, study, t, grace_s)?;
+                failed.push(t.number);
             }
-            for (k, v) in &sys {
-                set_attr_in(&tx, "trial_system_attributes", new.trial_id, k, v).map_err(e)?;
-            }
-            for (k, v) in t.user_attrs.iter().filter(|(k, _)| *k != "fail_reason") {
-                set_attr_in(&tx, "trial_user_attributes", new.trial_id, k, v).map_err(e)?;
-            }
-        }
-        tx.commit().map_err(e)?;
-        Ok(failed)
+            Ok(failed)
+        })
     }
 
-    /// Claims a trial unless the budget of `target` finished trials is reached or taken by
-    /// running ones: the oldest WAITING trial if any, else a new one. `choose` gets the study's
-    /// trials and the claimed trial (its stored params and `fixed_params`, if enqueued) and
-    /// returns the parameters to store; all of it happens in one immediate transaction.
+    /// Claims a trial: the oldest WAITING one, else a new one, with the parameters `choose`
+    /// gives (from the other trials and the claimed WAITING trial, if any); or says to wait
+    /// or that the study is done.
     pub fn ask<F>(&mut self, study: i64, target: u64, choose: F) -> Result<Ask>
     where
         F: FnOnce(&[TrialRecord], Option<&TrialRecord>) -> Result<Vec<(String, StoredParam)>>,
     {
-        let path = self.path.clone();
-        let e = |e| sql_err(&path, e);
-        let tx = self.write_tx()?;
-        let all = load_trials(&tx, study).map_err(e)?;
-        let finished = all.iter().filter(|t| t.state.is_finished_ok()).count() as u64;
-        let running = all
-            .iter()
-            .filter(|t| t.state == TrialState::Running)
-            .count() as u64;
-        if finished >= target {
-            return Ok(Ask::Done);
-        }
-        if finished + running >= target {
-            return Ok(Ask::Wait);
-        }
-        let waiting = all.iter().find(|t| t.state == TrialState::Waiting);
-        let claimed = match waiting {
-            Some(w) => {
-                tx.execute(
-                    "UPDATE trials SET state = 'RUNNING', datetime_start = ?2 WHERE trial_id = ?1",
-                    params![w.trial_id, now_utc()],
-                )
-                .map_err(e)?;
-                Claimed {
-                    trial_id: w.trial_id,
-                    number: w.number,
-                }
+        let mut chosen: Option<Error> = None;
+        let out = self.write(Lock::Study(study), |db| {
+            let all = load_trials(db, study)?;
+            let finished = all.iter().filter(|t| t.state.is_finished_ok()).count() as u64;
+            let running = all
+                .iter()
+                .filter(|t| t.state == TrialState::Running)
+                .count() as u64;
+            if finished >= target {
+                return Ok(Ask::Done);
             }
-            None => insert_trial(&tx, study, TrialState::Running, Some(now_utc())).map_err(e)?,
-        };
-        tx.execute(
-            "INSERT OR REPLACE INTO trial_heartbeats (trial_id, heartbeat) VALUES (?1, ?2)",
-            params![claimed.trial_id, now_utc()],
-        )
-        .map_err(e)?;
-        let others: Vec<TrialRecord> = all
-            .iter()
-            .filter(|t| t.trial_id != claimed.trial_id)
-            .cloned()
-            .collect();
-        let params = choose(&others, waiting)?;
-        for (k, p) in &params {
-            set_param_in(&tx, claimed.trial_id, k, p).map_err(e)?;
+            if finished + running >= target {
+                return Ok(Ask::Wait);
+            }
+            let waiting = all.iter().find(|t| t.state == TrialState::Waiting);
+            let claimed = match waiting {
+                Some(w) => claim(db, w)?,
+                None => {
+                    let c = insert_trial(db, study, TrialState::Running, Some(now_utc()))?;
+                    beat(db, c.trial_id)?;
+                    c
+                }
+            };
+            let others: Vec<TrialRecord> = all
+                .iter()
+                .filter(|t| t.trial_id != claimed.trial_id)
+                .cloned()
+                .collect();
+            let params = match choose(&others, waiting) {
+                Ok(p) => p,
+                Err(e) => {
+                    chosen = Some(e);
+                    return Err(DbError {
+                        message: "sampling failed".into(),
+                        lost: false,
+                    });
+                }
+            };
+            for (k, p) in &params {
+                set_param_in(db, claimed.trial_id, k, p)?;
+            }
+            Ok(Ask::Run(claimed))
+        });
+        match chosen {
+            Some(e) => Err(e),
+            None => out,
         }
-        tx.commit().map_err(e)?;
-        Ok(Ask::Run(claimed))
+    }
+
+    /// Claims the oldest WAITING trial that `wanted` accepts, without sampling or adding any:
+    /// `Wait` while such trials run elsewhere (one may fail and be re-queued), `Done` when
+    /// none is waiting or running.
+    pub fn claim_waiting(
+        &mut self,
+        study: i64,
+        wanted: impl Fn(&TrialRecord) -> bool,
+    ) -> Result<(Ask, Option<TrialRecord>)> {
+        self.write(Lock::Study(study), |db| {
+            let all = load_trials(db, study)?;
+            let mine = || all.iter().filter(|t| wanted(t));
+            if let Some(w) = mine().find(|t| t.state == TrialState::Waiting) {
+                let c = claim(db, w)?;
+                return Ok((Ask::Run(c), Some(w.clone())));
+            }
+            if mine().any(|t| t.state == TrialState::Running) {
+                return Ok((Ask::Wait, None));
+            }
+            Ok((Ask::Done, None))
+        })
     }
 
     /// Adds a WAITING trial with `fixed_params` (name → value as Optuna's external value), as
     /// `study.enqueue_trial` does.
     pub fn enqueue(&mut self, study: i64, fixed: &serde_json::Map<String, Value>) -> Result<u64> {
-        let path = self.path.clone();
-        let e = |e| sql_err(&path, e);
-        let tx = self.write_tx()?;
-        let t = insert_trial(&tx, study, TrialState::Waiting, None).map_err(e)?;
-        set_attr_in(
-            &tx,
-            "trial_system_attributes",
-            t.trial_id,
-            "fixed_params",
-            &Value::Object(fixed.clone()),
-        )
-        .map_err(e)?;
-        tx.commit().map_err(e)?;
-        Ok(t.number)
+        self.enqueue_with(study, fixed, &BTreeMap::new())
+    }
+
+    /// [`Storage::enqueue`] with more system attributes on the trial.
+    pub fn enqueue_with(
+        &mut self,
+        study: i64,
+        fixed: &serde_json::Map<String, Value>,
+        system: &BTreeMap<String, Value>,
+    ) -> Result<u64> {
+        self.write(Lock::Study(study), |db| {
+            let t = insert_trial(db, study, TrialState::Waiting, None)?;
+            let fixed = Value::Object(fixed.clone());
+            set_attr_in(
+                db,
+                "trial_system_attributes",
+                t.trial_id,
+                "fixed_params",
+                &fixed,
+            )?;
+            for (k, v) in system {
+                set_attr_in(db, "trial_system_attributes", t.trial_id, k, v)?;
+            }
+            Ok(t.number)
+        })
     }
 
     pub fn heartbeat(&self, trial_id: i64) -> Result<()> {
-        self.conn
-            .execute(
-                "UPDATE trial_heartbeats SET heartbeat = ?2 WHERE trial_id = ?1",
-                params![trial_id, now_utc()],
-            )
-            .map(|_| ())
-            .map_err(|e| sql_err(&self.path, e))
+        beat(&mut self.db.borrow_mut(), trial_id).map_err(|e| self.err(e))
     }
 
     pub fn report(&self, trial_id: i64, step: u64, value: f64) -> Result<()> {
         let (v, kind) = stored_float(value);
-        self.conn
+        self.db
+            .borrow_mut()
             .execute(
-                "INSERT OR REPLACE INTO trial_intermediate_values
-                 (trial_id, step, intermediate_value, intermediate_value_type) VALUES (?1, ?2, ?3, ?4)",
-                params![trial_id, step as i64, v, kind],
+                "INSERT INTO trial_intermediate_values
+                     (trial_id, step, intermediate_value, intermediate_value_type)
+                 VALUES (?1, ?2, ?3, ?4)
+                 ON CONFLICT (trial_id, step) DO UPDATE SET
+                     intermediate_value = excluded.intermediate_value,
+                     intermediate_value_type = excluded.intermediate_value_type",
+                &[trial_id.into(), (step as i64).into(), v, kind.into()],
             )
             .map(|_| ())
-            .map_err(|e| sql_err(&self.path, e))
+            .map_err(|e| self.err(e))
     }
 
     pub fn set_user_attr(&self, trial_id: i64, key: &str, value: &Value) -> Result<()> {
-        set_attr_in(&self.conn, "trial_user_attributes", trial_id, key, value)
-            .map_err(|e| sql_err(&self.path, e))
+        set_attr_in(
+            &mut self.db.borrow_mut(),
+            "trial_user_attributes",
+            trial_id,
+            key,
+            value,
+        )
+        .map_err(|e| self.err(e))
     }
 
     /// Ends a RUNNING trial; false when it is no longer running (another worker failed it as
@@ -716,46 +877,94 @@ impl Storage {
         value: Option<f64>,
         reason: Option<&str>,
     ) -> Result<bool> {
-        let path = self.path.clone();
-        let e = |e| sql_err(&path, e);
-        let tx = self.write_tx()?;
-        let current: Option<String> = tx
-            .query_row(
-                "SELECT state FROM trials WHERE trial_id = ?1",
-                [trial_id],
-                |r| r.get(0),
-            )
-            .optional()
-            .map_err(e)?;
-        if current.as_deref() != Some("RUNNING") {
-            return Ok(false);
-        }
-        finish_in(&tx, trial_id, state, value, reason).map_err(e)?;
-        tx.commit().map_err(e)?;
-        Ok(true)
+        self.write(Lock::StudyOf(trial_id), |db| {
+            let current = db.query_one(
+                "SELECT CAST(state AS TEXT) FROM trials WHERE trial_id = ?1",
+                &[trial_id.into()],
+            )?;
+            if current.as_ref().and_then(Val::text) != Some("RUNNING") {
+                return Ok(false);
+            }
+            finish_in(db, trial_id, state, value, reason)?;
+            Ok(true)
+        })
     }
 }
 
+/// Marks a WAITING trial RUNNING, with a first heartbeat.
+fn claim(db: &mut Db, w: &TrialRecord) -> DbResult<Claimed> {
+    db.execute(
+        "UPDATE trials SET state = ?2, datetime_start = ?3 WHERE trial_id = ?1",
+        &[w.trial_id.into(), "RUNNING".into(), now_utc().into()],
+    )?;
+    beat(db, w.trial_id)?;
+    Ok(Claimed {
+        trial_id: w.trial_id,
+        number: w.number,
+    })
+}
+
+/// Writes a trial's heartbeat (its first, or a newer one).
+fn beat(db: &mut Db, trial_id: i64) -> DbResult<()> {
+    let sql = format!(
+        "INSERT INTO trial_heartbeats (trial_id, heartbeat) VALUES (?1, {})
+         ON CONFLICT (trial_id) DO UPDATE SET heartbeat = excluded.heartbeat",
+        db.now_sql()
+    );
+    db.execute(&sql, &[trial_id.into()]).map(|_| ())
+}
+
+/// Fails a stale trial and re-queues its parameters once (RetryFailedTrialCallback with
+/// max_retry=1).
+fn requeue_stale(db: &mut Db, study: i64, t: &TrialRecord, grace_s: u64) -> DbResult<()> {
+    let reason = format!("heartbeat older than {grace_s} s: the worker running it stopped");
+    finish_in(db, t.trial_id, TrialState::Fail, None, Some(&reason))?;
+    let mut sys = t.system_attrs.clone();
+    sys.entry("failed_trial".into()).or_insert(json!(t.number));
+    let mut history = sys
+        .get("retry_history")
+        .and_then(|v| v.as_array().cloned())
+        .unwrap_or_default();
+    history.push(json!(t.number));
+    if history.len() > 1 {
+        return Ok(());
+    }
+    sys.insert("retry_history".into(), Value::Array(history));
+    let retry = insert_trial(db, study, TrialState::Waiting, None)?;
+    for (k, v) in &sys {
+        set_attr_in(db, "trial_system_attributes", retry.trial_id, k, v)?;
+    }
+    for (k, p) in &t.params {
+        set_param_in(db, retry.trial_id, k, p)?;
+    }
+    Ok(())
+}
+
 fn insert_trial(
-    c: &Connection,
+    db: &mut Db,
     study: i64,
     state: TrialState,
     start: Option<String>,
-) -> rusqlite::Result<Claimed> {
-    c.execute(
-        "INSERT INTO trials (number, study_id, state, datetime_start) VALUES (NULL, ?1, ?2, ?3)",
-        params![study, state.name(), start],
-    )?;
-    let id = c.last_insert_rowid();
+) -> DbResult<Claimed> {
+    let id = db
+        .query_one(
+            "INSERT INTO trials (number, study_id, state, datetime_start)
+             VALUES (NULL, ?1, ?2, ?3) RETURNING trial_id",
+            &[study.into(), state.name().into(), start.into()],
+        )?
+        .and_then(|v| v.int())
+        .unwrap_or(0);
     // Optuna: number = the count of the study's earlier trials.
-    let number: i64 = c.query_row(
-        "SELECT COUNT(*) FROM trials WHERE study_id = ?1 AND trial_id < ?2",
-        params![study, id],
-        |r| r.get(0),
-    )?;
-    c.execute(
+    let number = db
+        .query_one(
+            "SELECT COUNT(*) FROM trials WHERE study_id = ?1 AND trial_id < ?2",
+            &[study.into(), id.into()],
+        )?
+        .and_then(|v| v.int())
+        .unwrap_or(0);
+    db.execute(
         "UPDATE trials SET number = ?2 WHERE trial_id = ?1",
-        params![id, number],
+        &[id.into(), number.into()],
     )?;
     Ok(Claimed {
         trial_id: id,
@@ -763,58 +972,57 @@ fn insert_trial(
     })
 }
 
-fn set_param_in(
-    c: &Connection,
-    trial_id: i64,
-    name: &str,
-    p: &StoredParam,
-) -> rusqlite::Result<()> {
-    c.execute(
-        "INSERT OR REPLACE INTO trial_params (trial_id, param_name, param_value, distribution_json)
-         VALUES (?1, ?2, ?3, ?4)",
-        params![trial_id, name, p.internal, p.distribution_json],
+fn set_param_in(db: &mut Db, trial_id: i64, name: &str, p: &StoredParam) -> DbResult<()> {
+    db.execute(
+        "INSERT INTO trial_params (trial_id, param_name, param_value, distribution_json)
+         VALUES (?1, ?2, ?3, ?4)
+         ON CONFLICT (trial_id, param_name) DO UPDATE SET
+             param_value = excluded.param_value, distribution_json = excluded.distribution_json",
+        &[
+            trial_id.into(),
+            name.into(),
+            p.internal.into(),
+            p.distribution_json.as_str().into(),
+        ],
     )
     .map(|_| ())
 }
 
-fn set_attr_in(
-    c: &Connection,
-    table: &str,
-    trial_id: i64,
-    key: &str,
-    value: &Value,
-) -> rusqlite::Result<()> {
-    c.execute(
+fn set_attr_in(db: &mut Db, table: &str, trial_id: i64, key: &str, value: &Value) -> DbResult<()> {
+    db.execute(
         &format!(
-            "INSERT OR REPLACE INTO {table} (trial_id, \"key\", value_json) VALUES (?1, ?2, ?3)"
+            "INSERT INTO {table} (trial_id, \"key\", value_json) VALUES (?1, ?2, ?3)
+             ON CONFLICT (trial_id, \"key\") DO UPDATE SET value_json = excluded.value_json"
         ),
-        params![trial_id, key, py_json(value)],
+        &[trial_id.into(), key.into(), py_json(value).into()],
     )
     .map(|_| ())
 }
 
 fn finish_in(
-    c: &Connection,
+    db: &mut Db,
     trial_id: i64,
     state: TrialState,
     value: Option<f64>,
     reason: Option<&str>,
-) -> rusqlite::Result<()> {
-    c.execute(
+) -> DbResult<()> {
+    db.execute(
         "UPDATE trials SET state = ?2, datetime_complete = ?3 WHERE trial_id = ?1",
-        params![trial_id, state.name(), now_utc()],
+        &[trial_id.into(), state.name().into(), now_utc().into()],
     )?;
     if let Some(v) = value {
         let (v, kind) = stored_float(v);
-        c.execute(
-            "INSERT OR REPLACE INTO trial_values (trial_id, objective, value, value_type)
-             VALUES (?1, 0, ?2, ?3)",
-            params![trial_id, v, kind],
+        db.execute(
+            "INSERT INTO trial_values (trial_id, objective, value, value_type)
+             VALUES (?1, 0, ?2, ?3)
+             ON CONFLICT (trial_id, objective) DO UPDATE SET
+                 value = excluded.value, value_type = excluded.value_type",
+            &[trial_id.into(), v, kind.into()],
         )?;
     }
     if let Some(r) = reason {
         set_attr_in(
-            c,
+            db,
             "trial_user_attributes",
             trial_id,
             "fail_reason",
@@ -824,98 +1032,163 @@ fn finish_in(
     Ok(())
 }
 
-fn load_trials(c: &Connection, study: i64) -> rusqlite::Result<Vec<TrialRecord>> {
-    let mut out: Vec<TrialRecord> = c
-        .prepare(
-            "SELECT trial_id, number, state, datetime_start, datetime_complete FROM trials
-             WHERE study_id = ?1 ORDER BY number, trial_id",
+/// The rows of `table` joined to the study's trials: trial id, then `cols`.
+fn scoped_rows(db: &mut Db, study: i64, table: &str, cols: &str) -> DbResult<Vec<Vec<Val>>> {
+    db.query(
+        &format!(
+            "SELECT x.trial_id, {cols} FROM {table} x JOIN trials t ON t.trial_id = x.trial_id
+             WHERE t.study_id = ?1"
+        ),
+        &[study.into()],
+    )
+}
+
+fn load_trials(db: &mut Db, study: i64) -> DbResult<Vec<TrialRecord>> {
+    let mut out: Vec<TrialRecord> = db
+        .query(
+            "SELECT trial_id, number, CAST(state AS TEXT), CAST(datetime_start AS TEXT),
+                    CAST(datetime_complete AS TEXT)
+             FROM trials WHERE study_id = ?1 ORDER BY number, trial_id",
+            &[study.into()],
         )?
-        .query_map([study], |r| {
-            let state: String = r.get(2)?;
-            Ok(TrialRecord {
-                trial_id: r.get(0)?,
-                number: r.get::<_, Option<i64>>(1)?.unwrap_or(0) as u64,
-                state: TrialState::parse(&state).unwrap_or(TrialState::Fail),
-                value: None,
-                params: BTreeMap::new(),
-                intermediate: BTreeMap::new(),
-                user_attrs: BTreeMap::new(),
-                system_attrs: BTreeMap::new(),
-                datetime_start: r.get(3)?,
-                datetime_complete: r.get(4)?,
-            })
-        })?
-        .collect::<rusqlite::Result<_>>()?;
+        .into_iter()
+        .map(|r| TrialRecord {
+            trial_id: r[0].int().unwrap_or(0),
+            number: r[1].int().unwrap_or(0) as u64,
+            state: r[2]
+                .text()
+                .and_then(TrialState::parse)
+                .unwrap_or(TrialState::Fail),
+            value: None,
+            params: BTreeMap::new(),
+            intermediate: BTreeMap::new(),
+            user_attrs: BTreeMap::new(),
+            system_attrs: BTreeMap::new(),
+            datetime_start: r[3].text().map(str::to_owned),
+            datetime_complete: r[4].text().map(str::to_owned),
+        })
+        .collect();
     let index: BTreeMap<i64, usize> = out
         .iter()
         .enumerate()
         .map(|(i, t)| (t.trial_id, i))
         .collect();
-    let scoped = |table: &str, cols: &str| {
-        format!(
-            "SELECT x.trial_id, {cols} FROM {table} x JOIN trials t ON t.trial_id = x.trial_id
-             WHERE t.study_id = ?1"
-        )
-    };
-    let mut q = c.prepare(&scoped("trial_values", "x.value, x.value_type"))?;
-    let mut rows = q.query([study])?;
-    while let Some(r) = rows.next()? {
-        if let Some(&i) = index.get(&r.get::<_, i64>(0)?) {
-            out[i].value = Some(loaded_float(r.get(1)?, &r.get::<_, String>(2)?));
+    let slot = |r: &[Val]| r[0].int().and_then(|id| index.get(&id).copied());
+    for r in scoped_rows(
+        db,
+        study,
+        "trial_values",
+        "x.value, CAST(x.value_type AS TEXT)",
+    )? {
+        if let Some(i) = slot(&r) {
+            out[i].value = Some(loaded_float(&r[1], &r[2]));
         }
     }
-    let mut q = c.prepare(&scoped(
-        "trial_params",
-        "x.param_name, x.param_value, x.distribution_json",
-    ))?;
-    let mut rows = q.query([study])?;
-    while let Some(r) = rows.next()? {
-        if let Some(&i) = index.get(&r.get::<_, i64>(0)?) {
+    let cols = "x.param_name, x.param_value, x.distribution_json";
+    for r in scoped_rows(db, study, "trial_params", cols)? {
+        if let (Some(i), Some(name), Some(json)) = (slot(&r), r[1].text(), r[3].text()) {
             out[i].params.insert(
-                r.get(1)?,
+                name.to_owned(),
                 StoredParam {
-                    internal: r.get(2)?,
-                    distribution_json: r.get(3)?,
+                    internal: r[2].float().unwrap_or(f64::NAN),
+                    distribution_json: json.to_owned(),
                 },
             );
         }
     }
-    let mut q = c.prepare(&scoped(
-        "trial_intermediate_values",
-        "x.step, x.intermediate_value, x.intermediate_value_type",
-    ))?;
-    let mut rows = q.query([study])?;
-    while let Some(r) = rows.next()? {
-        if let Some(&i) = index.get(&r.get::<_, i64>(0)?) {
-            let v = loaded_float(r.get(2)?, &r.get::<_, String>(3)?);
-            out[i].intermediate.insert(r.get::<_, i64>(1)? as u64, v);
+    let cols = "x.step, x.intermediate_value, CAST(x.intermediate_value_type AS TEXT)";
+    for r in scoped_rows(db, study, "trial_intermediate_values", cols)? {
+        if let (Some(i), Some(step)) = (slot(&r), r[1].int()) {
+            out[i]
+                .intermediate
+                .insert(step as u64, loaded_float(&r[2], &r[3]));
         }
     }
     for (table, user) in [
         ("trial_user_attributes", true),
         ("trial_system_attributes", false),
     ] {
-        let mut q = c.prepare(&scoped(table, "x.\"key\", x.value_json"))?;
-        let mut rows = q.query([study])?;
-        while let Some(r) = rows.next()? {
-            if let Some(&i) = index.get(&r.get::<_, i64>(0)?) {
-                let text: String = r.get(2)?;
-                let v = serde_json::from_str(&text).unwrap_or(Value::String(text));
-                let map = if user {
-                    &mut out[i].user_attrs
-                } else {
-                    &mut out[i].system_attrs
-                };
-                map.insert(r.get(1)?, v);
-            }
+        for r in scoped_rows(db, study, table, "x.\"key\", x.value_json")? {
+            let (Some(i), Some(key), Some(text)) = (slot(&r), r[1].text(), r[2].text()) else {
+                continue;
+            };
+            let v = serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.into()));
+            let map = if user {
+                &mut out[i].user_attrs
+            } else {
+                &mut out[i].system_attrs
+            };
+            map.insert(key.to_owned(), v);
         }
     }
     Ok(out)
 }
 
+/// A thread that refreshes a running trial's heartbeat, on its own connection.
+pub struct Heartbeat {
+    stop: Arc<AtomicBool>,
+    handle: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Heartbeat {
+    pub fn start(at: &Location, trial_id: i64, interval_s: u64) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let at = at.clone();
+        let handle = std::thread::spawn(move || {
+            let Ok(s) = Storage::open(&at) else {
+                return;
+            };
+            let tick = Duration::from_millis(100);
+            let mut waited = Duration::ZERO;
+            while !flag.load(Ordering::Relaxed) {
+                std::thread::sleep(tick);
+                waited += tick;
+                if waited.as_secs() >= interval_s {
+                    waited = Duration::ZERO;
+                    let _ = s.heartbeat(trial_id);
+                }
+            }
+        });
+        Heartbeat {
+            stop,
+            handle: Some(handle),
+        }
+    }
+}
+
+impl Drop for Heartbeat {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::{Path, PathBuf};
+
+    fn open(p: &Path) -> Result<Storage> {
+        Storage::open(&Location::Sqlite(p.to_path_buf()))
+    }
+
+    fn age_heartbeats(s: &Storage, trial: Option<i64>) {
+        let old = "2000-01-01 00:00:00.000000";
+        match trial {
+            Some(t) => s.db.borrow_mut().execute(
+                "UPDATE trial_heartbeats SET heartbeat = ?2 WHERE trial_id = ?1",
+                &[t.into(), old.into()],
+            ),
+            None => {
+                s.db.borrow_mut()
+                    .execute("UPDATE trial_heartbeats SET heartbeat = ?1", &[old.into()])
+            }
+        }
+        .unwrap();
+    }
 
     fn temp_db(tag: &str) -> PathBuf {
         let p =
@@ -962,7 +1235,7 @@ mod tests {
     #[test]
     fn numbers_stay_contiguous_and_stale_trials_are_requeued_once() {
         let p = temp_db("stale");
-        let mut s = Storage::open(&p).unwrap();
+        let mut s = open(&p).unwrap();
         let id = s.study("x", Direction::Maximize).unwrap();
         assert_eq!(s.study("x", Direction::Maximize).unwrap(), id);
         assert!(s.study("x", Direction::Minimize).is_err());
@@ -986,12 +1259,7 @@ mod tests {
             .finish(a.trial_id, TrialState::Complete, Some(1.0), None)
             .unwrap());
         // b's worker dies: its heartbeat ages.
-        s.conn
-            .execute(
-                "UPDATE trial_heartbeats SET heartbeat = '2000-01-01 00:00:00.000000' WHERE trial_id = ?1",
-                [b.trial_id],
-            )
-            .unwrap();
+        age_heartbeats(&s, Some(b.trial_id));
         assert_eq!(s.fail_stale(id, 60).unwrap(), vec![1]);
         assert!(!s
             .finish(b.trial_id, TrialState::Complete, Some(2.0), None)
@@ -1004,12 +1272,7 @@ mod tests {
         // The retry is claimed first, fails again, and is not retried a second time.
         let Ask::Run(c) = ask(&mut s) else { panic!() };
         assert_eq!(c.number, 2);
-        s.conn
-            .execute(
-                "UPDATE trial_heartbeats SET heartbeat = '2000-01-01 00:00:00.000000'",
-                [],
-            )
-            .unwrap();
+        age_heartbeats(&s, None);
         assert_eq!(s.fail_stale(id, 60).unwrap(), vec![2]);
         assert_eq!(s.trials(id).unwrap().len(), 3);
         let Ask::Run(d) = ask(&mut s) else { panic!() };
@@ -1028,13 +1291,13 @@ mod tests {
     fn refuses_files_that_are_not_studies() {
         let p = temp_db("junk");
         std::fs::write(&p, "hello, not a database at all, just some text....").unwrap();
-        let e = Storage::open(&p).err().unwrap().to_string();
+        let e = open(&p).err().unwrap().to_string();
         assert!(e.contains("not an Optuna study"), "{e}");
         let _ = std::fs::remove_file(&p);
-        let c = Connection::open(&p).unwrap();
+        let c = rusqlite::Connection::open(&p).unwrap();
         c.execute_batch("CREATE TABLE t (x INTEGER);").unwrap();
         drop(c);
-        let e = Storage::open(&p).err().unwrap().to_string();
+        let e = open(&p).err().unwrap().to_string();
         assert!(e.contains("no `studies` table"), "{e}");
         let _ = std::fs::remove_file(&p);
     }

@@ -10,17 +10,16 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Duration;
 
 use serde_json::Value;
 
+use super::db::Location;
 use super::pruner::{Curve, MedianPruner};
 use super::space::{self, Distribution, Param, TuneConfig, TuneFile};
 use super::storage::{
-    distribution_json, same_distribution, Ask, Claimed, Storage, StoredParam, TrialRecord,
-    TrialState,
+    distribution_json, same_distribution, Ask, Claimed, Heartbeat, Storage, StoredParam,
+    TrialRecord, TrialState,
 };
 use super::tpe::{Observation, Seen, TpeSampler};
 use crate::config::Config;
@@ -36,7 +35,7 @@ pub struct StudyOptions {
     pub config: PathBuf,
     /// The user's `--set` overrides, applied before each trial's parameters.
     pub sets: Vec<String>,
-    pub storage: PathBuf,
+    pub storage: Location,
     pub name: String,
     pub dir: PathBuf,
     pub n_trials: u64,
@@ -83,8 +82,10 @@ impl Study {
                 message: format!("[tune] metric {} needs the crane environment", t.metric),
             });
         }
-        if let Some(parent) = opts.storage.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+        if let Location::Sqlite(file) = &opts.storage {
+            if let Some(parent) = file.parent().filter(|p| !p.as_os_str().is_empty()) {
+                std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+            }
         }
         let mut storage = Storage::open(&opts.storage)?;
         let study_id = storage.study(&opts.name, t.direction)?;
@@ -603,48 +604,6 @@ impl Observer for TrialObserver<'_> {
             Control::Stop
         } else {
             Control::Continue
-        }
-    }
-}
-
-/// A thread that refreshes a running trial's heartbeat, on its own connection.
-struct Heartbeat {
-    stop: Arc<AtomicBool>,
-    handle: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Heartbeat {
-    fn start(path: &Path, trial_id: i64, interval_s: u64) -> Self {
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = stop.clone();
-        let path = path.to_path_buf();
-        let handle = std::thread::spawn(move || {
-            let Ok(s) = Storage::open(&path) else {
-                return;
-            };
-            let tick = Duration::from_millis(100);
-            let mut waited = Duration::ZERO;
-            while !flag.load(Ordering::Relaxed) {
-                std::thread::sleep(tick);
-                waited += tick;
-                if waited.as_secs() >= interval_s {
-                    waited = Duration::ZERO;
-                    let _ = s.heartbeat(trial_id);
-                }
-            }
-        });
-        Heartbeat {
-            stop,
-            handle: Some(handle),
-        }
-    }
-}
-
-impl Drop for Heartbeat {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
         }
     }
 }

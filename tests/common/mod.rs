@@ -2,7 +2,7 @@
 // Each test file uses the part it needs.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 pub fn bin() -> Command {
@@ -38,3 +38,25 @@ pub fn stdout(o: &Output) -> String {
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
+
+/// A tiny lunar study: 8 updates of 512 steps per trial, an evaluation every 1024 steps.
+pub fn tiny_study(dir: &Path, params: &str) -> PathBuf {
+    let p = dir.join("tiny.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "[env]\nid = \"lunar\"\n\n[policy]\ndistribution = \"gaussian\"\nactor_hidden = [16, 16]\ncritic_hidden = [16, 16]\n\n\
+             [ppo]\nn_envs = 4\nn_steps = 128\nbatch_size = 64\nn_epochs = 1\n\n\
+             [train]\ntotal_timesteps = 100000\neval_freq = 1024\neval_episodes = 1\nfinal_eval_episodes = 1\ncheckpoint_every = 4\n\n\
+             [tune]\nmetric = \"return_mean\"\ntotal_timesteps = 4096\nn_startup_trials = 2\nheartbeat_interval_s = 1\ngrace_period_s = 2\n\n\
+             [tune.params]\n{params}"
+        ),
+    )
+    .unwrap();
+    p
+}
+
+/// A two-parameter space for [`tiny_study`].
+pub const TINY_SPACE: &str =
+    "\"ppo.actor_lr\" = { type = \"float\", low = 1e-5, high = 1e-3, log = true }\n\
+                     \"ppo.batch_size\" = { type = \"categorical\", choices = [64, 128] }\n";

@@ -1,0 +1,40 @@
+//! `crane-rl worker`: takes the runs of sweeps enqueued in a shared study (`crane-rl eval
+//! --storage URL --study NAME`), one training per thread, until none is waiting or running.
+//! Start one per host (or per core) against the same study; see docs/many-hosts.md.
+
+use std::io::Write;
+
+use super::emit;
+use crate::error::{Error, Result};
+use crate::tune::db::Location;
+
+#[derive(clap::Args, Debug)]
+pub struct WorkerArgs {
+    /// The study: an SQLite file or postgresql://user@host:port/db (password from the URL,
+    /// PGPASSWORD or ~/.pgpass).
+    #[arg(long)]
+    pub storage: String,
+    /// The study's name.
+    #[arg(long)]
+    pub study: String,
+    /// Trainings at once on this host (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+pub fn run(args: &WorkerArgs, out: &mut dyn Write) -> Result<()> {
+    let at = Location::parse(&args.storage)?;
+    let jobs = args.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    if jobs == 0 {
+        return Err(Error::usage("--jobs 0: at least one training at a time"));
+    }
+    super::eval::work_queue(&at, &args.study, jobs)?;
+    emit(
+        out,
+        &format!("study `{}` in {at}: no run left to take\n", args.study),
+    )
+}

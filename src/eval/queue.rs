@@ -1,0 +1,259 @@
+//! Sweeps through a shared study: `crane-rl eval --storage URL` enqueues one WAITING trial per
+//! run (seed and variant), and every worker on every host (`crane-rl worker`, or the `eval`
+//! that enqueued) claims them one at a time, trains and scores the run, and ends the trial.
+//!
+//! The run folders live in the sweep folder, which every worker reaches at the same path (a
+//! shared file system: NFS or Lustre under Slurm, a ReadWriteMany volume under Kubernetes);
+//! each trial names its folder, so a worker needs no flags but the study. A run is resumed
+//! from its checkpoint by whichever worker claims it next, so a worker killed mid-run loses
+//! only the updates since that run's last checkpoint. The trials are ordinary Optuna trials
+//! (enqueued, no parameters; the value is the final model's mean deterministic test return),
+//! so optuna-dashboard follows a sweep as it follows a tune.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde_json::{json, Value};
+
+use super::sweep::{read_spec, train_and_score, RunJob, Scoring, SweepProgress};
+use crate::error::{Error, Result};
+use crate::policy::Deterministic;
+use crate::tune::db::Location;
+use crate::tune::space::Direction;
+use crate::tune::storage::{Ask, Claimed, Heartbeat, Storage, TrialRecord, TrialState};
+
+/// The trial system attribute that makes a trial a sweep run: `{"dir", "variant", "seed",
+/// "deterministic"}`.
+pub const RUN_ATTR: &str = "crane_rl_sweep_run";
+
+/// Seconds between a running sweep trial's heartbeats, and the age after which a silent
+/// one is failed and re-queued.
+pub const HEARTBEAT_S: u64 = 10;
+pub const GRACE_S: u64 = 60;
+
+/// One sweep run as a trial describes it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QueuedRun {
+    pub dir: PathBuf,
+    pub variant: String,
+    pub seed: u64,
+    pub deterministic: Option<Deterministic>,
+}
+
+impl QueuedRun {
+    fn json(&self) -> Value {
+        json!({
+            "dir": self.dir.display().to_string(),
+            "variant": self.variant,
+            "seed": self.seed,
+            "deterministic": self.deterministic.map(|d| d.name()),
+        })
+    }
+
+    fn of(t: &TrialRecord) -> Option<QueuedRun> {
+        let v = t.system_attrs.get(RUN_ATTR)?;
+        Some(QueuedRun {
+            dir: PathBuf::from(v.get("dir")?.as_str()?),
+            variant: v.get("variant")?.as_str()?.to_owned(),
+            seed: v.get("seed")?.as_u64()?,
+            deterministic: match v.get("deterministic")? {
+                Value::String(s) => Some(Deterministic::parse(s)?),
+                _ => None,
+            },
+        })
+    }
+}
+
+/// What happened to one claimed run.
+pub struct Done {
+    pub run: QueuedRun,
+    pub number: u64,
+    pub result: Result<f64>,
+}
+
+/// Where a sweep's trials stand.
+pub struct QueueStatus {
+    /// Runs finished.
+    pub done: usize,
+    /// Runs that failed and were not redone, with the reason.
+    pub failed: Vec<(QueuedRun, String)>,
+    /// Runs still waiting or running.
+    pub open: usize,
+}
+
+/// A sweep study: its trials are runs.
+pub struct SweepQueue {
+    storage: Storage,
+    study: i64,
+}
+
+impl SweepQueue {
+    pub fn open(at: &Location, name: &str) -> Result<Self> {
+        let mut storage = Storage::open(at)?;
+        let study = storage.study(name, Direction::Maximize)?;
+        Ok(SweepQueue { storage, study })
+    }
+
+    /// Enqueues every job of the sweep in `dir` that no trial already holds (waiting, running
+    /// or complete; a failed run is enqueued again). Returns the numbers of the new trials.
+    pub fn enqueue(
+        &mut self,
+        dir: &Path,
+        jobs: &[RunJob],
+        deterministic: Option<Deterministic>,
+    ) -> Result<Vec<u64>> {
+        let dir = absolute(dir)?;
+        let held: Vec<QueuedRun> = self
+            .storage
+            .trials(self.study)?
+            .iter()
+            .filter(|t| t.state != TrialState::Fail)
+            .filter_map(QueuedRun::of)
+            .collect();
+        let mut numbers = Vec::new();
+        for job in jobs {
+            let run = QueuedRun {
+                dir: dir.clone(),
+                variant: job.variant.clone(),
+                seed: job.seed,
+                deterministic,
+            };
+            let same =
+                |h: &QueuedRun| h.dir == run.dir && h.variant == run.variant && h.seed == run.seed;
+            if held.iter().any(same) {
+                continue;
+            }
+            let attrs = [(RUN_ATTR.to_string(), run.json())].into_iter().collect();
+            numbers.push(
+                self.storage
+                    .enqueue_with(self.study, &serde_json::Map::new(), &attrs)?,
+            );
+        }
+        Ok(numbers)
+    }
+
+    /// Runs queued runs until none is waiting or running, calling `on_done` after each.
+    pub fn work(&mut self, progress: &SweepProgress, on_done: &mut dyn FnMut(&Done)) -> Result<()> {
+        let mut waits = 0u64;
+        loop {
+            self.storage.fail_stale(self.study, GRACE_S)?;
+            let (ask, rec) = self
+                .storage
+                .claim_waiting(self.study, |t| QueuedRun::of(t).is_some())?;
+            match (ask, rec.as_ref().and_then(QueuedRun::of)) {
+                (Ask::Done, _) => return Ok(()),
+                (Ask::Run(c), Some(run)) => {
+                    waits = 0;
+                    let done = self.run_one(&c, run, progress)?;
+                    on_done(&done);
+                }
+                _ => {
+                    waits += 1;
+                    std::thread::sleep(Duration::from_millis(2000.min(250 * waits)));
+                }
+            }
+        }
+    }
+
+    fn run_one(&mut self, c: &Claimed, run: QueuedRun, progress: &SweepProgress) -> Result<Done> {
+        let heart = Heartbeat::start(self.storage.location(), c.trial_id, HEARTBEAT_S);
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            train_queued(&run, progress)
+        }))
+        .unwrap_or_else(|_| Err(Error::Runtime("the run panicked".into())));
+        drop(heart);
+        let (state, value, reason) = match &result {
+            Ok(v) => (TrialState::Complete, Some(*v), None),
+            Err(e) => (TrialState::Fail, None, Some(e.to_string())),
+        };
+        let rel = Value::String(format!("{}/seed{}", run.variant, run.seed));
+        self.storage.set_user_attr(c.trial_id, "run_dir", &rel)?;
+        self.storage
+            .finish(c.trial_id, state, value, reason.as_deref())?;
+        Ok(Done {
+            run,
+            number: c.number,
+            result,
+        })
+    }
+
+    /// Where the trials of the sweep in `dir` stand.
+    pub fn status(&self, dir: &Path) -> Result<QueueStatus> {
+        let dir = absolute(dir)?;
+        let trials = self.storage.trials(self.study)?;
+        let mine: Vec<(&TrialRecord, QueuedRun)> = trials
+            .iter()
+            .filter_map(|t| Some((t, QueuedRun::of(t)?)))
+            .filter(|(_, r)| r.dir == dir)
+            .collect();
+        let ok = |r: &QueuedRun| {
+            mine.iter()
+                .any(|(t, q)| t.state == TrialState::Complete && q == r)
+        };
+        let done = mine
+            .iter()
+            .filter(|(t, _)| t.state == TrialState::Complete)
+            .count();
+        let open = mine
+            .iter()
+            .filter(|(t, _)| matches!(t.state, TrialState::Waiting | TrialState::Running))
+            .count();
+        let mut failed: Vec<(QueuedRun, String)> = Vec::new();
+        for (t, r) in &mine {
+            if t.state == TrialState::Fail && !ok(r) && !failed.iter().any(|(f, _)| f == r) {
+                let why = t
+                    .user_attrs
+                    .get("fail_reason")
+                    .and_then(Value::as_str)
+                    .unwrap_or("failed");
+                failed.push((r.clone(), why.to_owned()));
+            }
+        }
+        Ok(QueueStatus { done, failed, open })
+    }
+}
+
+fn absolute(dir: &Path) -> Result<PathBuf> {
+    std::path::absolute(dir).map_err(|e| Error::io(dir, e))
+}
+
+/// Trains and scores one queued run from its sweep folder's `sweep.toml`; the final model's
+/// mean deterministic test return.
+fn train_queued(run: &QueuedRun, progress: &SweepProgress) -> Result<f64> {
+    let spec_path = run.dir.join("sweep.toml");
+    let spec = read_spec(&spec_path)?;
+    let base = crate::config::parse(&spec_path, &spec.config, &[])?;
+    let job = spec
+        .jobs(&base, &run.dir)
+        .into_iter()
+        .find(|j| j.variant == run.variant && j.seed == run.seed)
+        .ok_or_else(|| Error::BadFile {
+            path: spec_path.clone(),
+            message: format!("no run {} seed {} in this sweep", run.variant, run.seed),
+        })?;
+    let scoring = Scoring {
+        episodes: spec.episodes,
+        deterministic: run.deterministic,
+    };
+    train_and_score(&job, scoring, progress)?;
+    final_return(&job.dir)
+}
+
+/// The mean return of the final model's deterministic test episodes.
+fn final_return(dir: &Path) -> Result<f64> {
+    let path = dir.join("test_episodes.csv");
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    let returns: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .filter(|l| l.starts_with("final,deterministic,"))
+        .filter_map(|l| l.split(',').nth(5)?.parse().ok())
+        .collect();
+    if returns.is_empty() {
+        return Err(Error::BadFile {
+            path,
+            message: "no final deterministic episodes".into(),
+        });
+    }
+    Ok(returns.iter().sum::<f64>() / returns.len() as f64)
+}
