@@ -85,13 +85,19 @@ pub struct QueueStatus {
 pub struct SweepQueue {
     storage: Storage,
     study: i64,
+    heart: Heartbeat,
 }
 
 impl SweepQueue {
     pub fn open(at: &Location, name: &str) -> Result<Self> {
         let mut storage = Storage::open(at)?;
         let study = storage.study(name, Direction::Maximize)?;
-        Ok(SweepQueue { storage, study })
+        let heart = Heartbeat::start(at, HEARTBEAT_S);
+        Ok(SweepQueue {
+            storage,
+            study,
+            heart,
+        })
     }
 
     /// Enqueues every job of the sweep in `dir` that no trial already holds (waiting, running
@@ -156,12 +162,12 @@ impl SweepQueue {
     }
 
     fn run_one(&mut self, c: &Claimed, run: QueuedRun, progress: &SweepProgress) -> Result<Done> {
-        let heart = Heartbeat::start(self.storage.location(), c.trial_id, HEARTBEAT_S);
+        self.heart.track(Some(c.trial_id));
         let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             train_queued(&run, progress)
         }))
         .unwrap_or_else(|_| Err(Error::Runtime("the run panicked".into())));
-        drop(heart);
+        self.heart.track(None);
         let (state, value, reason) = match &result {
             Ok(v) => (TrialState::Complete, Some(*v), None),
             Err(e) => (TrialState::Fail, None, Some(e.to_string())),

@@ -322,6 +322,8 @@ pub type DbResult<T> = std::result::Result<T, DbError>;
 /// What a write transaction locks.
 #[derive(Clone, Copy, Debug)]
 pub enum Lock {
+    /// Nothing beyond what the statements lock (SQLite still locks the file).
+    None,
     /// Schema and study creation: one writer at a time in the whole database.
     Global,
     /// The study's row (and with it the numbering of its trials).
@@ -512,6 +514,7 @@ impl Db {
 
     fn pg_lock(&mut self, lock: Lock) -> DbResult<()> {
         match lock {
+            Lock::None => Ok(Vec::new()),
             Lock::Global => self.query("SELECT pg_advisory_xact_lock(?1)", &[CREATE_LOCK.into()]),
             Lock::Study(id) => self.query(
                 "SELECT study_id FROM studies WHERE study_id = ?1 FOR UPDATE",

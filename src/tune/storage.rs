@@ -16,8 +16,7 @@
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::mpsc;
 use std::time::Duration;
 
 use serde_json::{json, Value};
@@ -700,21 +699,26 @@ impl Storage {
     /// Marks RUNNING trials whose heartbeat is older than `grace_s` as FAIL and re-queues each
     /// once (a trial that is itself a retry is not retried again). Returns the failed numbers.
     pub fn fail_stale(&mut self, study: i64, grace_s: u64) -> Result<Vec<u64>> {
-        self.write(Lock::Study(study), |db| {
+        // A read first: the common case (nothing stale) takes no lock and writes nothing.
+        let stale_ids = |db: &mut Db| -> DbResult<Vec<i64>> {
             let sql = format!(
                 "SELECT t.trial_id FROM trials t JOIN trial_heartbeats h ON h.trial_id = t.trial_id
                  WHERE t.study_id = ?1 AND CAST(t.state AS TEXT) = 'RUNNING' AND {}
                  ORDER BY t.trial_id",
                 db.older_than_sql(2)
             );
-            let stale: Vec<i64> = db
+            Ok(db
                 .query(&sql, &[study.into(), (grace_s as f64).into()])?
                 .iter()
                 .filter_map(|r| r.first()?.int())
-                .collect();
-            if stale.is_empty() {
-                return Ok(Vec::new());
-            }
+                .collect())
+        };
+        let any = stale_ids(&mut self.db.borrow_mut()).map_err(|e| self.err(e))?;
+        if any.is_empty() {
+            return Ok(Vec::new());
+        }
+        self.write(Lock::Study(study), |db| {
+            let stale = stale_ids(db)?;
             let all = load_trials(db, study)?;
             let mut failed = Vec::new();
             for t in stale
@@ -735,53 +739,78 @@ impl Storage {
     where
         F: FnOnce(&[TrialRecord], Option<&TrialRecord>) -> Result<Vec<(String, StoredParam)>>,
     {
-        let mut chosen: Option<Error> = None;
-        let out = self.write(Lock::Study(study), |db| {
-            let all = load_trials(db, study)?;
-            let finished = all.iter().filter(|t| t.state.is_finished_ok()).count() as u64;
-            let running = all
-                .iter()
-                .filter(|t| t.state == TrialState::Running)
-                .count() as u64;
+        // Under the study's lock only what numbering needs: the states, and the claim. The
+        // sampling reads every trial and runs outside it, as Optuna's does, so that workers
+        // do not queue behind each other's samplers.
+        let claimed = self.write(Lock::Study(study), |db| {
+            let states = db.query(
+                "SELECT trial_id, CAST(state AS TEXT) FROM trials WHERE study_id = ?1
+                 ORDER BY number, trial_id",
+                &[study.into()],
+            )?;
+            let state = |r: &Vec<Val>| r[1].text().and_then(TrialState::parse);
+            let count = |f: fn(TrialState) -> bool| {
+                states.iter().filter(|r| state(r).is_some_and(f)).count() as u64
+            };
+            let finished = count(TrialState::is_finished_ok);
+            let running = count(|s| s == TrialState::Running);
             if finished >= target {
-                return Ok(Ask::Done);
+                return Ok(Err(Ask::Done));
             }
             if finished + running >= target {
-                return Ok(Ask::Wait);
+                return Ok(Err(Ask::Wait));
             }
-            let waiting = all.iter().find(|t| t.state == TrialState::Waiting);
-            let claimed = match waiting {
-                Some(w) => claim(db, w)?,
-                None => {
-                    let c = insert_trial(db, study, TrialState::Running, Some(now_utc()))?;
-                    beat(db, c.trial_id)?;
-                    c
-                }
-            };
-            let others: Vec<TrialRecord> = all
+            let waiting = states
                 .iter()
-                .filter(|t| t.trial_id != claimed.trial_id)
-                .cloned()
-                .collect();
-            let params = match choose(&others, waiting) {
-                Ok(p) => p,
-                Err(e) => {
-                    chosen = Some(e);
-                    return Err(DbError {
-                        message: "sampling failed".into(),
-                        lost: false,
-                    });
+                .find(|r| state(r) == Some(TrialState::Waiting))
+                .and_then(|r| r[0].int());
+            let c = match waiting {
+                Some(id) => {
+                    db.execute(
+                        "UPDATE trials SET state = ?2, datetime_start = ?3 WHERE trial_id = ?1",
+                        &[id.into(), "RUNNING".into(), now_utc().into()],
+                    )?;
+                    let number = db
+                        .query_one(
+                            "SELECT number FROM trials WHERE trial_id = ?1",
+                            &[id.into()],
+                        )?
+                        .and_then(|v| v.int())
+                        .unwrap_or(0);
+                    Claimed {
+                        trial_id: id,
+                        number: number as u64,
+                    }
                 }
+                None => insert_trial(db, study, TrialState::Running, Some(now_utc()))?,
             };
+            beat(db, c.trial_id)?;
+            Ok(Ok((c, waiting.is_some())))
+        })?;
+        let (claimed, was_waiting) = match claimed {
+            Ok(c) => c,
+            Err(ask) => return Ok(ask),
+        };
+        let all = self.trials(study)?;
+        let (mine, others): (Vec<TrialRecord>, Vec<TrialRecord>) = all
+            .into_iter()
+            .partition(|t| t.trial_id == claimed.trial_id);
+        let waiting = mine.first().filter(|_| was_waiting);
+        let params = match choose(&others, waiting) {
+            Ok(p) => p,
+            Err(e) => {
+                let why = format!("sampling failed: {e}");
+                self.finish(claimed.trial_id, TrialState::Fail, None, Some(&why))?;
+                return Err(e);
+            }
+        };
+        self.write(Lock::None, |db| {
             for (k, p) in &params {
                 set_param_in(db, claimed.trial_id, k, p)?;
             }
-            Ok(Ask::Run(claimed))
-        });
-        match chosen {
-            Some(e) => Err(e),
-            None => out,
-        }
+            Ok(())
+        })?;
+        Ok(Ask::Run(claimed))
     }
 
     /// Claims the oldest WAITING trial that `wanted` accepts, without sampling or adding any:
@@ -1124,42 +1153,64 @@ fn load_trials(db: &mut Db, study: i64) -> DbResult<Vec<TrialRecord>> {
     Ok(out)
 }
 
-/// A thread that refreshes a running trial's heartbeat, on its own connection.
+/// A worker's heartbeat thread: while a trial is tracked it refreshes that trial's heartbeat
+/// every interval, on its own connection (kept for the worker's life, so a trial costs no new
+/// connection).
 pub struct Heartbeat {
-    stop: Arc<AtomicBool>,
+    /// `Some(trial)` starts tracking a trial, `None` stops; dropping the sender ends the thread
+    /// at once.
+    track: Option<mpsc::Sender<Option<i64>>>,
     handle: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Heartbeat {
-    pub fn start(at: &Location, trial_id: i64, interval_s: u64) -> Self {
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = stop.clone();
+    pub fn start(at: &Location, interval_s: u64) -> Self {
+        let (track, tracked) = mpsc::channel::<Option<i64>>();
         let at = at.clone();
         let handle = std::thread::spawn(move || {
-            let Ok(s) = Storage::open(&at) else {
-                return;
-            };
-            let tick = Duration::from_millis(100);
-            let mut waited = Duration::ZERO;
-            while !flag.load(Ordering::Relaxed) {
-                std::thread::sleep(tick);
-                waited += tick;
-                if waited.as_secs() >= interval_s {
-                    waited = Duration::ZERO;
-                    let _ = s.heartbeat(trial_id);
+            let interval = Duration::from_secs(interval_s.max(1));
+            let mut current: Option<i64> = None;
+            let mut storage: Option<Storage> = None;
+            loop {
+                match tracked.recv_timeout(interval) {
+                    Ok(t) => current = t,
+                    Err(mpsc::RecvTimeoutError::Disconnected) => return,
+                    Err(mpsc::RecvTimeoutError::Timeout) => {
+                        let Some(trial) = current else { continue };
+                        // The study was checked when the worker opened it: a bare connection.
+                        if storage.is_none() {
+                            storage = Db::connect(&at).ok().map(|db| Storage {
+                                db: RefCell::new(db),
+                                at: at.clone(),
+                            });
+                        }
+                        if let Some(s) = &storage {
+                            if s.heartbeat(trial).is_err() {
+                                storage = None; // reconnect at the next beat
+                            }
+                        }
+                    }
                 }
             }
         });
         Heartbeat {
-            stop,
+            track: Some(track),
             handle: Some(handle),
+        }
+    }
+
+    /// Beats for `trial` from now on (its first heartbeat was written when it was claimed),
+    /// or for none.
+    pub fn track(&self, trial: Option<i64>) {
+        if let Some(t) = &self.track {
+            let _ = t.send(trial);
         }
     }
 }
 
 impl Drop for Heartbeat {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
+        drop(self.track.take());
         if let Some(h) = self.handle.take() {
             let _ = h.join();
         }

@@ -67,7 +67,14 @@ pub struct Study {
     study_id: i64,
     sampler: TpeSampler,
     pruner: Option<MedianPruner>,
+    /// Replaces training (benchmarks of the coordination alone).
+    objective: Option<Box<SyntheticObjective>>,
+    heart: Heartbeat,
 }
+
+/// A stand-in for training: the value of a trial's parameters (it may sleep to stand for the
+/// training time).
+pub type SyntheticObjective = dyn FnMut(&[f64]) -> f64 + Send;
 
 impl Study {
     /// Checks the config, the space and the storage file, and opens (or creates) the study.
@@ -95,6 +102,7 @@ impl Study {
         };
         let pruner = (t.pruner.enabled && n_evals > 0)
             .then(|| MedianPruner::new(&t.pruner, t.direction, n_evals));
+        let heart = Heartbeat::start(&opts.storage, t.heartbeat_interval_s);
         Ok(Study {
             sampler: TpeSampler::new(t),
             pruner,
@@ -103,7 +111,16 @@ impl Study {
             base,
             storage,
             study_id,
+            objective: None,
+            heart,
         })
+    }
+
+    /// Runs `f` instead of training each trial: what `benches/study_scaling.rs` measures
+    /// the study's coordination with.
+    pub fn with_objective(mut self, f: Box<SyntheticObjective>) -> Self {
+        self.objective = Some(f);
+        self
     }
 
     pub fn tune(&self) -> &TuneConfig {
@@ -174,7 +191,7 @@ impl Study {
                 Ask::Done => return Ok(()),
                 Ask::Wait => {
                     waits += 1;
-                    std::thread::sleep(Duration::from_millis(500.min(250 * waits)));
+                    std::thread::sleep(Duration::from_millis(250.min(50 * waits)));
                 }
                 Ask::Run(c) => {
                     waits = 0;
@@ -205,13 +222,12 @@ impl Study {
             .to_string();
         self.storage
             .set_user_attr(c.trial_id, "run_dir", &Value::String(rel))?;
-        let heart = Heartbeat::start(
-            &self.opts.storage,
-            c.trial_id,
-            self.file.tune.heartbeat_interval_s,
-        );
-        let outcome = self.train(c, &values, &dir);
-        drop(heart);
+        self.heart.track(Some(c.trial_id));
+        let outcome = match &mut self.objective {
+            Some(f) => Ok((TrialState::Complete, Some(f(&values)), None)),
+            None => self.train(c, &values, &dir),
+        };
+        self.heart.track(None);
         let (state, value, reason) = match outcome {
             Ok(o) => o,
             Err(e) => (TrialState::Fail, None, Some(e)),
