@@ -331,6 +331,42 @@ fn sizes_are_checked_before_anything_is_written() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+#[test]
+fn a_set_inside_a_nested_table_keeps_the_rest_of_it() {
+    // The shipped crane config does not write [env.slew]; setting one of its keys used to
+    // replace the whole joint table ("missing field `min`").
+    let dir = tmp("test-nested-set");
+    let run = dir.join("run");
+    let out = train_cmd(Path::new("configs/crane-gaussian.toml"), &run)
+        .args([
+            "--set",
+            "env.slew.max_speed=0.4",
+            "--set",
+            "env.max_steps=32",
+        ])
+        .args(["--set", "ppo.n_envs=2", "--set", "ppo.n_steps=32"])
+        .args(["--set", "ppo.batch_size=64", "--set", "ppo.n_epochs=1"])
+        .args([
+            "--set",
+            "train.total_timesteps=64",
+            "--set",
+            "train.eval_freq=0",
+        ])
+        .args(["--set", "train.final_eval_episodes=1"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let written: toml::Table =
+        toml::from_str(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
+    let slew = written["env"]["slew"].as_table().unwrap();
+    assert_eq!(slew["max_speed"].as_float(), Some(0.4));
+    let deg = std::f64::consts::PI / 180.0;
+    assert_eq!(slew["min"].as_float(), Some(-170.0 * deg));
+    assert_eq!(slew["max"].as_float(), Some(170.0 * deg));
+    assert_eq!(slew["max_accel"].as_float(), Some(5.0));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// progress.csv without the timing columns, which differ between any two runs.
 fn progress_values(run: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(run.join("progress.csv")).unwrap();

@@ -351,6 +351,59 @@ mod tests {
     }
 
     #[test]
+    fn a_set_inside_a_nested_table_changes_only_that_leaf() {
+        // The joints have no struct-wide default, so a partial table used to lose the other
+        // three numbers ("missing field `min`"), from `--set` and from the file alike.
+        let crane = "[env]\nid = \"crane\"\n";
+        let d = CraneConfig::default();
+        let crane_of = |c: Config| match c.env {
+            EnvConfig::Crane(c) => c,
+            other => panic!("not the crane: {other:?}"),
+        };
+        let c = crane_of(parse_str(crane, &["env.slew.max_speed=0.4"]).unwrap());
+        assert_eq!(c.slew.max_speed, 0.4);
+        assert_eq!(
+            (c.slew.min, c.slew.max, c.slew.max_accel),
+            (d.slew.min, d.slew.max, d.slew.max_accel)
+        );
+        assert_eq!(
+            CraneConfig {
+                slew: d.slew.clone(),
+                ..c
+            },
+            d
+        );
+        // Into a table the file writes: the file's other keys stay.
+        let file = format!("{crane}[env.hoist]\nmin = 0.3\nmax = 5.0\n[env.reward]\nc3 = 5.0\n");
+        let c =
+            crane_of(parse_str(&file, &["env.hoist.max_speed=0.6", "env.reward.c4=50"]).unwrap());
+        assert_eq!(
+            (
+                c.hoist.min,
+                c.hoist.max,
+                c.hoist.max_speed,
+                c.hoist.max_accel
+            ),
+            (0.3, 5.0, 0.6, d.hoist.max_accel)
+        );
+        assert_eq!(
+            (c.reward.c3, c.reward.c4, c.reward.c5),
+            (5.0, 50.0, d.reward.c5)
+        );
+        // A bad leaf is still blamed on its flag, after all the flags are applied.
+        let e = err(crane, &["env.slew.max_speed=-1"]);
+        assert!(e.starts_with("--set env.slew.max_speed=-1:"), "{e}");
+        let e = err(crane, &["env.slew.max_sped=1"]);
+        assert!(
+            e.starts_with("--set env.slew.max_sped=1:") && e.contains("max_sped"),
+            "{e}"
+        );
+        // The resolved config reads back to itself.
+        let c = parse_str(crane, &["env.slew.max_speed=0.4"]).unwrap();
+        assert_eq!(parse_str(&c.to_toml().unwrap(), &[]).unwrap(), c);
+    }
+
+    #[test]
     fn optional_keys_can_be_switched_off() {
         let text = "[env]\nid = \"lunar\"\n[ppo]\ntarget_kl = 0.02\nclip_range_vf = 0.2\n";
         let on = parse_str(text, &[]).unwrap();

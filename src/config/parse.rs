@@ -257,12 +257,16 @@ fn resolve_env(mut table: toml::Table, origin: &Origin) -> Result<EnvConfig> {
     let typed = |e: toml::de::Error| serde_error(origin, "env", &e);
     Ok(match id.as_str() {
         "lunar" => {
-            let c: LunarConfig = toml::Value::Table(table).try_into().map_err(typed)?;
+            let c: LunarConfig = over_defaults(LunarConfig::default(), table)?
+                .try_into()
+                .map_err(typed)?;
             c.validate().map_err(invalid)?;
             EnvConfig::Lunar(c)
         }
         "crane" => {
-            let c: CraneConfig = toml::Value::Table(table).try_into().map_err(typed)?;
+            let c: CraneConfig = over_defaults(CraneConfig::default(), table)?
+                .try_into()
+                .map_err(typed)?;
             c.validate().map_err(invalid)?;
             EnvConfig::Crane(c)
         }
@@ -271,4 +275,29 @@ fn resolve_env(mut table: toml::Table, origin: &Origin) -> Result<EnvConfig> {
             return Err(origin.error(Some("env.id"), msg));
         }
     })
+}
+
+/// The environment's defaults with `table` written over them, table by table: a nested table
+/// that gives only some keys (`[env.slew] max_speed = 0.4`, `--set env.slew.max_speed=0.4`)
+/// keeps the defaults of the others. The joints' tables need this: their defaults differ per
+/// joint, so serde cannot fill a partial one.
+fn over_defaults(defaults: impl serde::Serialize, table: toml::Table) -> Result<toml::Value> {
+    let mut base = toml::Value::try_from(defaults)
+        .map_err(|e| Error::Runtime(format!("cannot write the defaults: {e}")))?;
+    if let toml::Value::Table(base) = &mut base {
+        merge(base, table);
+    }
+    Ok(base)
+}
+
+/// Writes `over` into `base`: tables in both are merged, anything else is replaced.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
 }

@@ -9,7 +9,8 @@ use serde::Deserialize;
 use crate::env::EnvError;
 
 /// One joint's hard limits and actuator bounds (rad and rad/s for revolute joints, m and m/s
-/// for prismatic ones). A TOML table for a joint must give all four numbers.
+/// for prismatic ones). A TOML table for a joint may give only some of the numbers: the config
+/// loader writes it over that joint's defaults (serde alone cannot, they differ per joint).
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct JointLimits {
