@@ -113,6 +113,10 @@ fn bad_arguments_get_one_line_and_exit_2() {
             "--sigma -1 must be positive",
         ),
         (
+            &["--family", "gaussian", "--mu", "0", "--sigma", "1e-10"],
+            "--sigma 0.0000000001 is outside [e^-20, e^20]: the policies clamp ln σ to [-20, 20]",
+        ),
+        (
             &[
                 "--family", "gaussian", "--alpha", "2", "--mu", "0", "--sigma", "1",
             ],

@@ -103,6 +103,12 @@ fn parse_family(args: &DistArgs) -> Result<Family> {
             if sigma <= 0.0 {
                 return Err(Error::usage(format!("--sigma {sigma} must be positive")));
             }
+            let (lo, hi) = (gaussian::LOG_STD_MIN, gaussian::LOG_STD_MAX);
+            if !(lo..=hi).contains(&sigma.ln()) {
+                return Err(Error::usage(format!(
+                    "--sigma {sigma} is outside [e^{lo}, e^{hi}]: the policies clamp ln σ to [{lo}, {hi}]"
+                )));
+            }
             Ok(Family::Gaussian { mu, sigma })
         }
         other => Err(Error::usage(format!(

@@ -41,7 +41,7 @@ pub struct PolicyConfig {
     pub activation: Activation,
     /// Gaussian only: `state_independent` (one parameter per action) or `head`.
     pub log_std: LogStd,
-    /// Gaussian only: initial ln σ.
+    /// Gaussian only: initial ln σ, in [-20, 20], the range the family clamps ln σ to.
     pub log_std_init: f64,
     /// Evaluation action: `mean` or `mode` (the Gaussian always uses tanh(μ)).
     pub deterministic: Deterministic,

@@ -7,6 +7,7 @@ use std::ops::{Bound, RangeBounds};
 use super::parse::{shown, Origin};
 use super::Config;
 use crate::error::Result;
+use crate::policy::gaussian::{LOG_STD_MAX, LOG_STD_MIN};
 
 /// Most transitions one rollout may hold (`n_envs × n_steps`): 2^24, 512 times SB3's default
 /// 16 × 2048. The run checks the memory this needs once the observation size is known.
@@ -89,7 +90,7 @@ fn rules(c: &Config) -> Vec<Rule> {
             families.contains(&p.distribution.as_str()), format!("one of {families:?}")),
         layers("policy.actor_hidden", &p.actor_hidden),
         layers("policy.critic_hidden", &p.critic_hidden),
-        real("policy.log_std_init", p.log_std_init, -20.0..=20.0),
+        real("policy.log_std_init", p.log_std_init, LOG_STD_MIN..=LOG_STD_MAX),
         count("ppo.n_envs", as_u64(o.n_envs), 1, 1024),
         count("ppo.n_steps", as_u64(o.n_steps), 1, u64::MAX),
         rule("ppo.n_steps", o.n_steps, rollout <= MAX_ROLLOUT,

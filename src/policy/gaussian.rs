@@ -5,6 +5,12 @@
 //! `ln π(act) = -(u-μ)²/(2σ²) - ln σ - ½ ln 2π - 2(ln 2 - u - softplus(-2u))`: the last term is
 //! the exact `ln(1 - tanh² u)`; the common `ln(1 - act² + ε)` is biased.
 //!
+//! ln σ is clamped to [-20, 20] ([`LOG_STD_MIN`], [`LOG_STD_MAX`]) by sampling, log-prob and
+//! entropy alike, so a sample's log-prob is that of the density it was drawn from; beyond the
+//! range the head gets no gradient from the distribution. Without the clamp `exp(ln σ)`
+//! overflows past ln σ ≈ 709 and `exp(-2 ln σ)` past ln σ ≈ -354, and a head anywhere far out
+//! gives log-probs (true ones: e^-800 is not an f64) of ±inf and NaN gradients.
+//!
 //! The action-space entropy has no closed form. [`ActionDistribution::entropy`] returns the
 //! Gaussian entropy of u, `½ + ½ ln 2π + ln σ` (what SB3's and CleanRL's entropy bonus use);
 //! [`action_entropy`] integrates the true one for display.
@@ -25,6 +31,32 @@ use super::{sum_dims, ActionDistribution, Deterministic};
 use crate::nn::ops::scalar::softplus_sigmoid;
 use crate::nn::ops::{self, scalar, HALF_LN_2PI, LN_2};
 use crate::rng::Rng;
+
+/// The range ln σ is clamped to (the config's `log_std_init` must lie in it too): σ from 2e-9 to
+/// 5e8, far past what a policy uses, and small enough that (u - μ)/σ and its square stay finite
+/// for heads and latents of ±1e3.
+pub const LOG_STD_MIN: f64 = -20.0;
+pub const LOG_STD_MAX: f64 = 20.0;
+
+/// ln σ clamped to the range, and its derivative with respect to the raw ln σ (1 inside the
+/// closed range, 0 outside).
+#[inline]
+fn clamp_log_std(log_std: f64) -> (f64, f64) {
+    if (LOG_STD_MIN..=LOG_STD_MAX).contains(&log_std) {
+        (log_std, 1.0)
+    } else {
+        (log_std.clamp(LOG_STD_MIN, LOG_STD_MAX), 0.0)
+    }
+}
+
+/// [`clamp_log_std`] on a tensor: the raw value (and its gradient) inside the closed range, the
+/// bound (with none) outside. Inside it is the input itself, so values and gradients are bit for
+/// bit those without the clamp.
+fn clamp_log_std_tensor(log_std: &Tensor) -> Result<Tensor> {
+    let clamped = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)?.detach();
+    let inside = clamped.eq(log_std)?;
+    inside.where_cond(log_std, &clamped)
+}
 
 /// `ln(1 - tanh² u) = 2 (ln 2 - u - softplus(-2u))`, exact for every u.
 fn ln_tanh_jacobian(u: f64) -> f64 {
@@ -115,7 +147,7 @@ impl ActionDistribution for SquashedGaussian {
         latent: &mut [f64],
     ) {
         for i in 0..action.len() {
-            let u = mu[i] + log_std[i].exp() * rng.normal();
+            let u = mu[i] + clamp_log_std(log_std[i]).0.exp() * rng.normal();
             latent[i] = u;
             action[i] = u.tanh();
         }
@@ -134,6 +166,7 @@ impl ActionDistribution for SquashedGaussian {
     }
 
     fn log_prob_per_dim(&self, mu: &Tensor, log_std: &Tensor, u: &Tensor) -> Result<Tensor> {
+        let log_std = &clamp_log_std_tensor(log_std)?;
         let inv_var = (log_std * -2.0)?.exp()?;
         let quad = ((u - mu)?.sqr()? * inv_var)? * -0.5;
         // ln(1 - tanh² u) = 2 (ln 2 - u - softplus(-2u))
@@ -146,7 +179,7 @@ impl ActionDistribution for SquashedGaussian {
     }
 
     fn entropy(&self, _mu: &Tensor, log_std: &Tensor) -> Result<Tensor> {
-        sum_dims((log_std + (0.5 + HALF_LN_2PI))?)
+        sum_dims((clamp_log_std_tensor(log_std)? + (0.5 + HALF_LN_2PI))?)
     }
 
     fn deterministic(
@@ -171,7 +204,8 @@ pub struct GaussianKernel;
 impl Kernel for GaussianKernel {
     const NAME: &'static str = "gaussian_logp_entropy";
     #[inline]
-    fn eval(mu: f64, log_std: f64, u: f64) -> Elem {
+    fn eval(mu: f64, raw_log_std: f64, u: f64) -> Elem {
+        let (log_std, d_clamp) = clamp_log_std(raw_log_std);
         let inv_std = (-log_std).exp();
         let z = (u - mu) * inv_std;
         let (sp, _) = softplus_sigmoid(-2.0 * u);
@@ -179,8 +213,8 @@ impl Kernel for GaussianKernel {
         Elem {
             log_prob: -0.5 * z * z - log_std - HALF_LN_2PI - jac,
             entropy: log_std + 0.5 + HALF_LN_2PI,
-            d_log_prob: [z * inv_std, z * z - 1.0],
-            d_entropy: [0.0, 1.0],
+            d_log_prob: [z * inv_std, (z * z - 1.0) * d_clamp],
+            d_entropy: [0.0, d_clamp],
         }
     }
 }
@@ -311,6 +345,126 @@ mod tests {
                 assert_close(mean, action_mean(mu, sigma), 1e-9, &format!("E, {what}"));
                 let h = quad(&|_, l| -l);
                 assert_close(h, action_entropy(mu, sigma), 1e-9, &format!("H, {what}"));
+            }
+        }
+    }
+
+    /// Sampling, log-prob and entropy clamp ln σ to the same range: a head past a bound draws
+    /// the samples and gets the log-probs of the bound itself, and no gradient through ln σ;
+    /// at the bound and inside, the gradient is the unclamped one.
+    #[test]
+    fn the_log_std_clamp_is_shared_by_sampling_log_prob_and_entropy() {
+        let draw = |log_std: f64| {
+            let mut rng = Rng::seed_from(3);
+            let (mut a, mut u) = ([0.0], [0.0]);
+            (0..50)
+                .map(|_| {
+                    SquashedGaussian.sample(&[0.7], &[log_std], &mut rng, &mut a, &mut u);
+                    u[0]
+                })
+                .collect::<Vec<_>>()
+        };
+        for (bound, beyond) in [
+            (LOG_STD_MIN, [-20.5, -400.0, -999.0]),
+            (LOG_STD_MAX, [20.5, 400.0, 999.0]),
+        ] {
+            let at_bound = draw(bound);
+            for &ls in &beyond {
+                assert_eq!(draw(ls), at_bound, "samples at ln σ = {ls}");
+                for &u in at_bound.iter().chain(&[-345.0, 0.0, 18.7]) {
+                    let (v0, v1) = (var(0.7), var(ls));
+                    let (lp, en) = SquashedGaussian
+                        .log_prob_and_entropy(v0.as_tensor(), v1.as_tensor(), &t(u))
+                        .unwrap();
+                    let want = training_log_prob(&SquashedGaussian, 0.7, bound, u);
+                    assert_eq!(
+                        (scalar_of(&lp), scalar_of(&en)),
+                        want,
+                        "ln σ = {ls}, u = {u}"
+                    );
+                    let g = (lp + en).unwrap().sum_all().unwrap().backward().unwrap();
+                    assert_eq!(scalar_of(g.get(v1.as_tensor()).unwrap()), 0.0);
+                    assert!(scalar_of(g.get(v0.as_tensor()).unwrap()).is_finite());
+                }
+            }
+        }
+        // At the bounds themselves the gradient is d/d ln σ of the formula: z² - 1 + 1.
+        for &ls in &[LOG_STD_MIN, -3.0, LOG_STD_MAX] {
+            let (u, v1) = (2.0 * ls.exp(), var(ls));
+            let (lp, en) = SquashedGaussian
+                .log_prob_and_entropy(&t(0.0), v1.as_tensor(), &t(u))
+                .unwrap();
+            let g = (lp + en).unwrap().sum_all().unwrap().backward().unwrap();
+            assert_rel(scalar_of(g.get(v1.as_tensor()).unwrap()), 4.0, 1e-12);
+        }
+    }
+
+    /// The fused kernel gives the composed formulas' values and gradients, inside the ln σ
+    /// range and far outside it (where both clamp), for μ up to ±999.
+    #[test]
+    fn the_kernel_matches_the_composed_path_at_extreme_heads() {
+        use candle_core::{Device, Var};
+        let dev = Device::Cpu;
+        let mut rng = Rng::seed_from(11);
+        let (mut mus, mut lss, mut lats) = (Vec::new(), Vec::new(), Vec::new());
+        for &mu in EXTREME_HEADS {
+            for &ls in GAUSSIAN_LOG_STD_HEADS {
+                let (mut a, mut u) = ([0.0], [0.0]);
+                for k in 0..4 {
+                    SquashedGaussian.sample(&[mu], &[ls], &mut rng, &mut a, &mut u);
+                    let latent = [u[0], -345.0, 0.0, 18.7][k];
+                    mus.push(mu);
+                    lss.push(ls);
+                    lats.push(latent);
+                }
+            }
+        }
+        let n = mus.len();
+        let v0 = Var::from_tensor(&Tensor::from_slice(&mus, (n, 1), &dev).unwrap()).unwrap();
+        let v1 = Var::from_tensor(&Tensor::from_slice(&lss, (n, 1), &dev).unwrap()).unwrap();
+        let latent = Tensor::from_slice(&lats, (n, 1), &dev).unwrap();
+        let (x0, x1) = (v0.as_tensor(), v1.as_tensor());
+        let composed = (
+            SquashedGaussian.log_prob(x0, x1, &latent).unwrap(),
+            SquashedGaussian.entropy(x0, x1).unwrap(),
+        );
+        let fused =
+            super::super::fused::log_prob_and_entropy(GaussianKernel, x0, x1, &latent).unwrap();
+        let mut got = Vec::new();
+        for (lp, en) in [composed, fused] {
+            let loss = ((&lp * 0.3).unwrap().sum_all().unwrap()
+                + (&en * 0.7).unwrap().sum_all().unwrap())
+            .unwrap();
+            let g = loss.backward().unwrap();
+            let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f64>().unwrap();
+            got.push([
+                flat(&lp),
+                flat(&en),
+                flat(g.get(x0).unwrap()),
+                flat(g.get(x1).unwrap()),
+            ]);
+        }
+        for (what, (c, f)) in ["log_prob", "entropy", "d/dμ", "d/d ln σ"]
+            .iter()
+            .zip(got[0].iter().zip(&got[1]))
+        {
+            for i in 0..n {
+                let at = format!(
+                    "{what} at μ = {}, ln σ = {}, u = {}",
+                    mus[i], lss[i], lats[i]
+                );
+                assert!(
+                    c[i].is_finite() && f[i].is_finite(),
+                    "{at}: {} vs {}",
+                    f[i],
+                    c[i]
+                );
+                assert!(
+                    (f[i] - c[i]).abs() <= 1e-12 * c[i].abs().max(1.0),
+                    "{at}: {} vs {}",
+                    f[i],
+                    c[i]
+                );
             }
         }
     }

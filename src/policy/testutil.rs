@@ -148,6 +148,11 @@ pub fn check_gradients(d: &dyn ActionDistribution, heads: &[(f64, f64)], latents
 /// the ends of [-1, 1], given as their latents.
 pub fn no_non_finite(d: &dyn ActionDistribution) {
     let heads = [-40.0f64, -10.0, 0.0, 3.0, 7.0, 999.0];
+    let second: &[f64] = if d.name() == "gaussian" {
+        GAUSSIAN_LOG_STD_HEADS
+    } else {
+        &heads
+    };
     let mut latents: Vec<f64> = [-1.0 + 1e-15, -0.999_999, 0.0, 0.999_999, 1.0 - 1e-15]
         .iter()
         .map(|&a| d.latent_of_action(a))
@@ -159,12 +164,7 @@ pub fn no_non_finite(d: &dyn ActionDistribution) {
     });
     let mut rng = Rng::seed_from(99);
     for &p0 in &heads {
-        for &p1 in &heads {
-            let p1 = if d.name() == "gaussian" {
-                p1.clamp(-20.0, 2.0)
-            } else {
-                p1
-            };
+        for &p1 in second {
             let mut lat = latents.clone();
             let (mut a, mut l) = ([0.0], [0.0]);
             for _ in 0..20 {
@@ -215,9 +215,12 @@ pub fn seeded_sampling_is_deterministic(d: &dyn ActionDistribution) {
 /// Raw heads the training-path grids cover: far past anything a network emits.
 pub const EXTREME_HEADS: &[f64] = &[-999.0, -40.0, -10.0, 0.0, 3.0, 7.0, 40.0, 999.0];
 
-/// Raw ln σ heads for the squashed Gaussian: beyond about ±350, σ² over- or underflows
-/// (`exp(-2 ln σ)`), so the grid stops at ±40 (σ from 4e-18 to 2e17).
-pub const GAUSSIAN_LOG_STD_HEADS: &[f64] = &[-40.0, -20.0, -3.0, 0.0, 2.0, 40.0];
+/// Raw ln σ heads for the squashed Gaussian, inside and far outside the range the family
+/// clamps ln σ to: beyond about ±354, `exp(∓2 ln σ)` over- or underflows, and `exp(ln σ)` beyond
+/// 709.
+pub const GAUSSIAN_LOG_STD_HEADS: &[f64] = &[
+    -999.0, -400.0, -40.0, -20.0, -3.0, 0.0, 2.0, 20.0, 40.0, 400.0, 999.0,
+];
 
 /// The second heads a family's grid uses.
 pub fn second_heads(d: &dyn ActionDistribution) -> &'static [f64] {
