@@ -36,9 +36,9 @@ const FINGERPRINT: &str = "replay_fingerprint";
 /// changes what a seed produces). A resume under another fingerprint would continue into a
 /// different trajectory than the run's own, so it is refused.
 pub(super) fn replay_fingerprint(cfg: &Config) -> String {
-    let env = match cfg.env {
+    let env = match &cfg.env {
         EnvConfig::Lunar(_) => crate::env::lunar::REPLAY_VERSION,
-        EnvConfig::Crane(_) => crate::env::crane::REPLAY_VERSION,
+        EnvConfig::Crane(c) => crate::env::crane::replay_version(c),
     };
     format!(
         "crane-rl {} env {} r{env} learner r{}",

@@ -40,11 +40,25 @@ pub use kinematics::{forward, ChainPose, JointMotion, Joints, Point};
 pub use scripted::Scripted;
 pub use sway::Sway;
 
-/// The replay version of the crane. A checkpoint resumes only under the version it was written
-/// with (`run::resume`'s fingerprint). Bump it in any commit that changes what a seed and a
-/// sequence of actions produce (dynamics, substeps, collisions, rewards, resets, observations);
-/// a change that keeps every number bit-identical (a refactor) leaves it.
+/// The replay version of the crane in the default mode. A checkpoint resumes only under the
+/// version it was written with (`run::resume`'s fingerprint, through [`replay_version`]). Bump
+/// it in any commit that changes what a seed and a sequence of actions produce (dynamics,
+/// substeps, collisions, rewards, resets, observations); a change that keeps every number
+/// bit-identical (a refactor) leaves it.
 pub const REPLAY_VERSION: u32 = 1;
+/// The same for sway mode, which has its own so that a change to the swing does not strand the
+/// default mode's checkpoints (it was [`REPLAY_VERSION`] until the swing's checks were sized by
+/// the hook's speed).
+pub const SWAY_REPLAY_VERSION: u32 = 2;
+
+/// The replay version a run of this config replays under.
+pub fn replay_version(cfg: &CraneConfig) -> u32 {
+    if cfg.sway {
+        SWAY_REPLAY_VERSION
+    } else {
+        REPLAY_VERSION
+    }
+}
 
 /// The action components in order (each a joint's speed command in [-1, 1]).
 pub const ACTION_NAMES: [&str; 4] = ["slew", "luff", "telescope", "hoist"];
@@ -57,10 +71,12 @@ use crate::rng::Rng;
 const MAX_START_DRAWS: usize = 10_000;
 /// Cap on collision checks per control step (see [`Crane::substeps`]).
 const MAX_SUBSTEPS: usize = 64;
-/// The deepest edge-grazing contact of the hook or boom that collision checks may miss (m).
+/// The deepest edge-grazing contact of the hook or boom (in sway mode also the rope) that
+/// collision checks may miss (m).
 const GRAZE_DEPTH_M: f64 = 0.002;
 /// Physics steps per control step in sway mode: 12.5 ms at the default 20 Hz, short against
-/// the pendulum's ≥ 0.9 s period.
+/// the pendulum's ≥ 0.9 s period. Always this many, however many collision checks the step
+/// takes, so that the swing does not depend on them.
 const SWAY_SUBSTEPS: usize = 4;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -88,24 +104,38 @@ pub struct Crane {
     limit_hits: u32,
     /// Collision-free separation that substeps must not exceed (m).
     substep_travel: f64,
+    /// Collision checks the last step took.
+    checks: usize,
     contacts: Vec<Contact>,
     /// The swinging hook, in sway mode only.
     sway: Option<Sway>,
 }
 
 /// Refuses a config whose fastest motion would need more than [`MAX_SUBSTEPS`] collision checks
-/// in one step (every joint at its top speed, the boom fully out), rather than capping the
-/// checks and letting a part pass through an obstacle unseen.
+/// in one step (every joint at its top speed, the boom fully out, and in sway mode the hook
+/// swinging at its speed limit relative to the tip), rather than capping the checks and letting
+/// a part pass through an obstacle unseen.
 fn check_substeps(cfg: &CraneConfig, substep_travel: f64) -> Result<(), EnvError> {
     let top = cfg.joints().map(|j| j.max_speed);
     let boom_max = cfg.boom_base_length + cfg.telescope.max;
-    let worst = kinematics::max_point_travel(&top, boom_max, cfg.dt_s);
+    let swing = cfg.sway.then(|| sway::max_relative_speed(cfg.hoist.max));
+    let worst = kinematics::max_point_travel(&top, boom_max, cfg.dt_s)
+        + swing.map_or(0.0, |v| v * cfg.dt_s);
     let needed = (worst / substep_travel).ceil();
     if needed > MAX_SUBSTEPS as f64 {
+        let (with_swing, lower) = match swing {
+            Some(v) => (
+                format!(
+                    " and the swinging hook at up to {v:.2} m/s from the tip (√(2 g hoist.max))"
+                ),
+                "the max_speed values, hoist.max or dt_s",
+            ),
+            None => (String::new(), "the max_speed values or dt_s"),
+        };
         return Err(EnvError::Config(format!(
-            "at the joints' max_speed a point of the crane moves up to {worst:.3} m in one \
-             dt_s = {} s step, which needs {needed} collision checks of {substep_travel:.4} m; \
-             at most {MAX_SUBSTEPS} are allowed: lower the max_speed values or dt_s",
+            "at the joints' max_speed{with_swing} a point of the crane moves up to {worst:.3} m \
+             in one dt_s = {} s step, which needs {needed} collision checks of \
+             {substep_travel:.4} m; at most {MAX_SUBSTEPS} are allowed: lower {lower}",
             cfg.dt_s
         )));
     }
@@ -122,8 +152,13 @@ impl Crane {
         // plus its own diameter between checks. Grazing an edge or corner is the harder case: a
         // ball of radius r whose centre moves d between checks can miss a contact only if it
         // would have gone less than d²/(8r) deep, so d ≤ √(8 r δ) bounds the missed depth by
-        // δ for the hook and the boom.
-        let graze = (8.0 * cfg.hook_radius.min(cfg.boom_radius) * GRAZE_DEPTH_M).sqrt();
+        // δ for the hook and the boom. A vertical rope meets no edge before the hook below it
+        // does; in sway mode it slants and can, so its radius bounds the spacing there too.
+        let mut graze_radius = cfg.hook_radius.min(cfg.boom_radius);
+        if cfg.sway {
+            graze_radius = graze_radius.min(cfg.rope_radius);
+        }
+        let graze = (8.0 * graze_radius * GRAZE_DEPTH_M).sqrt();
         let substep_travel = (world.thinnest_obstacle() + thinnest_part).min(graze);
         check_substeps(&cfg, substep_travel)?;
         // A placeholder until the first reset.
@@ -143,6 +178,7 @@ impl Crane {
             steps: 0,
             limit_hits: 0,
             substep_travel,
+            checks: 0,
             contacts: Vec::new(),
             sway: None,
             cfg,
@@ -195,12 +231,62 @@ impl Crane {
     /// r = 0.08 and δ = 2 mm (no edge is grazed deeper than 2 mm unseen). At the default
     /// maximum speeds a point moves at most (4.5·(0.5 + 0.25) + 0.5 + 0.8)·0.05 = 0.234 m per
     /// step, i.e. 7 checks; a resting crane needs 1. The 1 cm rope is not bounded this way: in
-    /// the default scene the hook below it meets any edge first.
+    /// the default scene the hook below it meets any edge first. Sway mode adds the hook's
+    /// speed relative to the tip ([`Crane::checks`]).
     pub fn substeps(&self, motions: &[JointMotion; 4]) -> usize {
+        self.checks(motions, 0.0)
+    }
+
+    /// Collision checks for one step in which the hook moves at most `hook_speed` (m/s)
+    /// relative to the tip: the joints' bound of [`Crane::substeps`] plus `hook_speed · dt_s`,
+    /// so that the swinging hook, and the slanted rope between it and the tip, also move no
+    /// more than the check spacing between checks. In sway mode the spacing also keeps the 1 cm
+    /// rope from grazing an edge deeper than 2 mm unseen: 0.0126 m, so the fastest default
+    /// joint motion takes 19 checks, and with the hook at its 10.4 m/s limit 60.
+    pub fn checks(&self, motions: &[JointMotion; 4], hook_speed: f64) -> usize {
         let speed = motions.map(|m| m.max_speed());
         let boom_max = self.cfg.boom_base_length + motions[2].q_old.max(motions[2].q_new);
-        let travel = kinematics::max_point_travel(&speed, boom_max, self.cfg.dt_s);
+        let travel = kinematics::max_point_travel(&speed, boom_max, self.cfg.dt_s)
+            + hook_speed * self.cfg.dt_s;
         ((travel / self.substep_travel).ceil() as usize).clamp(1, MAX_SUBSTEPS)
+    }
+
+    /// Collision checks the last step took (0 before the first).
+    pub fn last_checks(&self) -> usize {
+        self.checks
+    }
+
+    /// The joints `k/n` of the way through the step of `motions` (at `k = n` its end exactly).
+    fn joints_at(&self, motions: &[JointMotion; 4], k: usize, n: usize) -> Joints {
+        if k == n {
+            motions.map(|m| m.q_new)
+        } else {
+            let t = self.cfg.dt_s * k as f64 / n as f64;
+            let joints = self.cfg.joints();
+            std::array::from_fn(|i| motions[i].at(joints[i], t))
+        }
+    }
+
+    /// Sway mode: the hook's swing over the step of `motions`, as [`SWAY_SUBSTEPS`] physics
+    /// steps with the tip following the joints. Returns the hook at the start and at the end of
+    /// each physics step with its offset from the tip there, and the fastest the offset moved
+    /// (m/s); `None` in the default mode.
+    fn swing(&mut self, motions: &[JointMotion; 4]) -> Option<(Swing, f64)> {
+        let mut sway = self.sway.take()?;
+        let h = self.cfg.dt_s / SWAY_SUBSTEPS as f64;
+        let mut swing: Swing =
+            [(self.pose.hook, sub(&self.pose.hook, &self.pose.tip)); SWAY_SUBSTEPS + 1];
+        let mut fastest: f64 = 0.0;
+        for k in 1..=SWAY_SUBSTEPS {
+            let q = self.joints_at(motions, k, SWAY_SUBSTEPS);
+            let tip = forward(&self.cfg, &q).tip;
+            let hook = sway.advance(&tip, q[3], h);
+            let offset = sub(&hook, &tip);
+            fastest = fastest.max(kinematics::distance(&offset, &swing[k - 1].1) / h);
+            swing[k] = (hook, offset);
+        }
+        self.sway = Some(sway);
+        Some((swing, fastest))
     }
 
     fn contacts_at(&mut self, q: &Joints) -> bool {
@@ -371,6 +457,27 @@ impl Crane {
     }
 }
 
+/// The hook at the start and at the end of each physics step of a control step, with its offset
+/// from the tip there.
+type Swing = [(Point, Point); SWAY_SUBSTEPS + 1];
+
+fn sub(a: &Point, b: &Point) -> Point {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+/// The swinging hook `k/n` of the way through the step, with the tip at `tip` then: at the end
+/// of a physics step where it is, in between at the tip plus the offset interpolated linearly,
+/// so that it moves relative to the tip no faster than the fastest physics step.
+fn swing_hook(swing: &Swing, tip: &Point, k: usize, n: usize) -> Point {
+    let (j, r) = ((k * SWAY_SUBSTEPS) / n, (k * SWAY_SUBSTEPS) % n);
+    if r == 0 {
+        return swing[j].0;
+    }
+    let f = r as f64 / n as f64;
+    let (a, b) = (swing[j].1, swing[j + 1].1);
+    std::array::from_fn(|i| tip[i] + a[i] + (b[i] - a[i]) * f)
+}
+
 impl Env for Crane {
     fn id(&self) -> &'static str {
         "crane"
@@ -418,10 +525,17 @@ impl Env for Crane {
         self.pose = forward(&self.cfg, &q);
         self.world.set_pose(&self.pose);
         // A fresh rapier world per episode, so that reset(seed) does not depend on history.
-        self.sway = self
-            .cfg
-            .sway
-            .then(|| Sway::new(&self.pose.tip, &self.pose.hook, q[3], self.cfg.hook_radius));
+        self.sway = self.cfg.sway.then(|| {
+            let max_speed = sway::max_relative_speed(self.cfg.hoist.max);
+            Sway::new(
+                &self.pose.tip,
+                &self.pose.hook,
+                q[3],
+                self.cfg.hook_radius,
+                max_speed,
+            )
+        });
+        self.checks = 0;
         self.distance = kinematics::distance(&self.pose.hook, &self.goal);
         self.steps = 0;
         self.limit_hits = 0;
@@ -441,22 +555,19 @@ impl Env for Crane {
         let motions: [JointMotion; 4] = std::array::from_fn(|i| {
             JointMotion::step(joints[i], self.q[i], self.v[i], f64::from(action[i]), dt)
         });
-        let mut n = self.substeps(&motions);
-        if self.sway.is_some() {
-            n = n.max(SWAY_SUBSTEPS);
-        }
+        // The swing first (it does not depend on the checks), then the checks along it.
+        let swing = self.swing(&motions);
+        let n = match &swing {
+            Some((_, fastest)) => self.checks(&motions, *fastest),
+            None => self.substeps(&motions),
+        };
+        self.checks = n;
         let mut collided = false;
         for k in 1..=n {
-            let q: Joints = if k == n {
-                motions.map(|m| m.q_new)
-            } else {
-                let t = dt * k as f64 / n as f64;
-                let joints = self.cfg.joints();
-                std::array::from_fn(|i| motions[i].at(joints[i], t))
-            };
+            let q = self.joints_at(&motions, k, n);
             self.pose = forward(&self.cfg, &q);
-            if let Some(sway) = &mut self.sway {
-                self.pose.hook = sway.advance(&self.pose.tip, q[3], dt / n as f64);
+            if let Some((swing, _)) = &swing {
+                self.pose.hook = swing_hook(swing, &self.pose.tip, k, n);
             }
             if self.contacts_at_pose() {
                 // The crane stops where it first touched.

@@ -523,3 +523,251 @@ fn a_config_needing_more_than_the_allowed_checks_is_refused() {
     edge.slew.max_speed = 9.0;
     assert!(Crane::new(edge).is_ok());
 }
+
+/// A sway-mode crane at rest at `q` whose hook hangs straight below the tip moving at
+/// `velocity`, in the scene of `cfg`; the goal is out of the way.
+fn swinging(cfg: CraneConfig, q: [f64; 4], velocity: Point) -> Crane {
+    let mut env = Crane::new(cfg).unwrap();
+    env.reset(Some(0), &opts(Some(q), Some([-0.4, 2.6, 0.3])))
+        .unwrap();
+    let c = env.config().clone();
+    env.sway = Some(Sway::with_velocity(
+        &env.tip(),
+        &env.hook(),
+        velocity,
+        q[3],
+        c.hook_radius as f32,
+        sway::max_relative_speed(c.hoist.max),
+    ));
+    env
+}
+
+/// Where the swinging hook of [`swinging`] is at the ends of the first step's physics steps
+/// (index 0: the start), with the crane at rest.
+fn swing_points(cfg: &CraneConfig, q: [f64; 4], velocity: Point) -> Vec<Point> {
+    let pose = forward(cfg, &q);
+    let max = sway::max_relative_speed(cfg.hoist.max);
+    let mut s = Sway::with_velocity(
+        &pose.tip,
+        &pose.hook,
+        velocity,
+        q[3],
+        cfg.hook_radius as f32,
+        max,
+    );
+    let h = cfg.dt_s / SWAY_SUBSTEPS as f64;
+    let mut points = vec![s.hook()];
+    points.extend((0..SWAY_SUBSTEPS).map(|_| s.advance(&pose.tip, q[3], h)));
+    points
+}
+
+/// A swinging hook grazes the top edge of a 1 cm plate 3 mm deep, between two physics steps and
+/// with the joints at rest. The checks follow the hook's own speed, so the step sees it, as the
+/// default mode sees any graze deeper than 2 mm; checks only at the physics steps (all the
+/// joints' speeds asked for) would not, since the hook is clear of the plate at every one.
+#[test]
+fn crane_sway_a_swinging_hook_grazing_an_edge_is_seen() {
+    // Boom out and up, a 4 m rope: the hook hangs at z = 0.69 and swings at 6 m/s along the
+    // slew direction, 0.075 m per physics step.
+    let q = [-0.5, 1.0, 2.5, 4.0];
+    let velocity = [6.0 * 0.5f64.sin(), 6.0 * 0.5f64.cos(), 0.0];
+    let base = CraneConfig {
+        sway: true,
+        ..CraneConfig::default()
+    };
+    let p = swing_points(&base, q, velocity);
+    let mid: Point = std::array::from_fn(|i| (p[1][i] + p[2][i]) / 2.0);
+    let yaw = (p[2][1] - p[1][1]).atan2(p[2][0] - p[1][0]);
+    let (half_t, half_w) = (0.005, 0.1);
+    // A plate across the path from the ground to `top`, centred under the midpoint.
+    let plate = |top: f64| ObstacleConfig {
+        centre: [mid[0], mid[1], top / 2.0],
+        half_extents: [half_t, half_w, top / 2.0],
+        yaw,
+    };
+    let gap = |top: f64, x: &Point| {
+        let (dx, dy) = (x[0] - mid[0], x[1] - mid[1]);
+        let (along, across) = (
+            dx * yaw.cos() + dy * yaw.sin(),
+            -dx * yaw.sin() + dy * yaw.cos(),
+        );
+        let out = [
+            (along.abs() - half_t).max(0.0),
+            (across.abs() - half_w).max(0.0),
+            (x[2] - top).max(0.0),
+        ];
+        (out[0] * out[0] + out[1] * out[1] + out[2] * out[2]).sqrt() - base.hook_radius
+    };
+    let top = mid[2] - base.hook_radius + 0.003;
+    assert!((gap(top, &mid) + 0.003).abs() < 1e-9);
+    for (k, x) in p.iter().enumerate() {
+        assert!(
+            gap(top, x) > 0.001,
+            "clear at physics step {k}: {}",
+            gap(top, x)
+        );
+    }
+    let with_plate = |top: f64| CraneConfig {
+        obstacles: vec![plate(top)],
+        ..base.clone()
+    };
+    let mut env = swinging(with_plate(top), q, velocity);
+    let s = env.step(&[0.0; 4]).unwrap();
+    assert!(s.terminated, "the graze was missed");
+    assert_eq!(s.info.events, ["collision:hook-obstacle_0"]);
+    // Stopped between the two physics steps, where it first touched.
+    let hook = env.hook();
+    let (a, b) = (
+        kinematics::distance(&p[1], &hook),
+        kinematics::distance(&hook, &p[2]),
+    );
+    assert!(a > 0.0 && b > 0.0 && (a + b - kinematics::distance(&p[1], &p[2])).abs() < 1e-6);
+    assert!(gap(top, &hook) <= 0.0 && gap(top, &hook) > -0.002);
+    // The checks were sized by the swing: 6 m/s over 0.05 s in steps of at most 0.0126 m.
+    assert_eq!(
+        env.last_checks(),
+        (6.0f64 * 0.05 / env.substep_travel).ceil() as usize
+    );
+    // 3 mm lower the plate is clear.
+    let mut env = swinging(with_plate(top - 0.006), q, velocity);
+    let s = env.step(&[0.0; 4]).unwrap();
+    assert!(!s.done(), "{:?}", s.info.events);
+}
+
+/// Between two collision checks of a sway-mode step no point of the tip or the swinging hook
+/// (so none of the rope between them) moves more than the check spacing, at random bang-bang
+/// commands and with a hook thrown faster than its speed limit.
+#[test]
+fn crane_sway_checks_follow_the_hook() {
+    let mut env = sway_env();
+    let joints: Vec<JointLimits> = env.config().joints().map(|j| j.clone()).to_vec();
+    let spacing = env.substep_travel;
+    let mut rng = Rng::seed_from(8);
+    env.reset(Some(3), &ResetOptions::default()).unwrap();
+    let mut a = [0f32; 4];
+    let (mut most, mut fastest_seen) = (0, 0.0f64);
+    for i in 0..600 {
+        if i % 15 == 0 {
+            a = std::array::from_fn(|_| if rng.uniform() < 0.5 { -1.0 } else { 1.0 });
+        }
+        if i == 300 {
+            // A hook thrown at 30 m/s: held to √(2 g · 5.5) = 10.4 m/s from the first physics
+            // step on.
+            let c = env.config().clone();
+            env.sway = Some(Sway::with_velocity(
+                &env.tip(),
+                &env.hook(),
+                [30.0, 0.0, 0.0],
+                env.joints()[3],
+                c.hook_radius as f32,
+                sway::max_relative_speed(c.hoist.max),
+            ));
+        }
+        let mut probe = env.clone();
+        let motions: [JointMotion; 4] = std::array::from_fn(|j| {
+            JointMotion::step(
+                &joints[j],
+                env.q[j],
+                env.v[j],
+                f64::from(a[j]),
+                env.cfg.dt_s,
+            )
+        });
+        let (swing, fastest) = probe.swing(&motions).unwrap();
+        assert!(fastest <= 10.39 * (1.0 + 1e-6), "step {i}: {fastest} m/s");
+        fastest_seen = fastest_seen.max(fastest);
+        let n = probe.checks(&motions, fastest);
+        most = most.max(n);
+        let (mut tip, mut hook) = (probe.pose.tip, probe.pose.hook);
+        for k in 1..=n {
+            let q = probe.joints_at(&motions, k, n);
+            let t = forward(&probe.cfg, &q).tip;
+            let h = swing_hook(&swing, &t, k, n);
+            let moved = kinematics::distance(&t, &tip).max(kinematics::distance(&h, &hook));
+            assert!(
+                moved <= spacing * (1.0 + 1e-6),
+                "step {i} check {k}/{n}: {moved}"
+            );
+            (tip, hook) = (t, h);
+        }
+        if env.step(&a).unwrap().done() {
+            env.reset(None, &ResetOptions::default()).unwrap();
+        }
+    }
+    assert!(fastest_seen > 10.0, "the thrown hook: {fastest_seen} m/s");
+    assert!(
+        most <= MAX_SUBSTEPS && most > 40,
+        "most checks in a step: {most}"
+    );
+}
+
+/// The swing is the same however many collision checks a step takes: a thicker rope (coarser
+/// checks, 0.0179 m apart instead of 0.0126 m) and a thinner boom leave every hook position bit
+/// for bit as it was.
+#[test]
+fn crane_sway_the_swing_does_not_depend_on_the_checks() {
+    let thin = CraneConfig {
+        sway: true,
+        include_hook: true,
+        rope_radius: 0.02,
+        boom_radius: 0.04,
+        ..CraneConfig::default()
+    };
+    let (mut a, mut b) = (sway_env(), Crane::new(thin).unwrap());
+    let start = opts(Some([-1.0, 0.6, 1.0, 1.5]), Some(GOAL));
+    a.reset(Some(0), &start).unwrap();
+    b.reset(Some(0), &start).unwrap();
+    let mut differ = 0;
+    for i in 0..80 {
+        let act = if i < 20 {
+            [1.0, 0.5, 0.0, -0.5]
+        } else {
+            [0.0; 4]
+        };
+        let (sa, sb) = (a.step(&act).unwrap(), b.step(&act).unwrap());
+        assert!(!sa.done() && !sb.done(), "step {i}: {:?}", sa.info.events);
+        assert_eq!(a.hook(), b.hook(), "step {i}");
+        differ += usize::from(a.last_checks() != b.last_checks());
+    }
+    assert!(differ > 10, "the check counts differ in {differ} steps");
+}
+
+/// Sway mode sizes the worst case with the hook at its speed limit: a longer rope that the
+/// default mode takes needs more than 64 checks a step there and is refused, naming it.
+#[test]
+fn crane_sway_a_config_whose_swing_needs_too_many_checks_is_refused() {
+    let sway = |hoist_max: f64| {
+        let mut c = CraneConfig {
+            sway: true,
+            ..CraneConfig::default()
+        };
+        c.hoist.max = hoist_max;
+        c
+    };
+    // 5.5 m: 0.234 m for the joints + 10.39 · 0.05 for the hook over 0.0126 m: 60 checks.
+    assert!(Crane::new(sway(5.5)).is_ok());
+    // 7 m: 11.72 m/s, 65 checks.
+    let err = Crane::new(sway(7.0)).err().expect("refused").to_string();
+    assert!(
+        err.contains("swinging hook") && err.contains("hoist.max") && err.contains("65"),
+        "{err}"
+    );
+    assert!(Crane::new(CraneConfig {
+        sway: false,
+        ..sway(7.0)
+    })
+    .is_ok());
+}
+
+/// Sway mode replays under its own version, so its change leaves the default mode's
+/// checkpoints resumable.
+#[test]
+fn crane_sway_has_its_own_replay_version() {
+    let sway = CraneConfig {
+        sway: true,
+        ..CraneConfig::default()
+    };
+    assert_eq!(replay_version(&CraneConfig::default()), REPLAY_VERSION);
+    assert_eq!(replay_version(&sway), SWAY_REPLAY_VERSION);
+    assert_ne!(SWAY_REPLAY_VERSION, REPLAY_VERSION);
+}
