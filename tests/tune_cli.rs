@@ -176,3 +176,54 @@ fn workers_share_one_study() {
         .count();
     assert_eq!(lines, 5);
 }
+
+#[test]
+fn a_study_holds_tune_trials_or_sweep_runs_never_both() {
+    let dir = tmp("tune-mixed");
+    let cfg = tiny(&dir, SPACE);
+    let train_only = dir.join("train.toml");
+    let text_cfg = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&train_only, text_cfg.split("[tune]").next().unwrap()).unwrap();
+    let db = dir.join("study.db");
+    let tune = |study: &str| {
+        bin()
+            .args(["tune", "--trials", "1", "--study", study, "--config"])
+            .arg(&cfg)
+            .arg("--storage")
+            .arg(&db)
+            .arg("--out")
+            .arg(dir.join(format!("tune-{study}")))
+            .output()
+            .unwrap()
+    };
+    let sweep = |study: &str| {
+        bin()
+            .args(["eval", "--seeds", "1", "--episodes", "1", "--jobs", "1"])
+            .args(["--set", "train.total_timesteps=512", "--study", study])
+            .arg("--config")
+            .arg(&train_only)
+            .arg("--storage")
+            .arg(&db)
+            .arg("--out")
+            .arg(dir.join(format!("sweep-{study}")))
+            .output()
+            .unwrap()
+    };
+    let o = tune("t");
+    assert!(o.status.success(), "{}", text(&o));
+    let o = sweep("s");
+    assert!(o.status.success(), "{}", text(&o));
+    for (o, want) in [
+        (sweep("t"), "not sweep runs"),
+        (tune("s"), "holds the runs of a sweep"),
+    ] {
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(want), "{err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    }
+    assert!(
+        !dir.join("sweep-t").exists(),
+        "the refused sweep wrote its folder"
+    );
+}

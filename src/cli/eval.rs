@@ -114,14 +114,20 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
             .map(parse_deterministic)
             .transpose()?,
     };
+    // A study that cannot take the sweep is refused before the sweep folder is written.
+    let queue = match (&args.storage, &args.study) {
+        (Some(at), Some(name)) => {
+            let at = Location::parse(at)?;
+            Some((SweepQueue::open(&at, name)?, at, name))
+        }
+        _ => None,
+    };
     let (dir, runs) = match &args.config {
         Some(config) => plan_sweep(args, config)?,
         None => plan_runs(args)?,
     };
-    let failures = match (&args.storage, &args.study) {
-        (Some(at), Some(name)) => {
-            let at = Location::parse(at)?;
-            let mut q = SweepQueue::open(&at, name)?;
+    let failures = match queue {
+        Some((mut q, at, name)) => {
             let new = q.enqueue(&dir, &runs, scoring.deterministic)?;
             eprintln!(
                 "study `{name}` in {at}: {} runs enqueued, {} already there",

@@ -92,6 +92,19 @@ impl SweepQueue {
     pub fn open(at: &Location, name: &str) -> Result<Self> {
         let mut storage = Storage::open(at)?;
         let study = storage.study(name, Direction::Maximize)?;
+        if storage
+            .trials(study)?
+            .iter()
+            .any(|t| QueuedRun::of(t).is_none())
+        {
+            return Err(Error::Storage {
+                at: at.to_string(),
+                message: format!(
+                    "study `{name}` holds trials that are not sweep runs (a tune?); give the \
+                     sweep its own --study"
+                ),
+            });
+        }
         let heart = Heartbeat::start(at, HEARTBEAT_S);
         Ok(SweepQueue {
             storage,

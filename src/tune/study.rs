@@ -96,6 +96,20 @@ impl Study {
         }
         let mut storage = Storage::open(&opts.storage)?;
         let study_id = storage.study(&opts.name, t.direction)?;
+        let runs = storage.trials(study_id)?;
+        if runs
+            .iter()
+            .any(|r| r.system_attrs.contains_key(crate::eval::queue::RUN_ATTR))
+        {
+            return Err(Error::Storage {
+                at: opts.storage.to_string(),
+                message: format!(
+                    "study `{}` holds the runs of a sweep (`eval --storage`); give the tune \
+                     its own --study",
+                    opts.name
+                ),
+            });
+        }
         let n_evals = match base.train.eval_freq {
             0 => 0,
             f => base.train.total_timesteps.saturating_sub(1) / f,
