@@ -340,6 +340,76 @@ impl CustomOp1 for Unary {
     }
 }
 
+/// `x` clamped to [lo, hi] element-wise, the gradient passed where lo ≤ x ≤ hi and 0 beyond;
+/// with `mask`, the 1-or-0 gradient mask itself. One op where candle's clamp, eq and
+/// where_cond took four: that cost the squashed Gaussian's minibatch 3.7× in its log-prob and
+/// entropy (`cargo bench --bench ppo_update`, dist_fused).
+#[derive(Clone, Copy)]
+struct Clamp {
+    lo: f64,
+    hi: f64,
+    mask: bool,
+}
+
+impl Clamp {
+    #[inline]
+    fn f64(self, x: f64) -> f64 {
+        match self.mask {
+            false => x.clamp(self.lo, self.hi),
+            true if (self.lo..=self.hi).contains(&x) => 1.0,
+            true => 0.0,
+        }
+    }
+}
+
+impl CustomOp1 for Clamp {
+    fn name(&self) -> &'static str {
+        if self.mask {
+            "clamp_mask"
+        } else {
+            "clamp_passing"
+        }
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let op = *self;
+        let out = match storage {
+            CpuStorage::F64(v) => CpuStorage::F64(unary_map(v, layout, |x| op.f64(x))),
+            CpuStorage::F32(v) => {
+                CpuStorage::F32(unary_map(v, layout, |x| op.f64(x as f64) as f32))
+            }
+            other => {
+                return Err(candle_core::Error::UnsupportedDTypeForOp(
+                    candle_core::backend::BackendStorage::dtype(other),
+                    self.name(),
+                ))
+            }
+        };
+        Ok((out, layout.shape().clone()))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        if self.mask {
+            return Err(candle_core::Error::BackwardNotSupported { op: "clamp_mask" });
+        }
+        let mask = arg.apply_op1(Clamp {
+            mask: true,
+            ..*self
+        })?;
+        Ok(Some(grad_res.mul(&mask)?))
+    }
+}
+
+/// `x` clamped to [lo, hi]; the gradient is 1 inside the closed range, 0 beyond, so inside it
+/// is `x` itself, value and gradient bit for bit.
+pub fn clamp_passing(x: &Tensor, lo: f64, hi: f64) -> Result<Tensor> {
+    x.apply_op1(Clamp {
+        lo,
+        hi,
+        mask: false,
+    })
+}
+
 /// lnΓ(x), element-wise; the gradient is ψ(x).
 pub fn lgamma(x: &Tensor) -> Result<Tensor> {
     x.apply_op1(Unary(Kind::LnGamma))

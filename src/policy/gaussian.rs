@@ -53,9 +53,7 @@ fn clamp_log_std(log_std: f64) -> (f64, f64) {
 /// bound (with none) outside. Inside it is the input itself, so values and gradients are bit for
 /// bit those without the clamp.
 fn clamp_log_std_tensor(log_std: &Tensor) -> Result<Tensor> {
-    let clamped = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)?.detach();
-    let inside = clamped.eq(log_std)?;
-    inside.where_cond(log_std, &clamped)
+    ops::clamp_passing(log_std, LOG_STD_MIN, LOG_STD_MAX)
 }
 
 /// `ln(1 - tanh² u) = 2 (ln 2 - u - softplus(-2u))`, exact for every u.
