@@ -227,3 +227,30 @@ fn a_study_holds_tune_trials_or_sweep_runs_never_both() {
         "the refused sweep wrote its folder"
     );
 }
+
+#[test]
+fn a_missing_required_flag_is_named_on_the_one_line() {
+    for (args, want) in [
+        (vec!["tune"], "--config"),
+        (
+            vec![
+                "eval",
+                "--config",
+                "configs/lunar-gaussian.toml",
+                "--storage",
+                "x.db",
+            ],
+            "--study",
+        ),
+    ] {
+        let o = bin()
+            .args(&args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.contains("not provided") && err.contains(want), "{err}");
+    }
+}

@@ -58,8 +58,20 @@ pub fn main() -> ExitCode {
         Err(e) if e.use_stderr() => {
             // clap's first line names the flag and what is wrong; the rest is advice.
             let text = e.render().to_string();
-            let first = text.lines().next().unwrap_or("error: bad arguments");
-            eprintln!("crane-rl: {first}");
+            let mut lines = text.lines().filter(|l| !l.trim().is_empty());
+            let first = lines.next().unwrap_or("error: bad arguments");
+            // "the following required arguments were not provided:" names them on the next lines.
+            let named: Vec<&str> = match first.ends_with(':') {
+                true => lines
+                    .take_while(|l| l.starts_with(' '))
+                    .map(str::trim)
+                    .collect(),
+                false => Vec::new(),
+            };
+            match named.is_empty() {
+                true => eprintln!("crane-rl: {first}"),
+                false => eprintln!("crane-rl: {first} {}", named.join(", ")),
+            }
             return ExitCode::from(2);
         }
         Err(e) => {
