@@ -24,7 +24,7 @@ spec:
       containers:
         - name: worker
           image: ghcr.io/your-org/crane-rl:latest   # the binary built from this repository
-          workingDir: /work
+          workingDir: /srv/crane-rl
           command: ["crane-rl"]
           args:
             - tune
@@ -32,7 +32,7 @@ spec:
             - --trials=100
             - --storage=$(CRANE_RL_STORAGE)
             - --study=crane-beta
-            - --out=/work/runs/tune-crane-beta
+            - --out=runs/tune-crane-beta
           # For a sweep enqueued by `crane-rl eval --storage ... --study NAME`:
           #   args: [worker, --storage=$(CRANE_RL_STORAGE), --study=NAME, --jobs=1]
           env:
@@ -46,7 +46,7 @@ spec:
             requests: { cpu: "1", memory: 2Gi }
             limits: { cpu: "1", memory: 2Gi }
           volumeMounts:
-            - { name: work, mountPath: /work }
+            - { name: work, mountPath: /srv/crane-rl }
       volumes:
         - name: work
           persistentVolumeClaim: { claimName: crane-rl-work }

@@ -98,14 +98,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
             args.episodes
         )));
     }
-    let jobs = args.jobs.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
-    if jobs == 0 {
-        return Err(Error::usage("--jobs 0: at least one training at a time"));
-    }
+    let jobs = trainings_at_once(args.jobs)?;
     let scoring = Scoring {
         episodes: args.episodes,
         deterministic: args
@@ -165,6 +158,19 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
         runs.len(),
         names.join("; ")
     )))
+}
+
+/// `--jobs`: trainings at once, by default one per core.
+pub fn trainings_at_once(jobs: Option<usize>) -> Result<usize> {
+    let jobs = jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    if jobs == 0 {
+        return Err(Error::usage("--jobs 0: at least one training at a time"));
+    }
+    Ok(jobs)
 }
 
 /// The sweep folder and its jobs for `--config`.

@@ -5,7 +5,7 @@
 use std::io::Write;
 
 use super::emit;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::tune::db::Location;
 
 #[derive(clap::Args, Debug)]
@@ -24,14 +24,7 @@ pub struct WorkerArgs {
 
 pub fn run(args: &WorkerArgs, out: &mut dyn Write) -> Result<()> {
     let at = Location::parse(&args.storage)?;
-    let jobs = args.jobs.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
-    if jobs == 0 {
-        return Err(Error::usage("--jobs 0: at least one training at a time"));
-    }
+    let jobs = super::eval::trainings_at_once(args.jobs)?;
     super::eval::work_queue(&at, &args.study, jobs)?;
     emit(
         out,

@@ -73,8 +73,6 @@ pub struct Done {
 
 /// Where a sweep's trials stand.
 pub struct QueueStatus {
-    /// Runs finished.
-    pub done: usize,
     /// Runs that failed and were not redone, with the reason.
     pub failed: Vec<(QueuedRun, String)>,
     /// Runs still waiting or running.
@@ -209,10 +207,6 @@ impl SweepQueue {
             mine.iter()
                 .any(|(t, q)| t.state == TrialState::Complete && q == r)
         };
-        let done = mine
-            .iter()
-            .filter(|(t, _)| t.state == TrialState::Complete)
-            .count();
         let open = mine
             .iter()
             .filter(|(t, _)| matches!(t.state, TrialState::Waiting | TrialState::Running))
@@ -228,7 +222,7 @@ impl SweepQueue {
                 failed.push((r.clone(), why.to_owned()));
             }
         }
-        Ok(QueueStatus { done, failed, open })
+        Ok(QueueStatus { failed, open })
     }
 }
 

@@ -289,6 +289,26 @@ impl Kind {
     }
 }
 
+/// `f` element-wise on an f64 tensor, or on an f32 one through f64; other types refused.
+fn map_in_f64(
+    storage: &CpuStorage,
+    layout: &Layout,
+    name: &'static str,
+    f: impl Fn(f64) -> f64,
+) -> Result<(CpuStorage, Shape)> {
+    let out = match storage {
+        CpuStorage::F64(v) => CpuStorage::F64(unary_map(v, layout, &f)),
+        CpuStorage::F32(v) => CpuStorage::F32(unary_map(v, layout, |x| f(x as f64) as f32)),
+        other => {
+            return Err(candle_core::Error::UnsupportedDTypeForOp(
+                candle_core::backend::BackendStorage::dtype(other),
+                name,
+            ))
+        }
+    };
+    Ok((out, layout.shape().clone()))
+}
+
 /// An element-wise op on f32 or f64 tensors.
 struct Unary(Kind);
 
@@ -300,7 +320,6 @@ impl CustomOp1 for Unary {
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         let kind = self.0;
         let out = match storage {
-            CpuStorage::F64(v) => CpuStorage::F64(unary_map(v, layout, |x| kind.f64(x))),
             CpuStorage::F32(v) if kind == Kind::Tanh => {
                 CpuStorage::F32(unary_map(v, layout, fast_tanh_f32))
             }
@@ -309,15 +328,7 @@ impl CustomOp1 for Unary {
                     x.max(0.0) + (-x.abs()).exp().ln_1p()
                 }))
             }
-            CpuStorage::F32(v) => {
-                CpuStorage::F32(unary_map(v, layout, |x| kind.f64(x as f64) as f32))
-            }
-            other => {
-                return Err(candle_core::Error::UnsupportedDTypeForOp(
-                    candle_core::backend::BackendStorage::dtype(other),
-                    kind.name(),
-                ))
-            }
+            other => return map_in_f64(other, layout, kind.name(), |x| kind.f64(x)),
         };
         Ok((out, layout.shape().clone()))
     }
@@ -373,19 +384,7 @@ impl CustomOp1 for Clamp {
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         let op = *self;
-        let out = match storage {
-            CpuStorage::F64(v) => CpuStorage::F64(unary_map(v, layout, |x| op.f64(x))),
-            CpuStorage::F32(v) => {
-                CpuStorage::F32(unary_map(v, layout, |x| op.f64(x as f64) as f32))
-            }
-            other => {
-                return Err(candle_core::Error::UnsupportedDTypeForOp(
-                    candle_core::backend::BackendStorage::dtype(other),
-                    self.name(),
-                ))
-            }
-        };
-        Ok((out, layout.shape().clone()))
+        map_in_f64(storage, layout, self.name(), |x| op.f64(x))
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {

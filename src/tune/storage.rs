@@ -583,11 +583,6 @@ impl Storage {
         Ok(s)
     }
 
-    /// Where the study lives (a password never shows).
-    pub fn location(&self) -> &Location {
-        &self.at
-    }
-
     /// A failure while opening: the user's storage argument is wrong (exit 2).
     fn open_err(&self, e: DbError) -> Error {
         Error::Storage {
@@ -744,7 +739,7 @@ impl Storage {
         // do not queue behind each other's samplers.
         let claimed = self.write(Lock::Study(study), |db| {
             let states = db.query(
-                "SELECT trial_id, CAST(state AS TEXT) FROM trials WHERE study_id = ?1
+                "SELECT trial_id, CAST(state AS TEXT), number FROM trials WHERE study_id = ?1
                  ORDER BY number, trial_id",
                 &[study.into()],
             )?;
@@ -763,29 +758,20 @@ impl Storage {
             let waiting = states
                 .iter()
                 .find(|r| state(r) == Some(TrialState::Waiting))
-                .and_then(|r| r[0].int());
+                .map(|r| Claimed {
+                    trial_id: r[0].int().unwrap_or(0),
+                    number: r[2].int().unwrap_or(0) as u64,
+                });
+            let was_waiting = waiting.is_some();
             let c = match waiting {
-                Some(id) => {
-                    db.execute(
-                        "UPDATE trials SET state = ?2, datetime_start = ?3 WHERE trial_id = ?1",
-                        &[id.into(), "RUNNING".into(), now_utc().into()],
-                    )?;
-                    let number = db
-                        .query_one(
-                            "SELECT number FROM trials WHERE trial_id = ?1",
-                            &[id.into()],
-                        )?
-                        .and_then(|v| v.int())
-                        .unwrap_or(0);
-                    Claimed {
-                        trial_id: id,
-                        number: number as u64,
-                    }
+                Some(w) => claim(db, w)?,
+                None => {
+                    let c = insert_trial(db, study, TrialState::Running, Some(now_utc()))?;
+                    beat(db, c.trial_id)?;
+                    c
                 }
-                None => insert_trial(db, study, TrialState::Running, Some(now_utc()))?,
             };
-            beat(db, c.trial_id)?;
-            Ok(Ok((c, waiting.is_some())))
+            Ok(Ok((c, was_waiting)))
         })?;
         let (claimed, was_waiting) = match claimed {
             Ok(c) => c,
@@ -825,7 +811,13 @@ impl Storage {
             let all = load_trials(db, study)?;
             let mine = || all.iter().filter(|t| wanted(t));
             if let Some(w) = mine().find(|t| t.state == TrialState::Waiting) {
-                let c = claim(db, w)?;
+                let c = claim(
+                    db,
+                    Claimed {
+                        trial_id: w.trial_id,
+                        number: w.number,
+                    },
+                )?;
                 return Ok((Ask::Run(c), Some(w.clone())));
             }
             if mine().any(|t| t.state == TrialState::Running) {
@@ -921,16 +913,13 @@ impl Storage {
 }
 
 /// Marks a WAITING trial RUNNING, with a first heartbeat.
-fn claim(db: &mut Db, w: &TrialRecord) -> DbResult<Claimed> {
+fn claim(db: &mut Db, w: Claimed) -> DbResult<Claimed> {
     db.execute(
         "UPDATE trials SET state = ?2, datetime_start = ?3 WHERE trial_id = ?1",
         &[w.trial_id.into(), "RUNNING".into(), now_utc().into()],
     )?;
     beat(db, w.trial_id)?;
-    Ok(Claimed {
-        trial_id: w.trial_id,
-        number: w.number,
-    })
+    Ok(w)
 }
 
 /// Writes a trial's heartbeat (its first, or a newer one).
