@@ -6,9 +6,10 @@
 //! forward pass is one tiled product plus a pass over the output, and the backward pass
 //! `dz = g ⊙ act'(y)`, `dx = dz·Wᵀ`, `dW = xᵀ·dz`, `db = Σ dz` is three products.
 
-use candle_core::{CpuStorage, CustomOp3, DType, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp3, DType, Layout, Result, Shape, Storage, Tensor};
 
-use super::matmul::{gemm, to_row_major, transpose};
+use super::gemm::{gemm, View};
+use super::matmul::view;
 use super::ops::scalar::fast_tanh_f32;
 
 /// What follows the affine map.
@@ -26,13 +27,21 @@ pub fn dense(x: &Tensor, w: &Tensor, b: &Tensor, act: Act) -> Result<Tensor> {
 
 struct Dense(Act);
 
-fn f32s<'a>(s: &'a CpuStorage, l: &Layout) -> Result<std::borrow::Cow<'a, [f32]>> {
+fn f32s<'a>(s: &'a CpuStorage, l: &Layout) -> Result<View<'a>> {
     match s {
-        CpuStorage::F32(v) => to_row_major(v, l),
+        CpuStorage::F32(v) => view(v, l),
         _ => Err(candle_core::Error::UnsupportedDTypeForOp(
             DType::F64,
             "dense",
         )),
+    }
+}
+
+/// A tensor's f32 values as a strided view, borrowed.
+fn host<'a>(s: &'a Storage, l: &Layout) -> Result<View<'a>> {
+    match s {
+        Storage::Cpu(c) => f32s(c, l),
+        _ => Err(candle_core::Error::Msg("dense runs on the CPU".into())),
     }
 }
 
@@ -63,9 +72,8 @@ impl CustomOp3 for Dense {
                 ))
             }
         };
-        let (m, k) = (l1.dims()[0], l1.dims()[1]);
-        let n = l2.dims()[1];
-        if l2.dims()[0] != k || b.len() != n {
+        let (m, k, n) = (x.rows, x.cols, w.cols);
+        if w.rows != k || b.len() != n {
             return Err(candle_core::Error::Msg(format!(
                 "dense: x {:?}, W {:?}, b {:?} do not fit",
                 l1.dims(),
@@ -74,7 +82,7 @@ impl CustomOp3 for Dense {
             )));
         }
         let mut y = vec![0f32; m * n];
-        gemm(m, n, k, &x, &w, &mut y);
+        gemm(x, w, &mut y);
         for row in y.chunks_mut(n) {
             for (v, bias) in row.iter_mut().zip(b) {
                 *v += bias;
@@ -98,25 +106,38 @@ impl CustomOp3 for Dense {
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (m, k) = x.dims2()?;
         let n = w.dim(1)?;
-        let yv = y.flatten_all()?.to_vec1::<f32>()?;
+        // The inputs are read in place (copying W and x each minibatch cost as much as a
+        // product at 64 rows); only dz, which is written, is a new buffer.
         let mut dz = g.flatten_all()?.to_vec1::<f32>()?;
+        let (ys, yl) = y.storage_and_layout();
+        if !yl.is_contiguous() {
+            // y is this op's own output, made contiguous in cpu_fwd.
+            return Err(candle_core::Error::RequiresContiguous { op: "dense" });
+        }
+        let yv = &host(&ys, yl)?.data[..m * n];
         match self.0 {
             Act::Identity => {}
-            Act::Tanh => dz.iter_mut().zip(&yv).for_each(|(d, y)| *d *= 1.0 - y * y),
-            Act::Relu => dz.iter_mut().zip(&yv).for_each(|(d, y)| {
+            Act::Tanh => dz.iter_mut().zip(yv).for_each(|(d, y)| *d *= 1.0 - y * y),
+            Act::Relu => dz.iter_mut().zip(yv).for_each(|(d, y)| {
                 if *y <= 0.0 {
                     *d = 0.0
                 }
             }),
         }
-        let xv = x.flatten_all()?.to_vec1::<f32>()?;
-        let wv = w.flatten_all()?.to_vec1::<f32>()?;
-        // dx = dz · Wᵀ   [m, n]·[n, k]
-        let mut dx = vec![0f32; m * k];
-        gemm(m, k, n, &dz, &transpose(&wv, k, n), &mut dx);
+        let (xs, xl) = x.storage_and_layout();
+        let (ws, wl) = w.storage_and_layout();
+        let (xv, wv) = (host(&xs, xl)?, host(&ws, wl)?);
+        // dx = dz · Wᵀ   [m, n]·[n, k], skipped when x is not tracked (the observations).
+        let dx = if x.track_op() {
+            let mut dx = vec![0f32; m * k];
+            gemm(View::rows(&dz, m, n), wv.t(), &mut dx);
+            Some(Tensor::from_vec(dx, (m, k), x.device())?)
+        } else {
+            None
+        };
         // dW = xᵀ · dz   [k, m]·[m, n]
         let mut dw = vec![0f32; k * n];
-        gemm(k, n, m, &transpose(&xv, m, k), &dz, &mut dw);
+        gemm(xv.t(), View::rows(&dz, m, n), &mut dw);
         let mut db = vec![0f32; n];
         for row in dz.chunks(n) {
             for (s, d) in db.iter_mut().zip(row) {
@@ -125,7 +146,7 @@ impl CustomOp3 for Dense {
         }
         let dev = x.device();
         Ok((
-            Some(Tensor::from_vec(dx, (m, k), dev)?),
+            dx,
             Some(Tensor::from_vec(dw, (k, n), dev)?),
             Some(Tensor::from_vec(db, b.shape(), dev)?),
         ))
@@ -200,6 +221,20 @@ mod tests {
                     );
                     assert!(d < 1e-3, "{act:?} {m}x{k}x{n}: d{name} off by {d}");
                 }
+                // Observations are not tracked: no dx, the same dW.
+                let obs = x.as_tensor().detach();
+                let gd = (dense(&obs, w.as_tensor(), b.as_tensor(), act).unwrap() * &wt)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .backward()
+                    .unwrap();
+                assert!(gd.get(&obs).is_none());
+                let dw = max_diff(
+                    gd.get(w.as_tensor()).unwrap(),
+                    go.get(w.as_tensor()).unwrap(),
+                );
+                assert_eq!(dw, 0.0, "{act:?} {m}x{k}x{n}");
             }
         }
     }

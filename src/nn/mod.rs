@@ -4,11 +4,12 @@
 //! [`ops`] holds the special functions candle lacks (lnΓ, ψ, ψ′, log1p, expm1, log1mexp,
 //! softplus, a fast tanh), each with its backward pass; the distributions in
 //! [`crate::policy`] build on them. [`matmul`] and [`dense`] exist because candle's per-op cost,
-//! not arithmetic, dominates PPO's 64-row minibatches. [`network`] is the actor (one head per
+//! not arithmetic, dominates PPO's 64-row minibatches; both multiply with [`gemm`]. [`network`] is the actor (one head per
 //! distribution parameter) and the critic. This module depends only on [`crate::rng`] (for
 //! initialisation); it knows no distribution family and no environment.
 
 pub mod dense;
+pub mod gemm;
 pub mod matmul;
 pub mod network;
 pub mod ops;

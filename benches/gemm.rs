@@ -1,0 +1,238 @@
+//! The dense layers' products against one core's peak.
+//! Run: `cargo bench --bench gemm` (on an idle machine; one thread).
+//!
+//! The peak is computed, not assumed: vector width (16 f32 lanes with AVX-512, 8 with AVX2) ×
+//! 2 flops per fused multiply-add × FMA units × clock. The clock is the `cpu MHz` of
+//! /proc/cpuinfo; the number of FMA units is the measured throughput of independent fused
+//! multiply-adds divided by one unit's, rounded (one unit retires one vector FMA per cycle).
+//! Then, at the shapes the shipped configs use, each path of `crane_rl::nn::gemm`, the `gemm`
+//! crate (what candle's matmul calls) and `matrixmultiply`, and the dense layer's forward and
+//! backward as training runs them (the candle op, packing and activation included).
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use candle_core::{Device, Tensor, Var};
+use crane_rl::nn::dense::{dense, Act};
+use crane_rl::nn::gemm::{gemm_on, Isa, View};
+use crane_rl::rng::Rng;
+
+/// Median seconds per call over 15 samples of about 30 ms each.
+fn time(mut f: impl FnMut()) -> f64 {
+    let t0 = Instant::now();
+    let mut calls = 0u64;
+    while t0.elapsed() < Duration::from_millis(30) {
+        f();
+        calls += 1;
+    }
+    let per_sample = calls.max(1);
+    let mut samples: Vec<f64> = (0..15)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..per_sample {
+                f();
+            }
+            t.elapsed().as_secs_f64() / per_sample as f64
+        })
+        .collect();
+    samples.sort_by(f64::total_cmp);
+    samples[samples.len() / 2]
+}
+
+fn clock_ghz() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("cpu MHz"))?;
+    let mhz: f64 = line.split(':').nth(1)?.trim().parse().ok()?;
+    Some(mhz / 1000.0)
+}
+
+/// Vector FMAs per second when nothing waits on anything: 24 independent accumulators.
+#[cfg(target_arch = "x86_64")]
+fn fma_per_s(isa: Isa) -> f64 {
+    use std::arch::x86_64::*;
+    const ITERS: usize = 2_000_000;
+    #[target_feature(enable = "avx512f")]
+    unsafe fn zmm(n: usize) -> f32 {
+        let mut acc = [_mm512_set1_ps(1.0); 24];
+        let (x, y) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
+        for _ in 0..n {
+            for a in acc.iter_mut() {
+                *a = _mm512_fmadd_ps(*a, x, y);
+            }
+        }
+        acc.iter().map(|&a| _mm512_reduce_add_ps(a)).sum()
+    }
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn ymm(n: usize) -> f32 {
+        let mut acc = [_mm256_set1_ps(1.0); 12];
+        let (x, y) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));
+        for _ in 0..n {
+            for a in acc.iter_mut() {
+                *a = _mm256_fmadd_ps(*a, x, y);
+            }
+        }
+        let mut out = [0f32; 8];
+        for a in acc {
+            _mm256_storeu_ps(out.as_mut_ptr(), a);
+        }
+        out.iter().sum()
+    }
+    let (per_iter, run): (f64, fn(usize) -> f32) = match isa {
+        // SAFETY: only called for paths `Isa::available` lists.
+        Isa::Avx512 => (24.0, |n| unsafe { zmm(n) }),
+        Isa::Avx2Fma => (12.0, |n| unsafe { ymm(n) }),
+        Isa::Portable => return 0.0,
+    };
+    let s = time(|| {
+        black_box(run(black_box(ITERS / 20)));
+    });
+    per_iter * (ITERS / 20) as f64 / s
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn fma_per_s(_: Isa) -> f64 {
+    0.0
+}
+
+fn random(len: usize, rng: &mut Rng) -> Vec<f32> {
+    (0..len).map(|_| rng.normal() as f32).collect()
+}
+
+/// `(batch, in, out)` of the shipped configs' layers (crane: 16 inputs; LunarLander: 8).
+const SHAPES: [(usize, usize, usize); 9] = [
+    (64, 8, 64),
+    (64, 64, 64),
+    (256, 16, 128),
+    (256, 128, 128),
+    (256, 16, 256),
+    (256, 256, 256),
+    (256, 256, 512),
+    (256, 512, 512),
+    (16, 256, 256),
+];
+
+fn main() {
+    std::env::set_var("RAYON_NUM_THREADS", "1");
+    let ghz = clock_ghz().unwrap_or(f64::NAN);
+    let best = Isa::detected();
+    println!(
+        "clock {ghz:.3} GHz (/proc/cpuinfo), detected path {}",
+        best.name()
+    );
+    let mut peak = f64::NAN;
+    for isa in Isa::available() {
+        if isa == Isa::Portable {
+            continue;
+        }
+        let per_s = fma_per_s(isa);
+        let units = (per_s / (ghz * 1e9)).round().max(1.0);
+        let p = isa.lanes() as f64 * 2.0 * units * ghz;
+        println!(
+            "{}: {:.2} G vector FMA/s measured = {units} unit(s); peak {} lanes x 2 x {units} x {ghz:.2} GHz = {p:.1} GFLOP/s",
+            isa.name(),
+            per_s / 1e9,
+            isa.lanes()
+        );
+        if isa == best {
+            peak = p;
+        }
+    }
+    let mut rng = Rng::seed_from(1);
+    println!("\nproduct C[m,n] = A[m,k]·B[k,n], GFLOP/s (fraction of the {peak:.1} GFLOP/s peak)");
+    println!(
+        "| m×k×n | ours ({}) | ours, each path | gemm crate | matrixmultiply |",
+        best.name()
+    );
+    println!("|---|---|---|---|---|");
+    for (m, k, n) in SHAPES {
+        let (a, b) = (random(m * k, &mut rng), random(k * n, &mut rng));
+        let mut c = vec![0f32; m * n];
+        let flops = 2.0 * (m * k * n) as f64;
+        let gf = |s: f64| flops / s / 1e9;
+        let paths: Vec<String> = Isa::available()
+            .into_iter()
+            .map(|isa| {
+                let s = time(|| gemm_on(isa, View::rows(&a, m, k), View::rows(&b, k, n), &mut c));
+                format!("{} {:.1}", isa.name(), gf(s))
+            })
+            .collect();
+        let ours = gf(time(|| {
+            gemm_on(best, View::rows(&a, m, k), View::rows(&b, k, n), &mut c)
+        }));
+        let crate_gemm = gf(time(|| unsafe {
+            // SAFETY: row-major buffers of the sizes given.
+            gemm::gemm(
+                m,
+                n,
+                k,
+                c.as_mut_ptr(),
+                1,
+                n as isize,
+                false,
+                a.as_ptr(),
+                1,
+                k as isize,
+                b.as_ptr(),
+                1,
+                n as isize,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            )
+        }));
+        let mm = gf(time(|| unsafe {
+            // SAFETY: as above.
+            matrixmultiply::sgemm(
+                m,
+                k,
+                n,
+                1.0,
+                a.as_ptr(),
+                k as isize,
+                1,
+                b.as_ptr(),
+                n as isize,
+                1,
+                0.0,
+                c.as_mut_ptr(),
+                n as isize,
+                1,
+            )
+        }));
+        println!(
+            "| {m}×{k}×{n} | {ours:.1} ({:.0}%) | {} | {crate_gemm:.1} | {mm:.1} |",
+            100.0 * ours / peak,
+            paths.join(", ")
+        );
+    }
+    println!(
+        "\ndense layer tanh(x·W + b) as training runs it (candle op), GFLOP/s (fraction of peak)"
+    );
+    println!("| batch×in×out | forward | forward + backward |");
+    println!("|---|---|---|");
+    for (m, k, n) in SHAPES {
+        let dev = Device::Cpu;
+        let x = Tensor::from_vec(random(m * k, &mut rng), (m, k), &dev).unwrap();
+        let w = Var::from_vec(random(k * n, &mut rng), (k, n), &dev).unwrap();
+        let bias = Var::from_vec(random(n, &mut rng), n, &dev).unwrap();
+        let x = Var::from_tensor(&x).unwrap();
+        let fwd = time(|| {
+            black_box(dense(x.as_tensor(), w.as_tensor(), bias.as_tensor(), Act::Tanh).unwrap());
+        });
+        let both = time(|| {
+            let y = dense(x.as_tensor(), w.as_tensor(), bias.as_tensor(), Act::Tanh).unwrap();
+            black_box(y.sum_all().unwrap().backward().unwrap());
+        });
+        let flops = 2.0 * (m * k * n) as f64;
+        println!(
+            "| {m}×{k}×{n} | {:.1} ({:.0}%) | {:.1} ({:.0}%) |",
+            flops / fwd / 1e9,
+            100.0 * flops / fwd / 1e9 / peak,
+            3.0 * flops / both / 1e9,
+            100.0 * 3.0 * flops / both / 1e9 / peak
+        );
+    }
+}

@@ -1,0 +1,110 @@
+#!/usr/bin/env python3
+"""Projects the paper's whole protocol's wall time on this machine.
+
+For each shipped config (configs/{crane,lunar}-{gaussian,kumaraswamy,beta}.toml) it trains two
+runs at once, as the sweeper and the tuner use a 2-core machine (one training per core), for
+a short budget with the config's own evaluations, and takes the pair's combined steps per
+second of wall time (evaluation and checkpoints included). It multiplies by the protocol's
+step counts (docs/protocol.md):
+
+  tune     100 trials x 1.2 M steps x the fraction of the budget a trial trains on average
+           (the median pruner stops some early; --tune-fraction, or measured from a study's
+           run folders with --study-dir)
+  retrain  the top 3 x 10 seeds x 1.2 M
+  swap     10 seeds x 1.2 M, for the Gaussian and Kumaraswamy configs only
+
+Run on an idle machine:
+  python3 scripts/project-protocol.py --bin target/release/crane-rl [--steps 98304]
+      [--study-dir runs/tune-crane-beta-1h] [--jobs 2]
+Only the standard library is needed. The run folders go to a temporary folder, removed after.
+"""
+import argparse, csv, os, subprocess, sys, tempfile
+
+CONFIGS = [f"{e}-{d}" for e in ("crane", "lunar") for d in ("gaussian", "kumaraswamy", "beta")]
+RUN = 1_200_000
+
+
+def last_row(path):
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        sys.exit(f"{path}: no rows")
+    return rows[-1]
+
+
+def pair_rate(binary, config, steps, jobs, tmp):
+    """Combined steps/s of `jobs` trainings of `config` run at once (seeds 0..jobs-1)."""
+    procs, dirs = [], []
+    for seed in range(jobs):
+        out = os.path.join(tmp, f"{os.path.basename(config)}-{seed}")
+        dirs.append(out)
+        procs.append(subprocess.Popen(
+            [binary, "train", "--config", config, "--seed", str(seed), "--out", out, "--no-progress",
+             "--set", f"train.total_timesteps={steps}"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            env={**os.environ, "RAYON_NUM_THREADS": "1"}))
+    for p in procs:
+        _, err = p.communicate()
+        if p.returncode != 0:
+            sys.exit(f"{config}: training failed: {err.strip()[-500:]}")
+    # Each run's own steps over its own wall clock at its last update (periodic evaluations
+    # in, the short run's final evaluation out: a 1.2 M run has one per 24 periodic ones).
+    rows = [last_row(os.path.join(d, "progress.csv")) for d in dirs]
+    return sum(int(r["timesteps"]) / float(r["wall_s"]) for r in rows)
+
+
+def tune_fraction(study_dir):
+    """Mean fraction of the per-trial budget the trials of a study trained."""
+    trials = os.path.join(study_dir, "trials")
+    fracs = []
+    for t in sorted(os.listdir(trials)):
+        d = os.path.join(trials, t)
+        try:
+            budget = None
+            with open(os.path.join(d, "config.toml")) as f:
+                for line in f:
+                    if line.strip().startswith("total_timesteps"):
+                        budget = int(line.split("=")[1].strip().replace("_", ""))
+            done = int(last_row(os.path.join(d, "progress.csv"))["timesteps"])
+        except (OSError, ValueError, KeyError):
+            continue
+        if budget:
+            fracs.append(min(1.0, done / budget))
+    if not fracs:
+        sys.exit(f"{study_dir}: no trial run folders with progress")
+    return sum(fracs) / len(fracs), len(fracs)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bin", default="target/release/crane-rl")
+    ap.add_argument("--steps", type=int, default=98_304, help="steps per measured run")
+    ap.add_argument("--jobs", type=int, default=2, help="trainings at once (one per core)")
+    ap.add_argument("--tune-fraction", type=float, default=None)
+    ap.add_argument("--study-dir", default=None)
+    ap.add_argument("--configs", nargs="*", default=CONFIGS)
+    a = ap.parse_args()
+    if a.study_dir:
+        frac, n = tune_fraction(a.study_dir)
+        src = f"measured on {n} trials of {a.study_dir}"
+    else:
+        frac, src = (a.tune_fraction if a.tune_fraction is not None else 1.0), "given"
+    print(f"tune budget fraction {frac:.3f} ({src})")
+    print("| config | steps/s, %d at once | tune h | retrain h | swap h | total h |" % a.jobs)
+    print("|---|---|---|---|---|---|")
+    total = 0.0
+    with tempfile.TemporaryDirectory(prefix="crane-rl-projection-") as tmp:
+        for name in a.configs:
+            rate = pair_rate(a.bin, f"configs/{name}.toml", a.steps, a.jobs, tmp)
+            tune = 100 * RUN * frac / rate / 3600
+            retrain = 3 * 10 * RUN / rate / 3600
+            swap = (10 * RUN / rate / 3600) if not name.endswith("beta") else 0.0
+            h = tune + retrain + swap
+            total += h
+            print(f"| {name} | {rate:,.0f} | {tune:.1f} | {retrain:.1f} | {swap:.1f} | {h:.1f} |",
+                  flush=True)
+    print(f"| **protocol** | | | | | **{total:.1f}** |")
+
+
+if __name__ == "__main__":
+    main()
