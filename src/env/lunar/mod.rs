@@ -18,12 +18,16 @@ pub use config::LunarConfig;
 pub use draws::Draws;
 pub use heuristic::heuristic;
 pub use lander::{LanderView, LunarLander, Outcome};
+#[doc(hidden)]
+pub use world::{LunarPhysics, LunarProbe};
 
 /// The replay version of LunarLander. A checkpoint resumes only under the version it was
 /// written with (`run::resume`'s fingerprint). Bump it in any commit that changes what a seed
 /// and a sequence of actions produce (dynamics, contacts, wind, rewards, resets, observations);
 /// a change that keeps every number bit-identical (a refactor) leaves it.
-pub const REPLAY_VERSION: u32 = 1;
+/// 2: contact softness, skin and the time-of-impact touching rule fitted on the recorded
+/// Gymnasium episodes.
+pub const REPLAY_VERSION: u32 = 2;
 
 /// The action components in order, as Gymnasium's LunarLanderContinuous reads them: the main and the lateral engine.
 pub const ACTION_NAMES: [&str; 2] = ["main", "lateral"];

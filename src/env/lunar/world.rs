@@ -75,11 +75,92 @@ const LEG_MOTOR_FACTOR: f32 = 1.0e6;
 const MOON: Group = Group::GROUP_1;
 const LANDER: Group = Group::GROUP_2;
 
-/// Solver settings: one substep per 1/50 s step like Box2D; the multibody legs need ~20 PGS
-/// iterations (10 leave every heuristic landing rocking until truncation).
-const SOLVER_ITERATIONS: usize = 1;
-const PGS_ITERATIONS: usize = 20;
-const STABILIZATION_ITERATIONS: usize = 4;
+/// The solver and contact settings of the rapier scene: what Box2D does not define and the
+/// port chooses. `Default` is the port's; other values exist for the calibration example
+/// (`examples/fit_lunar_contact.rs`), which replays Gymnasium's recorded episodes under them.
+#[doc(hidden)]
+#[derive(Clone, Debug, PartialEq)]
+pub struct LunarPhysics {
+    /// Solver iterations (rapier's substeps): one per 1/50 s step like Box2D.
+    pub solver_iterations: usize,
+    /// PGS iterations per substep: the multibody legs need ~20 (10 leave every heuristic
+    /// landing rocking until truncation).
+    pub pgs_iterations: usize,
+    pub stabilization_iterations: usize,
+    /// Softness of contacts with the (fixed) moon: natural frequency (Hz) and damping ratio.
+    pub contact_hz: f32,
+    pub contact_damping_ratio: f32,
+    /// See [`LunarWorld::initial_push`].
+    pub snap_turn_gain: f32,
+    /// Softness of the legs' joint limits (rapier's default: 1e6 Hz, ratio 1, rigid).
+    pub joint_hz: f32,
+    pub joint_damping_ratio: f32,
+    /// rapier's `warmstart_coefficient`, `normalized_allowed_linear_error` (m) and
+    /// `normalized_max_corrective_velocity` (m/s).
+    pub warmstart: f32,
+    pub allowed_linear_error_m: f32,
+    pub max_corrective_velocity_m_s: f32,
+    /// The leg motors' velocity damping factor.
+    pub leg_motor_factor: f32,
+    /// How far out (m) rapier makes speculative contact points.
+    pub prediction_m: f32,
+    /// A speculative point the solver pushed on (the body reached the moon during the step)
+    /// also counts as touching. Box2D's time-of-impact pass reports a contact in the step the
+    /// body arrives (fast falls: the leg that lands, or the hull that crashes); rapier's
+    /// narrow phase only sees it at the start of the next step.
+    pub touch_by_impulse: bool,
+    /// How far (rad) past Gymnasium's inner joint limit (±0.4) the legs rest.
+    pub leg_slack_rad: f32,
+    /// rapier's contact skin (m) on the hull and legs.
+    pub skin_m: f32,
+}
+
+impl Default for LunarPhysics {
+    fn default() -> Self {
+        LunarPhysics {
+            solver_iterations: 1,
+            pgs_iterations: 20,
+            stabilization_iterations: 4,
+            contact_hz: CONTACT_HZ,
+            contact_damping_ratio: CONTACT_DAMPING_RATIO,
+            snap_turn_gain: SNAP_TURN_GAIN,
+            joint_hz: 1.0e6,
+            joint_damping_ratio: 1.0,
+            warmstart: 1.0,
+            allowed_linear_error_m: 0.005,
+            max_corrective_velocity_m_s: 3.0,
+            leg_motor_factor: LEG_MOTOR_FACTOR,
+            prediction_m: 2.0 * TOUCH_DISTANCE_M,
+            touch_by_impulse: true,
+            leg_slack_rad: 0.0,
+            skin_m: CONTACT_SKIN_M,
+        }
+    }
+}
+
+/// Contact softness with the moon and the contact skin of the lander's shapes, fitted by
+/// `cargo run --release --example fit_lunar_contact -- fit` on the recorded Gymnasium
+/// episodes of seeds 100..=104 (tested on 105..=109; `docs/lunar-lander.md` has the numbers).
+/// The skin stands for Box2D's polygon radius: Box2D keeps resting shapes about 0.015 m apart
+/// (two 0.01 m skins less 0.005 m of slop), where rapier without a skin lets a soft contact
+/// sink into the ground.
+const CONTACT_HZ: f32 = 10.0;
+const CONTACT_DAMPING_RATIO: f32 = 5.0;
+const CONTACT_SKIN_M: f32 = 0.015;
+
+/// What the calibration example looks at inside the world after a step.
+#[doc(hidden)]
+#[derive(Clone, Debug)]
+pub struct LunarProbe {
+    /// Speed (m/s) and angular speed (rad/s) of hull, leg 0, leg 1.
+    pub speeds: [(f32, f32); 3],
+    /// Joint angles (leg relative to hull), rad.
+    pub leg_angles: [f32; 2],
+    /// Time under Box2D's sleep thresholds, s.
+    pub still_s: f32,
+    /// Deepest penetration of each body into the moon (m, positive inside; 0 when apart).
+    pub depth_m: [f32; 3],
+}
 
 pub(crate) struct LunarWorld {
     w: PhysicsWorld,
@@ -92,6 +173,8 @@ pub(crate) struct LunarWorld {
     leg_colliders: [ColliderHandle; 2],
     /// Time below the sleep thresholds (Box2D's island timer), s.
     sleep_time_s: f32,
+    snap_turn_gain: f32,
+    touch_by_impulse: bool,
 }
 
 /// Where Box2D starts the hull origin (before the snap).
@@ -108,8 +191,8 @@ fn leg_anchor_on_leg(i: usize) -> Vec2 {
 
 /// A leg's centre relative to the hull origin when its joint sits at `LEG_REST_ANGLE_RAD`
 /// and the hull is upright.
-fn leg_offset(i: usize) -> Vec2 {
-    -Rot2::new(LEG_REST_ANGLE_RAD[i]).transform_vector(leg_anchor_on_leg(i))
+fn leg_offset(i: usize, rest: &[f32; 2]) -> Vec2 {
+    -Rot2::new(rest[i]).transform_vector(leg_anchor_on_leg(i))
 }
 
 /// The state Box2D reports for the hull body.
@@ -133,23 +216,27 @@ struct BodyVelocity {
 impl LunarWorld {
     /// Builds the scene for one episode; `smooth_y` are the terrain heights at the 11 chunk
     /// x positions (m).
-    pub fn new(gravity_m_s2: f32, smooth_y: &[f64; CHUNKS]) -> Self {
+    pub fn new(gravity_m_s2: f32, smooth_y: &[f64; CHUNKS], physics: &LunarPhysics) -> Self {
         let mut w = PhysicsWorld::new();
         w.gravity = Vec2::new(0.0, gravity_m_s2);
         let p = &mut w.integration_parameters;
         p.dt = DT_S;
-        p.num_solver_iterations = SOLVER_ITERATIONS;
-        p.num_internal_pgs_iterations = PGS_ITERATIONS;
-        p.num_internal_stabilization_iterations = STABILIZATION_ITERATIONS;
+        p.num_solver_iterations = physics.solver_iterations;
+        p.num_internal_pgs_iterations = physics.pgs_iterations;
+        p.num_internal_stabilization_iterations = physics.stabilization_iterations;
         // rapier's default contact with a fixed body (60 Hz, damping ratio 10) is made for
         // 60 Hz games; at 50 Hz with the hull's load on the light legs it keeps a landed
         // lander rocking on its legs (measured: heuristic episodes 271 steps long against
-        // Box2D's 207, the 5 cm set-down test asleep after 115 steps). 30 Hz, ratio 5 and
-        // four stabilisation passes settle it like Box2D (207 steps).
-        p.static_contact_softness = SpringCoefficients::new(30.0, 5.0);
+        // Box2D's 207, the 5 cm set-down test asleep after 115 steps). The softness and skin
+        // are fitted on recorded Gymnasium episodes (`CONTACT_HZ`).
+        p.static_contact_softness =
+            SpringCoefficients::new(physics.contact_hz, physics.contact_damping_ratio);
+        p.warmstart_coefficient = physics.warmstart;
+        p.normalized_allowed_linear_error = physics.allowed_linear_error_m;
+        p.normalized_max_corrective_velocity = physics.max_corrective_velocity_m_s;
         // Touching points are read up to TOUCH_DISTANCE_M, so the narrow phase must make
         // them that far out.
-        p.normalized_prediction_distance = 2.0 * TOUCH_DISTANCE_M;
+        p.normalized_prediction_distance = physics.prediction_m;
         // Recycled manifolds keep stale distances; the touching test needs fresh ones.
         p.contact_recycling = false;
 
@@ -177,7 +264,10 @@ impl LunarWorld {
         }
 
         let lander_groups = InteractionGroups::new(LANDER, MOON, InteractionTestMode::And);
-        let hull_origin = hull_start() + snap_shift();
+        // The legs rest `leg_slack_rad` past Gymnasium's inner limit.
+        let rest: [f32; 2] =
+            std::array::from_fn(|i| LEG_REST_ANGLE_RAD[i] + LEG_SIDE[i] * physics.leg_slack_rad);
+        let hull_origin = hull_start() + snap_shift(&rest);
         let lander = w.bodies.insert(
             RigidBodyBuilder::dynamic()
                 .translation(hull_origin)
@@ -187,6 +277,7 @@ impl LunarWorld {
         let hull_collider = w.colliders.insert_with_parent(
             hull_shape()
                 .density(5.0)
+                .contact_skin(physics.skin_m)
                 .friction(0.1)
                 .friction_combine_rule(CoefficientCombineRule::GeometricMean)
                 .restitution(0.0)
@@ -200,15 +291,13 @@ impl LunarWorld {
         for i in 0..2 {
             legs[i] = w.bodies.insert(
                 RigidBodyBuilder::dynamic()
-                    .pose(Pose::new(
-                        hull_origin + leg_offset(i),
-                        LEG_REST_ANGLE_RAD[i],
-                    ))
+                    .pose(Pose::new(hull_origin + leg_offset(i, &rest), rest[i]))
                     .can_sleep(false),
             );
             leg_colliders[i] = w.colliders.insert_with_parent(
                 leg_shape()
                     .density(1.0)
+                    .contact_skin(physics.skin_m)
                     .friction(0.2)
                     .friction_combine_rule(CoefficientCombineRule::GeometricMean)
                     .restitution(0.0)
@@ -219,10 +308,21 @@ impl LunarWorld {
             let joint = RevoluteJointBuilder::new()
                 .local_anchor1(Vec2::ZERO)
                 .local_anchor2(leg_anchor_on_leg(i))
-                .limits(LEG_LIMITS_RAD[i])
+                .limits(if i == 0 {
+                    [rest[0], LEG_LIMITS_RAD[0][1]]
+                } else {
+                    [LEG_LIMITS_RAD[1][0], rest[1]]
+                })
                 .motor_model(MotorModel::ForceBased)
-                .motor_velocity(LEG_MOTOR_SPEED_RAD_S * LEG_SIDE[i], LEG_MOTOR_FACTOR)
+                .motor_velocity(
+                    LEG_MOTOR_SPEED_RAD_S * LEG_SIDE[i],
+                    physics.leg_motor_factor,
+                )
                 .motor_max_force(LEG_SPRING_TORQUE_NM)
+                .softness(SpringCoefficients::new(
+                    physics.joint_hz,
+                    physics.joint_damping_ratio,
+                ))
                 .contacts_enabled(false);
             leg_joints[i] = match w.multibody_joints.insert(lander, legs[i], joint, true) {
                 Some(h) => h,
@@ -239,7 +339,7 @@ impl LunarWorld {
         for (i, &h) in leg_joints.iter().enumerate() {
             if let Some((mb, link)) = w.multibody_joints.get_mut(h) {
                 if let Some(l) = mb.link_mut(link) {
-                    l.joint.apply_displacement(&[LEG_REST_ANGLE_RAD[i]]);
+                    l.joint.apply_displacement(&[rest[i]]);
                 }
                 mb.forward_kinematics(&w.bodies, true);
                 mb.update_rigid_bodies(&mut w.bodies, true);
@@ -253,6 +353,31 @@ impl LunarWorld {
             hull_collider,
             leg_colliders,
             sleep_time_s: 0.0,
+            snap_turn_gain: physics.snap_turn_gain,
+            touch_by_impulse: physics.touch_by_impulse,
+        }
+    }
+
+    pub fn probe(&self) -> LunarProbe {
+        let v = self.velocities();
+        let depth = |c: ColliderHandle| {
+            self.w
+                .narrow_phase
+                .contact_pairs_with(c)
+                .flat_map(|pair| pair.manifolds().iter())
+                .flat_map(|m| m.points.iter())
+                .map(|p| -p.dist)
+                .fold(0.0f32, f32::max)
+        };
+        LunarProbe {
+            speeds: v.map(|b| (b.linear.length(), b.angular)),
+            leg_angles: self.leg_angles(),
+            still_s: self.sleep_time_s,
+            depth_m: [
+                depth(self.hull_collider),
+                depth(self.leg_colliders[0]),
+                depth(self.leg_colliders[1]),
+            ],
         }
     }
 
@@ -261,7 +386,6 @@ impl LunarWorld {
     }
 
     /// The joint angles (leg relative to hull), rad.
-    #[cfg(test)]
     fn leg_angles(&self) -> [f32; 2] {
         let hull = self.body().rotation();
         std::array::from_fn(|i| {
@@ -356,7 +480,7 @@ impl LunarWorld {
             .map(|h| self.w.bodies[h].center_of_mass() * self.w.bodies[h].mass())
             .sum::<Vec2>()
             / total;
-        let at = com + SNAP_TURN_GAIN * (hull_com - com);
+        let at = com + self.snap_turn_gain * (hull_com - com);
         self.w.bodies[self.lander].add_force_at_point(force, at, true);
     }
 
@@ -399,9 +523,11 @@ impl LunarWorld {
 
     fn touching(&self, c: ColliderHandle) -> bool {
         self.w.narrow_phase.contact_pairs_with(c).any(|pair| {
-            pair.manifolds()
-                .iter()
-                .any(|m| m.points.iter().any(|p| p.dist <= TOUCH_DISTANCE_M))
+            pair.manifolds().iter().any(|m| {
+                m.points.iter().any(|p| {
+                    p.dist <= TOUCH_DISTANCE_M || (self.touch_by_impulse && p.data.impulse > 0.0)
+                })
+            })
         })
     }
 }
@@ -427,7 +553,7 @@ fn leg_shape() -> ColliderBuilder {
 /// How far Box2D's first-step snap moves the hull origin: the legs start at
 /// `(x - i·LEG_AWAY, y)` and end at the rest pose, and the lander's centre of mass does not
 /// move. Only y is non-zero (the legs are mirror images).
-fn snap_shift() -> Vec2 {
+fn snap_shift(rest: &[f32; 2]) -> Vec2 {
     let leg_mass = (4.0 * LEG_W_PX * LEG_H_PX / (SCALE * SCALE)) as f32;
     let hull_mass = hull_area_m2() as f32 * 5.0;
     let moment: Vec2 = LEG_SIDE
@@ -435,7 +561,7 @@ fn snap_shift() -> Vec2 {
         .enumerate()
         .map(|(i, side)| {
             let box2d_start = Vec2::new(-side * (LEG_AWAY_PX / SCALE) as f32, 0.0);
-            leg_mass * (box2d_start - leg_offset(i))
+            leg_mass * (box2d_start - leg_offset(i, rest))
         })
         .sum();
     moment / (hull_mass + 2.0 * leg_mass)
@@ -464,7 +590,7 @@ mod tests {
 
     #[test]
     fn lunar_masses_and_centre_of_mass_match_box2d() {
-        let w = LunarWorld::new(-10.0, &flat());
+        let w = LunarWorld::new(-10.0, &flat(), &LunarPhysics::default());
         let (hull, leg, com) = w.part_masses();
         assert!((hull - 4.8167).abs() < 1e-3, "hull mass {hull}");
         assert!((leg - 0.0711).abs() < 1e-3, "leg mass {leg}");
@@ -477,7 +603,7 @@ mod tests {
 
     #[test]
     fn lunar_lander_set_down_gently_comes_to_rest_on_its_legs() {
-        let mut w = LunarWorld::new(-10.0, &flat());
+        let mut w = LunarWorld::new(-10.0, &flat(), &LunarPhysics::default());
         // The legs' lowest corners sit 0.565 m below the hull origin: drop from 5 cm.
         let b = &mut w.w.bodies[w.lander];
         b.set_translation(Vec2::new(10.0, HELIPAD_Y as f32 + 0.615), true);
@@ -506,7 +632,7 @@ mod tests {
         // A 3 m drop (7.7 m/s at touchdown, like a short zero-action fall): the motors
         // yield, the legs fold (measured: to ±0.575 rad when the hull first touches) and the
         // hull hits the pad. Rigid legs at ±0.4 would have held it.
-        let mut w = LunarWorld::new(-10.0, &flat());
+        let mut w = LunarWorld::new(-10.0, &flat(), &LunarPhysics::default());
         let b = &mut w.w.bodies[w.lander];
         b.set_translation(Vec2::new(10.0, HELIPAD_Y as f32 + 3.6), true);
         let mut widest = [0.0f32; 2];
