@@ -50,7 +50,14 @@ def pair_rate(binary, config, steps, jobs, tmp):
     # Each run's own steps over its own wall clock at its last update (periodic evaluations
     # in, the short run's final evaluation out: a 1.2 M run has one per 24 periodic ones).
     rows = [last_row(os.path.join(d, "progress.csv")) for d in dirs]
-    return sum(int(r["timesteps"]) / float(r["wall_s"]) for r in rows)
+    rate = sum(int(r["timesteps"]) / float(r["wall_s"]) for r in rows)
+    # What is not rollout or update: evaluations, checkpoints, logs.
+    shares = []
+    for d, r in zip(dirs, rows):
+        with open(os.path.join(d, "progress.csv"), newline="") as f:
+            work = sum(float(x["rollout_s"]) + float(x["update_s"]) for x in csv.DictReader(f))
+        shares.append(1.0 - work / float(r["wall_s"]))
+    return rate, sum(shares) / len(shares)
 
 
 def tune_fraction(study_dir):
@@ -83,6 +90,7 @@ def main():
     ap.add_argument("--tune-fraction", type=float, default=None)
     ap.add_argument("--study-dir", default=None)
     ap.add_argument("--configs", nargs="*", default=CONFIGS)
+    ap.add_argument("--keep", default=None, help="keep the run folders here")
     a = ap.parse_args()
     if a.study_dir:
         frac, n = tune_fraction(a.study_dir)
@@ -90,20 +98,24 @@ def main():
     else:
         frac, src = (a.tune_fraction if a.tune_fraction is not None else 1.0), "given"
     print(f"tune budget fraction {frac:.3f} ({src})")
-    print("| config | steps/s, %d at once | tune h | retrain h | swap h | total h |" % a.jobs)
-    print("|---|---|---|---|---|---|")
+    print("| config | steps/s, %d at once | evaluation share | tune h | retrain h | swap h | total h |"
+          % a.jobs)
+    print("|---|---|---|---|---|---|---|")
     total = 0.0
     with tempfile.TemporaryDirectory(prefix="crane-rl-projection-") as tmp:
+        if a.keep:
+            os.makedirs(a.keep, exist_ok=False)
+            tmp = a.keep
         for name in a.configs:
-            rate = pair_rate(a.bin, f"configs/{name}.toml", a.steps, a.jobs, tmp)
+            rate, share = pair_rate(a.bin, f"configs/{name}.toml", a.steps, a.jobs, tmp)
             tune = 100 * RUN * frac / rate / 3600
             retrain = 3 * 10 * RUN / rate / 3600
             swap = (10 * RUN / rate / 3600) if not name.endswith("beta") else 0.0
             h = tune + retrain + swap
             total += h
-            print(f"| {name} | {rate:,.0f} | {tune:.1f} | {retrain:.1f} | {swap:.1f} | {h:.1f} |",
-                  flush=True)
-    print(f"| **protocol** | | | | | **{total:.1f}** |")
+            print(f"| {name} | {rate:,.0f} | {share:.1%} | {tune:.1f} | {retrain:.1f} | {swap:.1f} "
+                  f"| {h:.1f} |", flush=True)
+    print(f"| **protocol** | | | | | | **{total:.1f}** |")
 
 
 if __name__ == "__main__":
