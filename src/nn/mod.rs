@@ -9,6 +9,7 @@
 //! initialisation); it knows no distribution family and no environment.
 
 pub mod dense;
+pub mod lanes;
 pub mod matmul;
 pub mod network;
 pub mod ops;

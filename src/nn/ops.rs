@@ -28,7 +28,7 @@ pub mod scalar {
     /// first omitted term (B₁₄) is, relative to the value, 5e-17 of lnΓ, 4e-16 of ψ and 1.1e-14
     /// of ψ′: ψ′ is the least accurate of the three, still far inside the 1e-10 the
     /// distributions need.
-    const ASYMPTOTIC_FROM: f64 = 10.0;
+    pub const ASYMPTOTIC_FROM: f64 = 10.0;
 
     /// (lnΓ(x), ψ(x), ψ'(x)) for x > 0 (NaN otherwise), sharing one recurrence: the argument
     /// is shifted up to z ≥ 10, where the asymptotic series take over.
@@ -105,7 +105,16 @@ pub mod scalar {
             d *= z;
             z += 1.0;
         }
-        let zi = 1.0 / z;
+        let inv_d = 1.0 / d;
+        let (psi, psi1) = digamma_trigamma_asymptotic(1.0 / z, z.ln());
+        (psi - n1 * inv_d, psi1 + n2 * inv_d * inv_d)
+    }
+
+    /// (ψ(z), ψ'(z)) by their asymptotic series for z ≥ 10, given 1/z and ln z: the part of
+    /// [`digamma_trigamma`] after the recurrence, shared with its branch-free version
+    /// [`crate::nn::lanes::digamma_trigamma_from_2`].
+    #[inline(always)]
+    pub fn digamma_trigamma_asymptotic(zi: f64, ln_z: f64) -> (f64, f64) {
         let zi2 = zi * zi;
         let psi_series = zi2
             * (-1.0 / 12.0
@@ -127,11 +136,7 @@ pub mod scalar {
                                     + zi2
                                         * (-1.0 / 30.0
                                             + zi2 * (5.0 / 66.0 + zi2 * (-691.0 / 2730.0))))));
-        let inv_d = 1.0 / d;
-        (
-            z.ln() - 0.5 * zi + psi_series - n1 * inv_d,
-            psi1_series + n2 * inv_d * inv_d,
-        )
+        (ln_z - 0.5 * zi + psi_series, psi1_series)
     }
 
     /// lnΓ(x) for x > 0.

@@ -11,6 +11,8 @@
 //!
 //! [`ActionDistribution::log_prob_and_entropy`]: super::ActionDistribution::log_prob_and_entropy
 
+use std::cell::Cell;
+
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, D};
 
 /// Log-prob and entropy of one element, with their partials with respect to the two raw heads.
@@ -26,6 +28,292 @@ pub struct Elem {
 pub trait Kernel: Copy + Send + Sync + 'static {
     const NAME: &'static str;
     fn eval(p0: f64, p1: f64, latent: f64) -> Elem;
+
+    /// Whether [`Kernel::lane`] is a branch-free version of `eval` for the batch loops to
+    /// vectorise (see [`Path`]); without one they call `eval` element by element.
+    const VECTORISED: bool = false;
+
+    /// `eval` without calls or data-dependent branches, so that a loop over it compiles to SIMD
+    /// code; it must agree with `eval` (to a few ulp) wherever [`Kernel::lane_ok`] holds.
+    #[inline(always)]
+    fn lane(p0: f64, p1: f64, latent: f64) -> Elem {
+        Self::eval(p0, p1, latent)
+    }
+
+    /// The inputs [`Kernel::lane`] covers; the batch loops redo the others with `eval`, so that
+    /// special values (non-finite heads, latents at the ends) behave exactly as there.
+    #[inline(always)]
+    fn lane_ok(_p0: f64, _p1: f64, _latent: f64) -> bool {
+        true
+    }
+}
+
+/// How the batch loops run a kernel: `eval` element by element, or a vectorised kernel's
+/// `lane` in a loop compiled for the baseline target (SSE2 on x86-64, 2 lanes), for AVX2 with
+/// FMA (4 lanes) or for AVX-512 (8 lanes). [`Path::best`] picks the widest the CPU has, once
+/// per call (the feature test is a cached load).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Path {
+    Scalar,
+    Portable,
+    Avx2Fma,
+    Avx512,
+}
+
+impl Path {
+    /// Every path, narrowest first.
+    pub const ALL: [Path; 4] = [Path::Scalar, Path::Portable, Path::Avx2Fma, Path::Avx512];
+
+    /// Whether this CPU can run the path.
+    pub fn available(self) -> bool {
+        match self {
+            Path::Scalar | Path::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx2Fma => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx512 => is_x86_feature_detected!("avx512f"),
+            #[cfg(not(target_arch = "x86_64"))]
+            Path::Avx2Fma | Path::Avx512 => false,
+        }
+    }
+
+    /// The path the fused op takes for kernel K.
+    pub fn best<K: Kernel>() -> Path {
+        if !K::VECTORISED {
+            return Path::Scalar;
+        }
+        [Path::Avx512, Path::Avx2Fma]
+            .into_iter()
+            .find(|p| p.available())
+            .unwrap_or(Path::Portable)
+    }
+}
+
+thread_local! {
+    static FORCED: Cell<Option<Path>> = const { Cell::new(None) };
+}
+
+/// Runs `f` with the fused ops on this thread taking `path` instead of [`Path::best`]: for
+/// benchmarks and tests that compare the paths through the whole op, backward included.
+///
+/// # Panics
+/// If the path is not [`Path::available`] on this CPU.
+pub fn with_path<R>(path: Path, f: impl FnOnce() -> R) -> R {
+    assert!(path.available(), "{path:?} is not available on this CPU");
+    let before = FORCED.replace(Some(path));
+    let out = f();
+    FORCED.set(before);
+    out
+}
+
+/// The path the fused op takes for K on this thread.
+fn chosen<K: Kernel>() -> Path {
+    FORCED.get().unwrap_or_else(Path::best::<K>)
+}
+
+/// One element by `lane` or by `eval`: a direct call, which inlines where a function passed as
+/// a value did not (its `Fn::call` shim stayed a call in the AVX loops).
+#[inline(always)]
+fn elem<K: Kernel, const LANE: bool>(p0: f64, p1: f64, latent: f64) -> Elem {
+    if LANE {
+        K::lane(p0, p1, latent)
+    } else {
+        K::eval(p0, p1, latent)
+    }
+}
+
+/// The loop bodies, by `lane` or by `eval`; inlined into each compiled path.
+#[inline(always)]
+fn values_loop<K: Kernel, const LANE: bool>(
+    p0: &[f64],
+    p1: &[f64],
+    lat: &[f64],
+    lp: &mut [f64],
+    en: &mut [f64],
+) {
+    let n = p0.len();
+    let (p1, lat, lp, en) = (&p1[..n], &lat[..n], &mut lp[..n], &mut en[..n]);
+    for i in 0..n {
+        let e = elem::<K, LANE>(p0[i], p1[i], lat[i]);
+        lp[i] = e.log_prob;
+        en[i] = e.entropy;
+    }
+}
+
+/// Chain rule through one element: the gradient of the loss with respect to the two heads,
+/// given its gradients with respect to the element's log-prob and entropy.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn grads_loop<K: Kernel, const LANE: bool>(
+    p0: &[f64],
+    p1: &[f64],
+    lat: &[f64],
+    g_lp: &[f64],
+    g_en: &[f64],
+    d0: &mut [f64],
+    d1: &mut [f64],
+) {
+    let n = p0.len();
+    let (p1, lat, g_lp, g_en) = (&p1[..n], &lat[..n], &g_lp[..n], &g_en[..n]);
+    let (d0, d1) = (&mut d0[..n], &mut d1[..n]);
+    for i in 0..n {
+        let e = elem::<K, LANE>(p0[i], p1[i], lat[i]);
+        d0[i] = g_lp[i] * e.d_log_prob[0] + g_en[i] * e.d_entropy[0];
+        d1[i] = g_lp[i] * e.d_log_prob[1] + g_en[i] * e.d_entropy[1];
+    }
+}
+
+/// The vectorised loops compiled for the baseline target and, on x86-64, with AVX2 + FMA and
+/// with AVX-512 enabled (callers check the CPU first).
+mod compiled {
+    use super::*;
+
+    pub fn values_portable<K: Kernel>(
+        p0: &[f64],
+        p1: &[f64],
+        lat: &[f64],
+        lp: &mut [f64],
+        en: &mut [f64],
+    ) {
+        values_loop::<K, true>(p0, p1, lat, lp, en)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub fn grads_portable<K: Kernel>(
+        p0: &[f64],
+        p1: &[f64],
+        lat: &[f64],
+        g_lp: &[f64],
+        g_en: &[f64],
+        d0: &mut [f64],
+        d1: &mut [f64],
+    ) {
+        grads_loop::<K, true>(p0, p1, lat, g_lp, g_en, d0, d1)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    pub fn values_avx2<K: Kernel>(
+        p0: &[f64],
+        p1: &[f64],
+        lat: &[f64],
+        lp: &mut [f64],
+        en: &mut [f64],
+    ) {
+        values_loop::<K, true>(p0, p1, lat, lp, en)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub fn grads_avx2<K: Kernel>(
+        p0: &[f64],
+        p1: &[f64],
+        lat: &[f64],
+        g_lp: &[f64],
+        g_en: &[f64],
+        d0: &mut [f64],
+        d1: &mut [f64],
+    ) {
+        grads_loop::<K, true>(p0, p1, lat, g_lp, g_en, d0, d1)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    pub fn values_avx512<K: Kernel>(
+        p0: &[f64],
+        p1: &[f64],
+        lat: &[f64],
+        lp: &mut [f64],
+        en: &mut [f64],
+    ) {
+        values_loop::<K, true>(p0, p1, lat, lp, en)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub fn grads_avx512<K: Kernel>(
+        p0: &[f64],
+        p1: &[f64],
+        lat: &[f64],
+        g_lp: &[f64],
+        g_en: &[f64],
+        d0: &mut [f64],
+        d1: &mut [f64],
+    ) {
+        grads_loop::<K, true>(p0, p1, lat, g_lp, g_en, d0, d1)
+    }
+}
+
+/// Log-probs and entropies of n elements (all slices of length n) on the given path.
+///
+/// # Panics
+/// If the path is not [`Path::available`] on this CPU, or a slice is shorter than `p0`.
+pub fn values_on<K: Kernel>(
+    path: Path,
+    p0: &[f64],
+    p1: &[f64],
+    lat: &[f64],
+    lp: &mut [f64],
+    en: &mut [f64],
+) {
+    assert!(path.available(), "{path:?} is not available on this CPU");
+    match path {
+        Path::Scalar => return values_loop::<K, false>(p0, p1, lat, lp, en),
+        Path::Portable => compiled::values_portable::<K>(p0, p1, lat, lp, en),
+        // SAFETY: the CPU has the features (checked above).
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx2Fma => unsafe { compiled::values_avx2::<K>(p0, p1, lat, lp, en) },
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx512 => unsafe { compiled::values_avx512::<K>(p0, p1, lat, lp, en) },
+        #[cfg(not(target_arch = "x86_64"))]
+        Path::Avx2Fma | Path::Avx512 => unreachable!(),
+    }
+    for i in 0..p0.len() {
+        if !K::lane_ok(p0[i], p1[i], lat[i]) {
+            let e = K::eval(p0[i], p1[i], lat[i]);
+            lp[i] = e.log_prob;
+            en[i] = e.entropy;
+        }
+    }
+}
+
+/// The heads' gradients of n elements given the loss's gradients with respect to their
+/// log-probs and entropies, on the given path.
+///
+/// # Panics
+/// As [`values_on`].
+#[allow(clippy::too_many_arguments)]
+pub fn grads_on<K: Kernel>(
+    path: Path,
+    p0: &[f64],
+    p1: &[f64],
+    lat: &[f64],
+    g_lp: &[f64],
+    g_en: &[f64],
+    d0: &mut [f64],
+    d1: &mut [f64],
+) {
+    assert!(path.available(), "{path:?} is not available on this CPU");
+    match path {
+        Path::Scalar => return grads_loop::<K, false>(p0, p1, lat, g_lp, g_en, d0, d1),
+        Path::Portable => compiled::grads_portable::<K>(p0, p1, lat, g_lp, g_en, d0, d1),
+        // SAFETY: the CPU has the features (checked above).
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx2Fma => unsafe { compiled::grads_avx2::<K>(p0, p1, lat, g_lp, g_en, d0, d1) },
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx512 => unsafe { compiled::grads_avx512::<K>(p0, p1, lat, g_lp, g_en, d0, d1) },
+        #[cfg(not(target_arch = "x86_64"))]
+        Path::Avx2Fma | Path::Avx512 => unreachable!(),
+    }
+    for i in 0..p0.len() {
+        if !K::lane_ok(p0[i], p1[i], lat[i]) {
+            let e = K::eval(p0[i], p1[i], lat[i]);
+            d0[i] = g_lp[i] * e.d_log_prob[0] + g_en[i] * e.d_entropy[0];
+            d1[i] = g_lp[i] * e.d_log_prob[1] + g_en[i] * e.d_entropy[1];
+        }
+    }
 }
 
 /// The fused op: inputs (p0, p1, latent) of one shape, output `[2, ...shape]` holding the
@@ -72,11 +360,7 @@ impl<K: Kernel> CustomOp3 for Fused<K> {
         let n = p0.len();
         let mut out = vec![0.0; 2 * n];
         let (lp, en) = out.split_at_mut(n);
-        for i in 0..n {
-            let e = K::eval(p0[i], p1[i], lat[i]);
-            lp[i] = e.log_prob;
-            en[i] = e.entropy;
-        }
+        values_on::<K>(chosen::<K>(), p0, p1, lat, lp, en);
         let mut dims = vec![2];
         dims.extend_from_slice(l0.shape().dims());
         Ok((CpuStorage::F64(out), Shape::from(dims)))
@@ -98,11 +382,7 @@ impl<K: Kernel> CustomOp3 for Fused<K> {
         let (g_lp, g_en) = g.split_at(n);
         let mut d0 = vec![0.0; n];
         let mut d1 = vec![0.0; n];
-        for i in 0..n {
-            let e = K::eval(v0[i], v1[i], vl[i]);
-            d0[i] = g_lp[i] * e.d_log_prob[0] + g_en[i] * e.d_entropy[0];
-            d1[i] = g_lp[i] * e.d_log_prob[1] + g_en[i] * e.d_entropy[1];
-        }
+        grads_on::<K>(chosen::<K>(), &v0, &v1, &vl, g_lp, g_en, &mut d0, &mut d1);
         let dev = p0.device();
         Ok((
             Some(Tensor::from_vec(d0, p0.shape(), dev)?),
@@ -134,9 +414,15 @@ mod tests {
     use crate::rng::Rng;
     use candle_core::{Device, Var};
 
-    /// The fused kernels give the composed formulas' values and gradients.
+    /// The fused kernels give the composed formulas' values and gradients, on every path.
     #[test]
     fn fused_matches_composed_values_and_gradients() {
+        for path in Path::ALL.into_iter().filter(|p| p.available()) {
+            with_path(path, fused_matches_composed);
+        }
+    }
+
+    fn fused_matches_composed() {
         let dev = Device::Cpu;
         let mut rng = Rng::seed_from(4);
         for family in REGISTRY {

@@ -19,6 +19,7 @@ use candle_core::{Result, Tensor};
 
 use super::fused::{self, Elem, Kernel};
 use super::{alpha_beta, deterministic_ab, sum_dims, ActionDistribution, Deterministic};
+use crate::nn::lanes;
 use crate::nn::ops::scalar::{digamma_trigamma, log1mexp_with_slope, log1p, softplus_sigmoid};
 use crate::nn::ops::{self, scalar, EULER_GAMMA, LN_2};
 use crate::rng::Rng;
@@ -154,29 +155,119 @@ impl ActionDistribution for Kumaraswamy {
 #[derive(Clone, Copy, Debug)]
 pub struct KumaraswamyKernel;
 
+/// The special functions the kernel's formula needs, so that one formula serves both the
+/// scalar `eval` and the branch-free `lane`.
+trait Special {
+    /// (softplus, sigmoid) of x and of y.
+    fn softplus_sigmoid2(x: f64, y: f64) -> ((f64, f64), (f64, f64));
+    /// (ln(1 + x), ln(1 + y)).
+    fn log1p2(x: f64, y: f64) -> (f64, f64);
+    /// (1/a, 1/b).
+    fn recip2(a: f64, b: f64) -> (f64, f64);
+    fn log1mexp_with_slope(y: f64) -> (f64, f64);
+    /// ψ and ψ′ at x ≥ 2.
+    fn digamma_trigamma(x: f64) -> (f64, f64);
+}
+
+/// [`crate::nn::ops::scalar`]'s functions: any input.
+struct Scalar;
+
+impl Special for Scalar {
+    #[inline(always)]
+    fn softplus_sigmoid2(x: f64, y: f64) -> ((f64, f64), (f64, f64)) {
+        (softplus_sigmoid(x), softplus_sigmoid(y))
+    }
+    #[inline(always)]
+    fn log1p2(x: f64, y: f64) -> (f64, f64) {
+        (log1p(x), log1p(y))
+    }
+    #[inline(always)]
+    fn recip2(a: f64, b: f64) -> (f64, f64) {
+        (1.0 / a, 1.0 / b)
+    }
+    #[inline(always)]
+    fn log1mexp_with_slope(y: f64) -> (f64, f64) {
+        log1mexp_with_slope(y)
+    }
+    #[inline(always)]
+    fn digamma_trigamma(x: f64) -> (f64, f64) {
+        digamma_trigamma(x)
+    }
+}
+
+/// [`crate::nn::lanes`]' branch-free ones: inputs where [`KumaraswamyKernel::lane_ok`] holds.
+struct Lanes;
+
+impl Special for Lanes {
+    #[inline(always)]
+    fn softplus_sigmoid2(x: f64, y: f64) -> ((f64, f64), (f64, f64)) {
+        lanes::softplus_sigmoid2(x, y)
+    }
+    #[inline(always)]
+    fn log1p2(x: f64, y: f64) -> (f64, f64) {
+        lanes::log1p2(x, y)
+    }
+    #[inline(always)]
+    fn recip2(a: f64, b: f64) -> (f64, f64) {
+        lanes::recip2(a, b)
+    }
+    #[inline(always)]
+    fn log1mexp_with_slope(y: f64) -> (f64, f64) {
+        lanes::log1mexp_with_slope(y)
+    }
+    #[inline(always)]
+    fn digamma_trigamma(x: f64) -> (f64, f64) {
+        lanes::digamma_trigamma_from_2(x)
+    }
+}
+
+/// Raw heads beyond this, in magnitude, go to the scalar `eval` (no network emits them; it
+/// keeps a·ln x and the digamma argument far from overflow in the vectorised code).
+const LANE_HEAD_LIMIT: f64 = 1e6;
+
+#[inline(always)]
+fn kumaraswamy_elem<S: Special>(za: f64, zb: f64, lx: f64) -> Elem {
+    let ((sa, dsa), (sb, dsb)) = S::softplus_sigmoid2(za, zb);
+    let (a, b) = (1.0 + sa, 1.0 + sb);
+    let (ln_a, ln_b) = S::log1p2(sa, sb);
+    let (inv_a, inv_b) = S::recip2(a, b);
+    let (tail, slope) = S::log1mexp_with_slope(a * lx);
+    let (psi, psi1) = S::digamma_trigamma(b + 1.0);
+    let psi_g = psi + EULER_GAMMA;
+    let log_prob = ln_a + ln_b + sa * lx + sb * tail - LN_2;
+    let entropy = sb * inv_b + sa * inv_a * psi_g - ln_a - ln_b + LN_2;
+    Elem {
+        log_prob,
+        entropy,
+        d_log_prob: [(inv_a + lx + sb * slope * lx) * dsa, (inv_b + tail) * dsb],
+        d_entropy: [
+            (inv_a * inv_a * psi_g - inv_a) * dsa,
+            (inv_b * inv_b + sa * inv_a * psi1 - inv_b) * dsb,
+        ],
+    }
+}
+
 impl Kernel for KumaraswamyKernel {
     const NAME: &'static str = "kumaraswamy_logp_entropy";
+    const VECTORISED: bool = true;
+
     #[inline]
     fn eval(za: f64, zb: f64, lx: f64) -> Elem {
-        let (sa, dsa) = softplus_sigmoid(za);
-        let (sb, dsb) = softplus_sigmoid(zb);
-        let (a, b) = (1.0 + sa, 1.0 + sb);
-        let (ln_a, ln_b) = (log1p(sa), log1p(sb));
-        let (inv_a, inv_b) = (1.0 / a, 1.0 / b);
-        let (tail, slope) = log1mexp_with_slope(a * lx);
-        let (psi, psi1) = digamma_trigamma(b + 1.0);
-        let psi_g = psi + EULER_GAMMA;
-        let log_prob = ln_a + ln_b + sa * lx + sb * tail - LN_2;
-        let entropy = sb * inv_b + sa * inv_a * psi_g - ln_a - ln_b + LN_2;
-        Elem {
-            log_prob,
-            entropy,
-            d_log_prob: [(inv_a + lx + sb * slope * lx) * dsa, (inv_b + tail) * dsb],
-            d_entropy: [
-                (inv_a * inv_a * psi_g - inv_a) * dsa,
-                (inv_b * inv_b + sa * inv_a * psi1 - inv_b) * dsb,
-            ],
-        }
+        kumaraswamy_elem::<Scalar>(za, zb, lx)
+    }
+
+    #[inline(always)]
+    fn lane(za: f64, zb: f64, lx: f64) -> Elem {
+        kumaraswamy_elem::<Lanes>(za, zb, lx)
+    }
+
+    /// Finite heads up to [`LANE_HEAD_LIMIT`], and a latent ln x that is negative, normal and
+    /// above -1e300 (x = 1, where the log-prob is -∞, and NaN go to `eval`).
+    #[inline(always)]
+    fn lane_ok(za: f64, zb: f64, lx: f64) -> bool {
+        za.abs() <= LANE_HEAD_LIMIT
+            && zb.abs() <= LANE_HEAD_LIMIT
+            && (-1e300..=-f64::MIN_POSITIVE).contains(&lx)
     }
 }
 
@@ -333,5 +424,125 @@ mod tests {
         assert_eq!(mode_x(1.0, 3.0), 0.0);
         assert_eq!(mode_x(3.0, 1.0), 1.0);
         assert!(mode_x(1.0, 1.0).is_nan());
+    }
+
+    /// Inputs for comparing the paths: the grids' extreme heads, random ones, and latents at
+    /// the ends of (0, 1), beyond them (0, -∞, NaN) and drawn from the distribution.
+    fn path_inputs() -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let mut rng = crate::rng::Rng::seed_from(21);
+        let mut heads: Vec<f64> = EXTREME_HEADS.to_vec();
+        heads.extend([
+            -745.5,
+            -30.0,
+            -1e-300,
+            30.0,
+            1e6,
+            2e6,
+            f64::INFINITY,
+            f64::NAN,
+        ]);
+        heads.extend((0..6).map(|_| rng.uniform_range(-8.0, 8.0)));
+        let mut fixed: Vec<f64> = ENDS_OF_UNIT
+            .iter()
+            .map(|&(x, y)| latent_of_x(&Kumaraswamy, x, y))
+            .collect();
+        fixed.extend([-745.0, -40.0, -1e-12, -1e-200, -1e-310, 0.0, -1e301]);
+        fixed.extend([f64::NEG_INFINITY, f64::NAN]);
+        let (mut p0, mut p1, mut lat) = (Vec::new(), Vec::new(), Vec::new());
+        for &za in &heads {
+            for &zb in &heads {
+                let mut lx = fixed.clone();
+                if za.is_finite() && zb.is_finite() {
+                    let (mut a, mut l) = ([0.0], [0.0]);
+                    for _ in 0..4 {
+                        Kumaraswamy.sample(&[za], &[zb], &mut rng, &mut a, &mut l);
+                        lx.push(l[0]);
+                    }
+                }
+                for l in lx {
+                    p0.push(za);
+                    p1.push(zb);
+                    lat.push(l);
+                }
+            }
+        }
+        for _ in 0..20_000 {
+            p0.push(rng.uniform_range(-12.0, 12.0));
+            p1.push(rng.uniform_range(-12.0, 12.0));
+            lat.push(-(10f64.powf(rng.uniform_range(-15.0, 3.0))));
+        }
+        (p0, p1, lat)
+    }
+
+    /// Every vectorised path gives the scalar `eval`'s values and gradients (NaN where it gives
+    /// NaN), on slices of every length mod 8: to 1e-13 relative to the value, or to the size
+    /// of the terms where they cancel (1 for log-prob and entropy, sums of O(1) terms; the
+    /// head's sigmoid for its gradient, a factor of every term).
+    #[test]
+    fn vectorised_paths_match_eval() {
+        use crate::policy::fused::{grads_on, values_on, Path};
+        let (p0, p1, lat) = path_inputs();
+        let mut rng = crate::rng::Rng::seed_from(22);
+        let g_lp: Vec<f64> = (0..p0.len())
+            .map(|_| rng.uniform_range(-2.0, 2.0))
+            .collect();
+        let g_en: Vec<f64> = (0..p0.len())
+            .map(|_| rng.uniform_range(-2.0, 2.0))
+            .collect();
+        let run = |path: Path, r: std::ops::Range<usize>| {
+            let n = r.len();
+            let mut out = vec![vec![0.0; n]; 4];
+            let [lp, en, d0, d1] = &mut out[..] else {
+                unreachable!()
+            };
+            let (a, b, l) = (&p0[r.clone()], &p1[r.clone()], &lat[r.clone()]);
+            values_on::<KumaraswamyKernel>(path, a, b, l, lp, en);
+            let (gl, ge) = (&g_lp[r.clone()], &g_en[r]);
+            grads_on::<KumaraswamyKernel>(path, a, b, l, gl, ge, d0, d1);
+            out
+        };
+        let mut ranges: Vec<_> = (1..=9).map(|n| 3..3 + n).collect();
+        ranges.push(0..p0.len());
+        let mut tested = 0;
+        for path in [Path::Portable, Path::Avx2Fma, Path::Avx512] {
+            if !path.available() {
+                continue;
+            }
+            tested += 1;
+            for r in ranges.clone() {
+                let (got, want) = (run(path, r.clone()), run(Path::Scalar, r.clone()));
+                let what = ["log_prob", "entropy", "d/dz_a", "d/dz_b"];
+                for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+                    for (i, (&g, &w)) in g.iter().zip(w).enumerate() {
+                        let j = r.start + i;
+                        let scale = match k {
+                            0 | 1 => 1.0,
+                            2 => scalar::softplus_sigmoid(p0[j]).1,
+                            _ => scalar::softplus_sigmoid(p1[j]).1,
+                        };
+                        let ok = if w.is_nan() {
+                            g.is_nan()
+                        } else {
+                            g == w || (g - w).abs() <= 1e-13 * w.abs().max(scale)
+                        };
+                        assert!(
+                            ok,
+                            "{path:?} {}: {g:e} vs {w:e} at ({}, {}, {})",
+                            what[k], p0[j], p1[j], lat[j]
+                        );
+                    }
+                }
+            }
+        }
+        assert!(tested >= 1);
+    }
+
+    /// The training-path grid's checks on every path the CPU has, not only the best.
+    #[test]
+    fn training_path_is_finite_on_every_path() {
+        use crate::policy::fused::{with_path, Path};
+        for path in Path::ALL.into_iter().filter(|p| p.available()) {
+            with_path(path, || training_path_is_finite(&Kumaraswamy));
+        }
     }
 }
