@@ -12,6 +12,7 @@
 //! [`ActionDistribution::log_prob_and_entropy`]: super::ActionDistribution::log_prob_and_entropy
 
 use std::cell::Cell;
+use std::sync::Mutex;
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, D};
 
@@ -140,26 +141,28 @@ fn values_loop<K: Kernel, const LANE: bool>(
     }
 }
 
-/// Chain rule through one element: the gradient of the loss with respect to the two heads,
-/// given its gradients with respect to the element's log-prob and entropy.
+/// Values and their partials: `d` is [∂lp/∂p0, ∂lp/∂p1, ∂H/∂p0, ∂H/∂p1], a column each.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn grads_loop<K: Kernel, const LANE: bool>(
+fn all_loop<K: Kernel, const LANE: bool>(
     p0: &[f64],
     p1: &[f64],
     lat: &[f64],
-    g_lp: &[f64],
-    g_en: &[f64],
-    d0: &mut [f64],
-    d1: &mut [f64],
+    lp: &mut [f64],
+    en: &mut [f64],
+    d: [&mut [f64]; 4],
 ) {
     let n = p0.len();
-    let (p1, lat, g_lp, g_en) = (&p1[..n], &lat[..n], &g_lp[..n], &g_en[..n]);
-    let (d0, d1) = (&mut d0[..n], &mut d1[..n]);
+    let (p1, lat, lp, en) = (&p1[..n], &lat[..n], &mut lp[..n], &mut en[..n]);
+    let [d0, d1, d2, d3] = d;
+    let (d0, d1, d2, d3) = (&mut d0[..n], &mut d1[..n], &mut d2[..n], &mut d3[..n]);
     for i in 0..n {
         let e = elem::<K, LANE>(p0[i], p1[i], lat[i]);
-        d0[i] = g_lp[i] * e.d_log_prob[0] + g_en[i] * e.d_entropy[0];
-        d1[i] = g_lp[i] * e.d_log_prob[1] + g_en[i] * e.d_entropy[1];
+        lp[i] = e.log_prob;
+        en[i] = e.entropy;
+        d0[i] = e.d_log_prob[0];
+        d1[i] = e.d_log_prob[1];
+        d2[i] = e.d_entropy[0];
+        d3[i] = e.d_entropy[1];
     }
 }
 
@@ -178,17 +181,15 @@ mod compiled {
         values_loop::<K, true>(p0, p1, lat, lp, en)
     }
 
-    #[allow(clippy::too_many_arguments)]
-    pub fn grads_portable<K: Kernel>(
+    pub fn all_portable<K: Kernel>(
         p0: &[f64],
         p1: &[f64],
         lat: &[f64],
-        g_lp: &[f64],
-        g_en: &[f64],
-        d0: &mut [f64],
-        d1: &mut [f64],
+        lp: &mut [f64],
+        en: &mut [f64],
+        d: [&mut [f64]; 4],
     ) {
-        grads_loop::<K, true>(p0, p1, lat, g_lp, g_en, d0, d1)
+        all_loop::<K, true>(p0, p1, lat, lp, en, d)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -205,17 +206,15 @@ mod compiled {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    pub fn grads_avx2<K: Kernel>(
+    pub fn all_avx2<K: Kernel>(
         p0: &[f64],
         p1: &[f64],
         lat: &[f64],
-        g_lp: &[f64],
-        g_en: &[f64],
-        d0: &mut [f64],
-        d1: &mut [f64],
+        lp: &mut [f64],
+        en: &mut [f64],
+        d: [&mut [f64]; 4],
     ) {
-        grads_loop::<K, true>(p0, p1, lat, g_lp, g_en, d0, d1)
+        all_loop::<K, true>(p0, p1, lat, lp, en, d)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -232,17 +231,15 @@ mod compiled {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
-    pub fn grads_avx512<K: Kernel>(
+    pub fn all_avx512<K: Kernel>(
         p0: &[f64],
         p1: &[f64],
         lat: &[f64],
-        g_lp: &[f64],
-        g_en: &[f64],
-        d0: &mut [f64],
-        d1: &mut [f64],
+        lp: &mut [f64],
+        en: &mut [f64],
+        d: [&mut [f64]; 4],
     ) {
-        grads_loop::<K, true>(p0, p1, lat, g_lp, g_en, d0, d1)
+        all_loop::<K, true>(p0, p1, lat, lp, en, d)
     }
 }
 
@@ -279,46 +276,66 @@ pub fn values_on<K: Kernel>(
     }
 }
 
-/// The heads' gradients of n elements given the loss's gradients with respect to their
-/// log-probs and entropies, on the given path.
+/// Log-probs, entropies and their partials with respect to the heads, of n elements on the
+/// given path; `d` is [∂lp/∂p0, ∂lp/∂p1, ∂H/∂p0, ∂H/∂p1], a slice of length n each.
 ///
 /// # Panics
 /// As [`values_on`].
-#[allow(clippy::too_many_arguments)]
-pub fn grads_on<K: Kernel>(
+pub fn all_on<K: Kernel>(
     path: Path,
     p0: &[f64],
     p1: &[f64],
     lat: &[f64],
-    g_lp: &[f64],
-    g_en: &[f64],
-    d0: &mut [f64],
-    d1: &mut [f64],
+    lp: &mut [f64],
+    en: &mut [f64],
+    d: [&mut [f64]; 4],
 ) {
     assert!(path.available(), "{path:?} is not available on this CPU");
+    let [d0, d1, d2, d3] = d;
     match path {
-        Path::Scalar => return grads_loop::<K, false>(p0, p1, lat, g_lp, g_en, d0, d1),
-        Path::Portable => compiled::grads_portable::<K>(p0, p1, lat, g_lp, g_en, d0, d1),
+        Path::Scalar => return all_loop::<K, false>(p0, p1, lat, lp, en, [d0, d1, d2, d3]),
+        Path::Portable => compiled::all_portable::<K>(p0, p1, lat, lp, en, [d0, d1, d2, d3]),
         // SAFETY: the CPU has the features (checked above).
         #[cfg(target_arch = "x86_64")]
-        Path::Avx2Fma => unsafe { compiled::grads_avx2::<K>(p0, p1, lat, g_lp, g_en, d0, d1) },
+        Path::Avx2Fma => unsafe { compiled::all_avx2::<K>(p0, p1, lat, lp, en, [d0, d1, d2, d3]) },
         #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => unsafe { compiled::grads_avx512::<K>(p0, p1, lat, g_lp, g_en, d0, d1) },
+        Path::Avx512 => unsafe { compiled::all_avx512::<K>(p0, p1, lat, lp, en, [d0, d1, d2, d3]) },
         #[cfg(not(target_arch = "x86_64"))]
         Path::Avx2Fma | Path::Avx512 => unreachable!(),
     }
     for i in 0..p0.len() {
         if !K::lane_ok(p0[i], p1[i], lat[i]) {
             let e = K::eval(p0[i], p1[i], lat[i]);
-            d0[i] = g_lp[i] * e.d_log_prob[0] + g_en[i] * e.d_entropy[0];
-            d1[i] = g_lp[i] * e.d_log_prob[1] + g_en[i] * e.d_entropy[1];
+            lp[i] = e.log_prob;
+            en[i] = e.entropy;
+            d0[i] = e.d_log_prob[0];
+            d1[i] = e.d_log_prob[1];
+            d2[i] = e.d_entropy[0];
+            d3[i] = e.d_entropy[1];
         }
     }
 }
 
 /// The fused op: inputs (p0, p1, latent) of one shape, output `[2, ...shape]` holding the
 /// log-probs then the entropies.
-struct Fused<K>(K);
+///
+/// When the graph tracks gradients, the forward pass computes the partials with the values
+/// (one pass over the elements, where the kernel shares most of the work between them) and
+/// keeps them for the backward pass, which is then a multiply-add per element; `partials`
+/// holds them as four columns of n, [∂lp/∂p0, ∂lp/∂p1, ∂H/∂p0, ∂H/∂p1].
+struct Fused<K> {
+    _kernel: K,
+    partials: Option<Mutex<Vec<f64>>>,
+}
+
+/// The four partial columns of `d` (length 4n) as slices.
+fn columns(d: &mut [f64]) -> [&mut [f64]; 4] {
+    let n = d.len() / 4;
+    let (a, rest) = d.split_at_mut(n);
+    let (b, rest) = rest.split_at_mut(n);
+    let (c, e) = rest.split_at_mut(n);
+    [a, b, c, e]
+}
 
 fn f64_slice<'a>(s: &'a CpuStorage, l: &Layout, name: &'static str) -> Result<&'a [f64]> {
     match (s, l.contiguous_offsets()) {
@@ -360,7 +377,14 @@ impl<K: Kernel> CustomOp3 for Fused<K> {
         let n = p0.len();
         let mut out = vec![0.0; 2 * n];
         let (lp, en) = out.split_at_mut(n);
-        values_on::<K>(chosen::<K>(), p0, p1, lat, lp, en);
+        match &self.partials {
+            None => values_on::<K>(chosen::<K>(), p0, p1, lat, lp, en),
+            Some(cache) => {
+                let mut d = vec![0.0; 4 * n];
+                all_on::<K>(chosen::<K>(), p0, p1, lat, lp, en, columns(&mut d));
+                *cache.lock().unwrap_or_else(|e| e.into_inner()) = d;
+            }
+        }
         let mut dims = vec![2];
         dims.extend_from_slice(l0.shape().dims());
         Ok((CpuStorage::F64(out), Shape::from(dims)))
@@ -374,15 +398,40 @@ impl<K: Kernel> CustomOp3 for Fused<K> {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let v0 = p0.flatten_all()?.to_vec1::<f64>()?;
-        let v1 = p1.flatten_all()?.to_vec1::<f64>()?;
-        let vl = lat.flatten_all()?.to_vec1::<f64>()?;
         let g = grad.flatten_all()?.to_vec1::<f64>()?;
-        let n = v0.len();
+        let n = g.len() / 2;
         let (g_lp, g_en) = g.split_at(n);
-        let mut d0 = vec![0.0; n];
-        let mut d1 = vec![0.0; n];
-        grads_on::<K>(chosen::<K>(), &v0, &v1, &vl, g_lp, g_en, &mut d0, &mut d1);
+        let mut kept = self
+            .partials
+            .as_ref()
+            .map(|m| std::mem::take(&mut *m.lock().unwrap_or_else(|e| e.into_inner())))
+            .unwrap_or_default();
+        if kept.len() != 4 * n {
+            // Not kept by the forward pass: compute them again.
+            let v0 = p0.flatten_all()?.to_vec1::<f64>()?;
+            let v1 = p1.flatten_all()?.to_vec1::<f64>()?;
+            let vl = lat.flatten_all()?.to_vec1::<f64>()?;
+            let (mut lp, mut en) = (vec![0.0; n], vec![0.0; n]);
+            kept = vec![0.0; 4 * n];
+            all_on::<K>(
+                chosen::<K>(),
+                &v0,
+                &v1,
+                &vl,
+                &mut lp,
+                &mut en,
+                columns(&mut kept),
+            );
+        }
+        let [a, b, c, e] = columns(&mut kept);
+        let (d0, d1): (Vec<f64>, Vec<f64>) = (
+            (0..n).map(|i| g_lp[i] * a[i] + g_en[i] * c[i]).collect(),
+            (0..n).map(|i| g_lp[i] * b[i] + g_en[i] * e[i]).collect(),
+        );
+        if let Some(m) = &self.partials {
+            // Kept again for another backward pass through the same graph.
+            *m.lock().unwrap_or_else(|e| e.into_inner()) = kept;
+        }
         let dev = p0.device();
         Ok((
             Some(Tensor::from_vec(d0, p0.shape(), dev)?),
@@ -399,9 +448,14 @@ pub fn log_prob_and_entropy<K: Kernel>(
     p1: &Tensor,
     latent: &Tensor,
 ) -> Result<(Tensor, Tensor)> {
-    let both =
-        p0.contiguous()?
-            .apply_op3(&p1.contiguous()?, &latent.contiguous()?, Fused(kernel))?;
+    let tracked = p0.track_op() || p1.track_op() || latent.track_op();
+    let op = Fused {
+        _kernel: kernel,
+        partials: tracked.then(|| Mutex::new(Vec::new())),
+    };
+    let both = p0
+        .contiguous()?
+        .apply_op3(&p1.contiguous()?, &latent.contiguous()?, op)?;
     // [2, batch, d] → sum over d → [2, batch]
     let summed = both.sum(D::Minus1)?;
     Ok((summed.get(0)?, summed.get(1)?))

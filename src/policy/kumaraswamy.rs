@@ -480,25 +480,19 @@ mod tests {
     /// head's sigmoid for its gradient, a factor of every term).
     #[test]
     fn vectorised_paths_match_eval() {
-        use crate::policy::fused::{grads_on, values_on, Path};
+        use crate::policy::fused::{all_on, values_on, Path};
         let (p0, p1, lat) = path_inputs();
-        let mut rng = crate::rng::Rng::seed_from(22);
-        let g_lp: Vec<f64> = (0..p0.len())
-            .map(|_| rng.uniform_range(-2.0, 2.0))
-            .collect();
-        let g_en: Vec<f64> = (0..p0.len())
-            .map(|_| rng.uniform_range(-2.0, 2.0))
-            .collect();
+        // Values alone, then values and partials: [lp, H, lp, H, ∂lp/∂z_a, ∂lp/∂z_b, ∂H/∂z_a,
+        // ∂H/∂z_b].
         let run = |path: Path, r: std::ops::Range<usize>| {
             let n = r.len();
-            let mut out = vec![vec![0.0; n]; 4];
-            let [lp, en, d0, d1] = &mut out[..] else {
+            let mut out = vec![vec![0.0; n]; 8];
+            let [lp, en, lp2, en2, d0, d1, d2, d3] = &mut out[..] else {
                 unreachable!()
             };
-            let (a, b, l) = (&p0[r.clone()], &p1[r.clone()], &lat[r.clone()]);
+            let (a, b, l) = (&p0[r.clone()], &p1[r.clone()], &lat[r]);
             values_on::<KumaraswamyKernel>(path, a, b, l, lp, en);
-            let (gl, ge) = (&g_lp[r.clone()], &g_en[r]);
-            grads_on::<KumaraswamyKernel>(path, a, b, l, gl, ge, d0, d1);
+            all_on::<KumaraswamyKernel>(path, a, b, l, lp2, en2, [d0, d1, d2, d3]);
             out
         };
         let mut ranges: Vec<_> = (1..=9).map(|n| 3..3 + n).collect();
@@ -511,13 +505,15 @@ mod tests {
             tested += 1;
             for r in ranges.clone() {
                 let (got, want) = (run(path, r.clone()), run(Path::Scalar, r.clone()));
-                let what = ["log_prob", "entropy", "d/dz_a", "d/dz_b"];
+                let what = [
+                    "lp", "H", "lp", "H", "dlp/dz_a", "dlp/dz_b", "dH/dz_a", "dH/dz_b",
+                ];
                 for (k, (g, w)) in got.iter().zip(&want).enumerate() {
                     for (i, (&g, &w)) in g.iter().zip(w).enumerate() {
                         let j = r.start + i;
                         let scale = match k {
-                            0 | 1 => 1.0,
-                            2 => scalar::softplus_sigmoid(p0[j]).1,
+                            0..=3 => 1.0,
+                            4 | 6 => scalar::softplus_sigmoid(p0[j]).1,
                             _ => scalar::softplus_sigmoid(p1[j]).1,
                         };
                         let ok = if w.is_nan() {
