@@ -50,9 +50,11 @@ fn bench(c: &mut Criterion) {
 /// The per-element kernels alone, without candle: what a fused op costs per element.
 fn kernels(c: &mut Criterion) {
     use crane_rl::policy::beta::BetaKernel;
-    use crane_rl::policy::fused::Kernel;
+    use crane_rl::policy::fused::{all_on, values_on, Kernel, Path};
     use crane_rl::policy::gaussian::GaussianKernel;
     use crane_rl::policy::kumaraswamy::KumaraswamyKernel;
+    use criterion::measurement::WallTime;
+    use criterion::BenchmarkGroup;
     let n = 2048 * DIM;
     let mut rng = Rng::seed_from(2);
     let p0: Vec<f64> = (0..n).map(|_| rng.uniform_range(-2.0, 2.0)).collect();
@@ -78,6 +80,31 @@ fn kernels(c: &mut Criterion) {
         b.iter(|| run::<KumaraswamyKernel>(&p0, &p1, &lat))
     });
     group.bench_function("beta", |b| b.iter(|| run::<BetaKernel>(&p0, &p1, &lat)));
+    // The batch loops the fused op runs, on the path it picks (the vectorised one for the
+    // Kumaraswamy, eval element by element for the others): values alone (a forward pass
+    // without gradients) and values with partials (one with).
+    fn batch<K: Kernel>(group: &mut BenchmarkGroup<'_, WallTime>, name: &str, inputs: [&[f64]; 3]) {
+        let [p0, p1, lat] = inputs;
+        let n = p0.len();
+        let path = Path::best::<K>();
+        let (mut lp, mut en) = (vec![0.0; n], vec![0.0; n]);
+        let mut d = vec![vec![0.0; n]; 4];
+        group.bench_function(format!("values/{name}"), |b| {
+            b.iter(|| values_on::<K>(path, p0, p1, lat, &mut lp, &mut en))
+        });
+        group.bench_function(format!("values_partials/{name}"), |b| {
+            b.iter(|| {
+                let [d0, d1, d2, d3] = &mut d[..] else {
+                    unreachable!()
+                };
+                all_on::<K>(path, p0, p1, lat, &mut lp, &mut en, [d0, d1, d2, d3])
+            })
+        });
+    }
+    let inputs = [&p0[..], &p1[..], &lat[..]];
+    batch::<GaussianKernel>(&mut group, "gaussian", inputs);
+    batch::<KumaraswamyKernel>(&mut group, "kumaraswamy", inputs);
+    batch::<BetaKernel>(&mut group, "beta", inputs);
     group.finish();
 }
 

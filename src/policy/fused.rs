@@ -9,6 +9,10 @@
 //! keeps the trait's default, its composed formulas, which stay the readable reference the
 //! kernels are tested against.
 //!
+//! A kernel may also give a branch-free `lane` version of its `eval`; the batch loops here then
+//! run it compiled for the widest SIMD the CPU has ([`Path`]), and redo with `eval` the
+//! elements its `lane_ok` does not cover.
+//!
 //! [`ActionDistribution::log_prob_and_entropy`]: super::ActionDistribution::log_prob_and_entropy
 
 use std::cell::Cell;
