@@ -2,9 +2,9 @@
 //! Run: `cargo bench --bench gemm` (on an idle machine; one thread).
 //!
 //! The peak is computed, not assumed: vector width (16 f32 lanes with AVX-512, 8 with AVX2) ×
-//! 2 flops per fused multiply-add × FMA units × clock. The clock is the `cpu MHz` of
-//! /proc/cpuinfo; the number of FMA units is the measured throughput of independent fused
-//! multiply-adds divided by one unit's, rounded (one unit retires one vector FMA per cycle).
+//! 2 flops per fused multiply-add × the measured rate of independent vector FMAs (FMA units ×
+//! the clock the core really runs them at). The nominal clock (`cpu MHz` of /proc/cpuinfo) is
+//! printed beside it: FMAs per nominal cycle above 2 mean the core runs faster than nominal.
 //! Then, at the shapes the shipped configs use, each path of `crane_rl::nn::gemm`, the `gemm`
 //! crate (what candle's matmul calls) and `matrixmultiply`, and the dense layer's forward and
 //! backward as training runs them (the candle op, packing and activation included).
@@ -125,13 +125,17 @@ fn main() {
             continue;
         }
         let per_s = fma_per_s(isa);
-        let units = (per_s / (ghz * 1e9)).round().max(1.0);
-        let p = isa.lanes() as f64 * 2.0 * units * ghz;
+        // The measured throughput is the peak used below: the nominal clock of /proc/cpuinfo
+        // is not the clock the core runs vector code at (turbo, AVX-512 licences), so
+        // "units × nominal clock" is printed beside it as a cross-check only.
+        let p = isa.lanes() as f64 * 2.0 * per_s / 1e9;
         println!(
-            "{}: {:.2} G vector FMA/s measured = {units} unit(s); peak {} lanes x 2 x {units} x {ghz:.2} GHz = {p:.1} GFLOP/s",
+            "{}: {:.2} G vector FMA/s measured = {:.2} per nominal cycle; peak {} lanes x 2 x {:.2} G/s = {p:.1} GFLOP/s",
             isa.name(),
             per_s / 1e9,
-            isa.lanes()
+            per_s / (ghz * 1e9),
+            isa.lanes(),
+            per_s / 1e9
         );
         if isa == best {
             peak = p;
