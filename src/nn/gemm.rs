@@ -88,18 +88,26 @@ impl Isa {
 
     /// Every path this processor can run, fastest first (always ends with `Portable`).
     pub fn available() -> Vec<Isa> {
-        let mut v = Vec::new();
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx512f") {
-                v.push(Isa::Avx512);
+        [Isa::Avx512, Isa::Avx2Fma, Isa::Portable]
+            .into_iter()
+            .filter(|isa| isa.supported())
+            .collect()
+    }
+
+    /// Whether this processor runs the path: the one place the CPU's features are asked
+    /// (the fused distribution kernels' paths ask here too).
+    pub fn supported(self) -> bool {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => std::is_x86_feature_detected!("avx512f"),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2Fma => {
+                std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
             }
-            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                v.push(Isa::Avx2Fma);
-            }
+            #[cfg(not(target_arch = "x86_64"))]
+            Isa::Avx512 | Isa::Avx2Fma => false,
+            Isa::Portable => true,
         }
-        v.push(Isa::Portable);
-        v
     }
 
     /// f32 lanes per vector register.
@@ -136,16 +144,13 @@ pub fn gemm_on(isa: Isa, a: View, b: View, c: &mut [f32]) {
     match isa {
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => {
-            assert!(std::is_x86_feature_detected!("avx512f"), "no AVX-512 here");
+            assert!(isa.supported(), "no AVX-512 here");
             // SAFETY: the processor has AVX-512F, checked just above.
             unsafe { x86::gemm_avx512(a, b, c) }
         }
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2Fma => {
-            assert!(
-                std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma"),
-                "no AVX2 and FMA here"
-            );
+            assert!(isa.supported(), "no AVX2 and FMA here");
             // SAFETY: the processor has AVX2 and FMA, checked just above.
             unsafe { x86::gemm_avx2(a, b, c) }
         }
@@ -170,7 +175,13 @@ fn drive<const MR: usize, const NR: usize>(
     let (m, k, n) = (a.rows, a.cols, b.cols);
     let tiles = n.div_ceil(NR);
     let direct = |t: usize| b.cs == 1 && (t + 1) * NR <= n;
-    let mut bp = vec![0f32; tiles * k * NR];
+    // Only tiles that are not read in place are packed (at most the ragged last one when B's
+    // rows are contiguous): no buffer is zeroed for the others.
+    let mut bp = if (0..tiles).all(direct) {
+        Vec::new()
+    } else {
+        vec![0f32; tiles * k * NR]
+    };
     for t in (0..tiles).filter(|&t| !direct(t)) {
         let (j0, cols) = (t * NR, NR.min(n - t * NR));
         for kk in 0..k {

@@ -18,6 +18,7 @@
 use std::cell::Cell;
 use std::sync::Mutex;
 
+use crate::nn::gemm::Isa;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, D};
 
 /// Log-prob and entropy of one element, with their partials with respect to the two raw heads.
@@ -73,12 +74,8 @@ impl Path {
     pub fn available(self) -> bool {
         match self {
             Path::Scalar | Path::Portable => true,
-            #[cfg(target_arch = "x86_64")]
-            Path::Avx2Fma => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
-            #[cfg(target_arch = "x86_64")]
-            Path::Avx512 => is_x86_feature_detected!("avx512f"),
-            #[cfg(not(target_arch = "x86_64"))]
-            Path::Avx2Fma | Path::Avx512 => false,
+            Path::Avx2Fma => Isa::Avx2Fma.supported(),
+            Path::Avx512 => Isa::Avx512.supported(),
         }
     }
 
