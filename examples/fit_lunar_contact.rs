@@ -221,28 +221,34 @@ fn objective(h: &Errors) -> f64 {
 const SKINS_M: [f32; 5] = [0.005, 0.01, 0.015, 0.02, 0.025];
 const CONTACT_HZ: [f32; 5] = [10.0, 15.0, 20.0, 30.0, 45.0];
 const CONTACT_RATIO: [f32; 4] = [1.0, 2.0, 5.0, 10.0];
+/// rapier's stabilisation passes per substep (Box2D runs up to 60 position iterations, and
+/// stops early once every contact and joint is within its slop).
+const STABILIZATION: [usize; 4] = [4, 8, 12, 16];
 
-/// Grid search over the contact skin, softness and touching rule on the fit half; prints the
-/// best five with their test-half errors.
+/// Grid search over the contact skin, softness, touching rule and stabilisation passes on the
+/// fit half; prints the best five with their test-half errors.
 fn fit(episodes: &[Episode]) {
     let mut rows = Vec::new();
     for touch in [false, true] {
         for &skin in &SKINS_M {
             for &hz in &CONTACT_HZ {
                 for &ratio in &CONTACT_RATIO {
-                    let p = LunarPhysics {
-                        skin_m: skin,
-                        contact_hz: hz,
-                        contact_damping_ratio: ratio,
-                        touch_by_impulse: touch,
-                        ..LunarPhysics::default()
-                    };
-                    let h = evaluate(episodes, &p, false);
-                    let label = format!(
-                        "skin={skin} contact_hz={hz} contact_ratio={ratio} touch_by_impulse={}",
-                        touch as u8
-                    );
-                    rows.push((objective(&h[0]), label, summary(&h)));
+                    for &stab in &STABILIZATION {
+                        let p = LunarPhysics {
+                            skin_m: skin,
+                            contact_hz: hz,
+                            contact_damping_ratio: ratio,
+                            touch_by_impulse: touch,
+                            stabilization_iterations: stab,
+                            ..LunarPhysics::default()
+                        };
+                        let h = evaluate(episodes, &p, false);
+                        let label = format!(
+                            "skin={skin} contact_hz={hz} contact_ratio={ratio} touch_by_impulse={} stab={stab}",
+                            touch as u8
+                        );
+                        rows.push((objective(&h[0]), label, summary(&h)));
+                    }
                 }
             }
         }

@@ -863,10 +863,10 @@ mod tests {
     /// Box2D's return (the recorded rewards) and ours for every recorded zero and random
     /// episode, and Box2D's and our length of every recorded heuristic episode (it ends when
     /// the lander falls asleep), replayed with the recorded draws and actions. The contact
-    /// constants were fitted on seeds 100..=104 (`examples/fit_lunar_contact.rs`); the bounds
-    /// are on the other half, 105..=109, and are what the port reaches with a small margin,
-    /// not the targets (mean |return diff| < 5, sleep within 3 steps): measured 6.33, and sleep
-    /// 8.6 steps late on average, at most 10 (before the fit: 6.33 and 12.8, at most 19).
+    /// and solver constants were fitted on seeds 100..=104 (`examples/fit_lunar_contact.rs`);
+    /// the bounds are the targets, on the other half, 105..=109: mean |return diff| < 5 and
+    /// the sleep step within 3 on average (measured 4.86, and 2.2 steps late on average, at
+    /// most 4; before the fits 6.33 and 12.8, at most 19).
     #[test]
     fn lunar_golden_returns_and_sleep_steps() {
         let text = std::fs::read_to_string(format!(
@@ -924,13 +924,13 @@ mod tests {
         }
         let test_return = mean(&crash_diffs[1]);
         assert!(
-            test_return < 7.0,
+            test_return < 5.0,
             "test half: mean |return diff| {test_return}"
         );
         let test_sleep = mean(&abs[1]);
         let worst = abs[1].iter().copied().fold(0.0, f64::max);
         assert!(
-            test_sleep < 9.5 && worst <= 11.0,
+            test_sleep <= 3.0 && worst <= 4.0,
             "test half: sleep steps off by {test_sleep} on average, {worst} at worst"
         );
     }

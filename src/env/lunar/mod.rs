@@ -27,7 +27,8 @@ pub use world::{LunarPhysics, LunarProbe};
 /// a change that keeps every number bit-identical (a refactor) leaves it.
 /// 2: contact softness, skin and the time-of-impact touching rule fitted on the recorded
 /// Gymnasium episodes.
-pub const REPLAY_VERSION: u32 = 2;
+/// 3: 12 stabilisation passes and a 0.01 m skin, refitted on the same episodes.
+pub const REPLAY_VERSION: u32 = 3;
 
 /// The action components in order, as Gymnasium's LunarLanderContinuous reads them: the main and the lateral engine.
 pub const ACTION_NAMES: [&str; 2] = ["main", "lateral"];

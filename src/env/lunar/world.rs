@@ -120,7 +120,7 @@ impl Default for LunarPhysics {
         LunarPhysics {
             solver_iterations: 1,
             pgs_iterations: 20,
-            stabilization_iterations: 4,
+            stabilization_iterations: STABILIZATION_ITERATIONS,
             contact_hz: CONTACT_HZ,
             contact_damping_ratio: CONTACT_DAMPING_RATIO,
             snap_turn_gain: SNAP_TURN_GAIN,
@@ -138,15 +138,19 @@ impl Default for LunarPhysics {
     }
 }
 
-/// Contact softness with the moon and the contact skin of the lander's shapes, fitted by
-/// `cargo run --release --example fit_lunar_contact -- fit` on the recorded Gymnasium
-/// episodes of seeds 100..=104 (tested on 105..=109; `docs/lunar-lander.md` has the numbers).
-/// The skin stands for Box2D's polygon radius: Box2D keeps resting shapes about 0.015 m apart
-/// (two 0.01 m skins less 0.005 m of slop), where rapier without a skin lets a soft contact
-/// sink into the ground.
+/// Contact softness with the moon, the contact skin of the lander's shapes and the solver's
+/// stabilisation passes, fitted by `cargo run --release --example fit_lunar_contact -- fit` on
+/// the recorded Gymnasium episodes of seeds 100..=104 (tested on 105..=109;
+/// `docs/lunar-lander.md` has the numbers). The skin stands for Box2D's polygon radius (Box2D
+/// keeps resting polygons 0.01–0.015 m apart: two 0.01 m radii less up to 0.005 m of slop),
+/// where rapier without a skin lets a soft contact sink into the ground. The stabilisation
+/// passes stand for Box2D's position iterations (Gymnasium asks for 60; Box2D stops once every
+/// contact and joint is within its slop): with rapier's 4 a landed lander kept settling 5 to 11
+/// steps longer than Box2D's.
 const CONTACT_HZ: f32 = 10.0;
 const CONTACT_DAMPING_RATIO: f32 = 5.0;
-const CONTACT_SKIN_M: f32 = 0.015;
+const CONTACT_SKIN_M: f32 = 0.01;
+const STABILIZATION_ITERATIONS: usize = 12;
 
 /// What the calibration example looks at inside the world after a step.
 #[doc(hidden)]
