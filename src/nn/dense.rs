@@ -11,6 +11,7 @@ use candle_core::{CpuStorage, CustomOp3, DType, Layout, Result, Shape, Storage, 
 use super::gemm::{gemm, View};
 use super::matmul::view;
 use super::ops::scalar::fast_tanh_f32;
+use super::wide::wide;
 
 /// What follows the affine map.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -83,16 +84,10 @@ impl CustomOp3 for Dense {
         }
         let mut y = vec![0f32; m * n];
         gemm(x, w, &mut y);
-        for row in y.chunks_mut(n) {
-            for (v, bias) in row.iter_mut().zip(b) {
-                *v += bias;
-            }
-        }
-        match self.0 {
-            Act::Identity => {}
-            Act::Tanh => y.iter_mut().for_each(|v| *v = fast_tanh_f32(*v)),
-            Act::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
-        }
+        wide(
+            #[inline(always)]
+            || add_bias_and_activate(&mut y, b, self.0),
+        );
         Ok((CpuStorage::F32(y), Shape::from((m, n))))
     }
 
@@ -115,7 +110,7 @@ impl CustomOp3 for Dense {
             return Err(candle_core::Error::RequiresContiguous { op: "dense" });
         }
         let yv = &host(&ys, yl)?.data[..m * n];
-        match self.0 {
+        wide(|| match self.0 {
             Act::Identity => {}
             Act::Tanh => dz.iter_mut().zip(yv).for_each(|(d, y)| *d *= 1.0 - y * y),
             Act::Relu => dz.iter_mut().zip(yv).for_each(|(d, y)| {
@@ -123,7 +118,7 @@ impl CustomOp3 for Dense {
                     *d = 0.0
                 }
             }),
-        }
+        });
         let (xs, xl) = x.storage_and_layout();
         let (ws, wl) = w.storage_and_layout();
         let (xv, wv) = (host(&xs, xl)?, host(&ws, wl)?);
@@ -150,6 +145,22 @@ impl CustomOp3 for Dense {
             Some(Tensor::from_vec(dw, (k, n), dev)?),
             Some(Tensor::from_vec(db, b.shape(), dev)?),
         ))
+    }
+}
+
+/// y ← act(y + b) row by row (`b` has one entry per column). Always inlined, so that it is
+/// compiled for the vector width of the [`wide`] caller.
+#[inline(always)]
+fn add_bias_and_activate(y: &mut [f32], b: &[f32], act: Act) {
+    for row in y.chunks_mut(b.len()) {
+        for (v, bias) in row.iter_mut().zip(b) {
+            *v += bias;
+        }
+    }
+    match act {
+        Act::Identity => {}
+        Act::Tanh => y.iter_mut().for_each(|v| *v = fast_tanh_f32(*v)),
+        Act::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
     }
 }
 

@@ -5,7 +5,8 @@
 //! softplus, a fast tanh), each with its backward pass; the distributions in
 //! [`crate::policy`] build on them. [`matmul`] and [`dense`] exist because candle's per-op cost,
 //! not arithmetic, dominates PPO's 64-row minibatches; both multiply with [`gemm`]. [`lanes`]
-//! holds branch-free f64 functions for 8 lanes at a time (the vectorised Kumaraswamy kernel).
+//! holds branch-free f64 functions for 8 lanes at a time (the vectorised Kumaraswamy kernel);
+//! [`wide`] compiles element-wise loops (activations, Adam) for AVX-512 or AVX2.
 //! [`network`] is the actor (one head per distribution parameter) and the critic. This module depends only on [`crate::rng`] (for
 //! initialisation); it knows no distribution family and no environment.
 
@@ -15,3 +16,4 @@ pub mod lanes;
 pub mod matmul;
 pub mod network;
 pub mod ops;
+pub mod wide;

@@ -3,6 +3,7 @@
 //! checkpoint can save and restore it (candle-nn's AdamW can do neither, and defaults to weight
 //! decay 0.01). No weight decay.
 
+use crate::nn::wide::wide;
 use candle_core::{Result, Tensor, Var};
 
 #[derive(Clone, Debug, PartialEq)]
@@ -44,13 +45,18 @@ impl Adam {
             let inv_bc2 = (1.0 / bc2_sqrt) as f32;
             let eps = self.eps as f32;
             let mut w = var.flatten_all()?.to_vec1::<f32>()?;
-            let (m, v, g) = (&mut self.m[k], &mut self.v[k], &grads[k]);
-            for i in 0..w.len() {
-                m[i] = b1 * m[i] + c1 * g[i];
-                v[i] = b2 * v[i] + c2 * g[i] * g[i];
-                let denom = v[i].sqrt() * inv_bc2 + eps;
-                w[i] -= step_size * m[i] / denom;
-            }
+            // Zipped slices, not indices: without bounds checks the loop vectorises, as wide as
+            // the processor allows (the same operations per element, so the same bits; it was
+            // 9% of a crane-kumaraswamy run).
+            let moments = self.m[k].iter_mut().zip(self.v[k].iter_mut());
+            wide(|| {
+                for ((w, (m, v)), &g) in w.iter_mut().zip(moments).zip(&grads[k]) {
+                    *m = b1 * *m + c1 * g;
+                    *v = b2 * *v + c2 * g * g;
+                    let denom = v.sqrt() * inv_bc2 + eps;
+                    *w -= step_size * *m / denom;
+                }
+            });
             var.set(&Tensor::from_vec(w, var.shape(), var.device())?)?;
         }
         Ok(())

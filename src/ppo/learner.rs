@@ -403,17 +403,26 @@ struct GradVariance {
 
 impl GradVariance {
     fn push(&mut self, grads: &[Vec<f32>]) {
-        let flat = grads.iter().flatten();
         if self.mean.is_empty() {
             let len = grads.iter().map(Vec::len).sum();
             (self.mean, self.m2) = (vec![0.0; len], vec![0.0; len]);
         }
         self.n += 1;
         let n = self.n as f64;
-        for ((m, m2), &x) in self.mean.iter_mut().zip(&mut self.m2).zip(flat) {
-            let d = x as f64 - *m;
-            *m += d / n;
-            *m2 += d * (x as f64 - *m);
+        // One gradient at a time over matching slices: a flattened iterator kept this loop
+        // scalar (7% of a crane-kumaraswamy run); the arithmetic is the same.
+        let mut start = 0;
+        for g in grads {
+            let end = start + g.len();
+            let (mean, m2) = (&mut self.mean[start..end], &mut self.m2[start..end]);
+            crate::nn::wide::wide(|| {
+                for ((m, m2), &x) in mean.iter_mut().zip(m2.iter_mut()).zip(g) {
+                    let d = x as f64 - *m;
+                    *m += d / n;
+                    *m2 += d * (x as f64 - *m);
+                }
+            });
+            start = end;
         }
     }
 
