@@ -110,15 +110,18 @@ impl CustomOp3 for Dense {
             return Err(candle_core::Error::RequiresContiguous { op: "dense" });
         }
         let yv = &host(&ys, yl)?.data[..m * n];
-        wide(|| match self.0 {
-            Act::Identity => {}
-            Act::Tanh => dz.iter_mut().zip(yv).for_each(|(d, y)| *d *= 1.0 - y * y),
-            Act::Relu => dz.iter_mut().zip(yv).for_each(|(d, y)| {
-                if *y <= 0.0 {
-                    *d = 0.0
-                }
-            }),
-        });
+        wide(
+            #[inline(always)]
+            || match self.0 {
+                Act::Identity => {}
+                Act::Tanh => dz.iter_mut().zip(yv).for_each(|(d, y)| *d *= 1.0 - y * y),
+                Act::Relu => dz.iter_mut().zip(yv).for_each(|(d, y)| {
+                    if *y <= 0.0 {
+                        *d = 0.0
+                    }
+                }),
+            },
+        );
         let (xs, xl) = x.storage_and_layout();
         let (ws, wl) = w.storage_and_layout();
         let (xv, wv) = (host(&xs, xl)?, host(&ws, wl)?);

@@ -49,14 +49,17 @@ impl Adam {
             // the processor allows (the same operations per element, so the same bits; it was
             // 9% of a crane-kumaraswamy run).
             let moments = self.m[k].iter_mut().zip(self.v[k].iter_mut());
-            wide(|| {
-                for ((w, (m, v)), &g) in w.iter_mut().zip(moments).zip(&grads[k]) {
-                    *m = b1 * *m + c1 * g;
-                    *v = b2 * *v + c2 * g * g;
-                    let denom = v.sqrt() * inv_bc2 + eps;
-                    *w -= step_size * *m / denom;
-                }
-            });
+            wide(
+                #[inline(always)]
+                || {
+                    for ((w, (m, v)), &g) in w.iter_mut().zip(moments).zip(&grads[k]) {
+                        *m = b1 * *m + c1 * g;
+                        *v = b2 * *v + c2 * g * g;
+                        let denom = v.sqrt() * inv_bc2 + eps;
+                        *w -= step_size * *m / denom;
+                    }
+                },
+            );
             var.set(&Tensor::from_vec(w, var.shape(), var.device())?)?;
         }
         Ok(())

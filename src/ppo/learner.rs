@@ -415,13 +415,16 @@ impl GradVariance {
         for g in grads {
             let end = start + g.len();
             let (mean, m2) = (&mut self.mean[start..end], &mut self.m2[start..end]);
-            crate::nn::wide::wide(|| {
-                for ((m, m2), &x) in mean.iter_mut().zip(m2.iter_mut()).zip(g) {
-                    let d = x as f64 - *m;
-                    *m += d / n;
-                    *m2 += d * (x as f64 - *m);
-                }
-            });
+            crate::nn::wide::wide(
+                #[inline(always)]
+                || {
+                    for ((m, m2), &x) in mean.iter_mut().zip(m2.iter_mut()).zip(g) {
+                        let d = x as f64 - *m;
+                        *m += d / n;
+                        *m2 += d * (x as f64 - *m);
+                    }
+                },
+            );
             start = end;
         }
     }
