@@ -46,14 +46,16 @@ fn clock_ghz() -> Option<f64> {
     Some(mhz / 1000.0)
 }
 
-/// Vector FMAs per second when nothing waits on anything: 24 independent accumulators.
+/// Vector FMAs per second when nothing waits on anything: independent accumulators, enough to
+/// cover two FMA units' 4-cycle latency (8) twice, few enough to stay in registers (16 zmm of
+/// 32, 12 ymm of 16; 24 zmm spilled ten accumulators to the stack and measured 1–2 G/s).
 #[cfg(target_arch = "x86_64")]
 fn fma_per_s(isa: Isa) -> f64 {
     use std::arch::x86_64::*;
     const ITERS: usize = 2_000_000;
     #[target_feature(enable = "avx512f")]
     unsafe fn zmm(n: usize) -> f32 {
-        let mut acc = [_mm512_set1_ps(1.0); 24];
+        let mut acc = [_mm512_set1_ps(1.0); 16];
         let (x, y) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
         for _ in 0..n {
             for a in acc.iter_mut() {
@@ -79,7 +81,7 @@ fn fma_per_s(isa: Isa) -> f64 {
     }
     let (per_iter, run): (f64, fn(usize) -> f32) = match isa {
         // SAFETY: only called for paths `Isa::available` lists.
-        Isa::Avx512 => (24.0, |n| unsafe { zmm(n) }),
+        Isa::Avx512 => (16.0, |n| unsafe { zmm(n) }),
         Isa::Avx2Fma => (12.0, |n| unsafe { ymm(n) }),
         Isa::Portable => return 0.0,
     };
