@@ -57,16 +57,21 @@ mod tests {
             .map(|_| rng.uniform_range(-9.0, 9.0) as f32)
             .collect();
         let run = |isa: Isa| {
-            wide_on(isa, || {
-                let t: Vec<f32> = x.iter().map(|&v| fast_tanh_f32(v)).collect();
-                let d: Vec<f32> = x
-                    .iter()
-                    .zip(&t)
-                    .map(|(&a, &b)| 0.3 * a / ((b * b).sqrt() * 1.7 + 1e-5))
-                    .collect();
-                let w: Vec<f64> = x.iter().map(|&a| (a as f64 - 0.25) / 3.0).collect();
-                (t, d, w)
-            })
+            // Inlined as the training path's closures are, so each path really compiles it.
+            wide_on(
+                isa,
+                #[inline(always)]
+                || {
+                    let t: Vec<f32> = x.iter().map(|&v| fast_tanh_f32(v)).collect();
+                    let d: Vec<f32> = x
+                        .iter()
+                        .zip(&t)
+                        .map(|(&a, &b)| 0.3 * a / ((b * b).sqrt() * 1.7 + 1e-5))
+                        .collect();
+                    let w: Vec<f64> = x.iter().map(|&a| (a as f64 - 0.25) / 3.0).collect();
+                    (t, d, w)
+                },
+            )
         };
         let portable = run(Isa::Portable);
         for isa in Isa::available() {

@@ -11,6 +11,7 @@ use super::adam::Adam;
 use super::buffer::RolloutBuffer;
 use crate::config::PpoConfig;
 use crate::nn::network::{ActorCritic, NetSpec};
+use crate::nn::wide::wide;
 use crate::policy::{ActionDistribution, Deterministic};
 use crate::rng::Rng;
 
@@ -409,13 +410,13 @@ impl GradVariance {
         }
         self.n += 1;
         let n = self.n as f64;
-        // One gradient at a time over matching slices: a flattened iterator kept this loop
-        // scalar (7% of a crane-kumaraswamy run); the arithmetic is the same.
+        // One gradient at a time over matching slices, which vectorises (a flattened iterator
+        // kept the loop scalar); the arithmetic is the same.
         let mut start = 0;
         for g in grads {
             let end = start + g.len();
             let (mean, m2) = (&mut self.mean[start..end], &mut self.m2[start..end]);
-            crate::nn::wide::wide(
+            wide(
                 #[inline(always)]
                 || {
                     for ((m, m2), &x) in mean.iter_mut().zip(m2.iter_mut()).zip(g) {
