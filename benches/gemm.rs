@@ -17,7 +17,9 @@ use crane_rl::nn::dense::{dense, Act};
 use crane_rl::nn::gemm::{gemm_on, Isa, View};
 use crane_rl::rng::Rng;
 
-/// Median seconds per call over 15 samples of about 30 ms each.
+/// Seconds per call: the fastest of 15 samples of about 30 ms each. This machine's cores are
+/// shared, so a sample is only ever slowed by others; the fastest is the least disturbed (the
+/// median moved by a third between two runs a minute apart).
 fn time(mut f: impl FnMut()) -> f64 {
     let t0 = Instant::now();
     let mut calls = 0u64;
@@ -26,7 +28,7 @@ fn time(mut f: impl FnMut()) -> f64 {
         calls += 1;
     }
     let per_sample = calls.max(1);
-    let mut samples: Vec<f64> = (0..15)
+    let samples: Vec<f64> = (0..15)
         .map(|_| {
             let t = Instant::now();
             for _ in 0..per_sample {
@@ -35,8 +37,7 @@ fn time(mut f: impl FnMut()) -> f64 {
             t.elapsed().as_secs_f64() / per_sample as f64
         })
         .collect();
-    samples.sort_by(f64::total_cmp);
-    samples[samples.len() / 2]
+    samples.into_iter().fold(f64::INFINITY, f64::min)
 }
 
 fn clock_ghz() -> Option<f64> {

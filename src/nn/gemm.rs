@@ -10,9 +10,13 @@
 //!
 //! | path | tile | registers | when |
 //! |---|---|---|---|
-//! | [`Isa::Avx512`] | 8 × 32 | 16 zmm accumulators | AVX-512F |
-//! | [`Isa::Avx2Fma`] | 6 × 16 | 12 ymm accumulators | AVX2 and FMA |
+//! | [`Isa::Avx512`] | 8 × 32 | 16 zmm accumulators | AVX-512F, B more than 16 wide |
+//! | [`Isa::Avx2Fma`] | 6 × 16 | 12 ymm accumulators | AVX2 and FMA, B more than 8 wide; AVX-512 up to 16 |
+//! | narrow | 8 × 8 | 8 ymm accumulators | both fused paths, B at most 8 wide (the heads) |
 //! | [`Isa::Portable`] | 4 × 16 | what the compiler makes of it | anything else |
+//!
+//! The narrower tiles serve the policy and value heads (4 to 8 columns, and 1): padded to 32
+//! columns they did 4 to 32 times the work.
 //!
 //! Both fused paths compute every element of C as the same chain of fused multiply-adds over k
 //! in order (`c = fma(a[i,0], b[0,j], 0)`, then `fma(a[i,1], b[1,j], c)`, …), so their results
@@ -65,7 +69,7 @@ impl<'a> View<'a> {
         }
     }
 
-    #[inline(always)]
+    #[cfg(test)]
     fn at(&self, i: usize, j: usize) -> f32 {
         self.data[i * self.rs + j * self.cs]
     }
@@ -99,7 +103,12 @@ impl Isa {
     pub fn supported(self) -> bool {
         match self {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => std::is_x86_feature_detected!("avx512f"),
+            Isa::Avx512 => {
+                // Every AVX-512F processor has AVX2 and FMA; the path uses them too.
+                std::is_x86_feature_detected!("avx512f")
+                    && std::is_x86_feature_detected!("avx2")
+                    && std::is_x86_feature_detected!("fma")
+            }
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2Fma => {
                 std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
@@ -145,7 +154,7 @@ pub fn gemm_on(isa: Isa, a: View, b: View, c: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => {
             assert!(isa.supported(), "no AVX-512 here");
-            // SAFETY: the processor has AVX-512F, checked just above.
+            // SAFETY: the processor has AVX-512F, AVX2 and FMA, checked just above.
             unsafe { x86::gemm_avx512(a, b, c) }
         }
         #[cfg(target_arch = "x86_64")]
@@ -156,63 +165,184 @@ pub fn gemm_on(isa: Isa, a: View, b: View, c: &mut [f32]) {
         }
         #[cfg(not(target_arch = "x86_64"))]
         Isa::Avx512 | Isa::Avx2Fma => panic!("{} is an x86-64 path", isa.name()),
-        Isa::Portable => drive::<4, 16>(a, b, c, portable_tile::<4, 16>),
+        Isa::Portable => drive::<4, 16>(
+            a,
+            b,
+            c,
+            portable_tile::<4, 16>,
+            transpose_scalar::<4>,
+            transpose_scalar::<16>,
+        ),
     }
 }
 
-/// The packed operands and the loop over tiles, shared by every path. `tile(k, ap, b, ldb,
-/// out)` computes one `MR × NR` block from an A panel (`k × MR`, k-major) and B's `k × NR` block
-/// (row `kk` at `b[kk * ldb..][..NR]`). B is read in place when its rows are contiguous and the
-/// tile is whole (packing B would cost as much as the product when A has few rows, as in a
-/// rollout's forward pass); otherwise the tile is packed, zero-padded to `NR` columns.
+/// Rows of B in one packed block: a `KC × NR` block (16 KiB at `NR = 32`) stays in L1 while
+/// every A panel streams past it.
+const KC: usize = 128;
+
+/// The packed operands and the loops over blocks, shared by every path, in the usual order of
+/// a blocked product: for each tile of `NR` columns of B and each block of `KC` of its rows,
+/// that block is packed once (contiguous, zero-padded at a ragged edge) and every `MR`-row
+/// panel of A (packed once for the whole call) is multiplied with it while it sits in L1.
+/// Packing matters at the configs' widths: B's rows read in place lie 1 or 2 KiB apart, so the
+/// rows of one tile fall into a few of L1's sets and evict each other.
+///
+/// `tile(kc, ap, b, ldb, carry, out, ldo)` computes one `MR × NR` block over `kc` steps of k
+/// from an A panel (`kc × MR`, k-major) and B's `kc × NR` block (row `kk` at
+/// `b[kk * ldb..][..NR]`) into `out` (row r at `out[r * ldo..][..NR]`: C itself, or a scratch
+/// block at C's ragged edges), starting from what `out` holds when `carry` (the block before
+/// left it there) or from zero otherwise. Continuing the chain through `out` keeps every
+/// element of C the one chain of
+/// multiply-adds over k in order, whatever `KC` is. A whole tile of row-major B is read in
+/// place when packing does not pay: with one or two panels (a rollout's forward pass) each
+/// element of B is used once or twice, and rows of at most 64 floats (256 bytes apart) spread
+/// over enough of L1's sets not to evict each other.
 #[inline(always)]
 fn drive<const MR: usize, const NR: usize>(
     a: View,
     b: View,
     c: &mut [f32],
-    mut tile: impl FnMut(usize, &[f32], &[f32], usize, &mut [[f32; NR]; MR]),
+    mut tile: impl FnMut(usize, &[f32], &[f32], usize, bool, &mut [f32], usize),
+    transpose_a: impl Fn(&[f32], usize, usize, &mut [f32]),
+    transpose_b: impl Fn(&[f32], usize, usize, &mut [f32]),
 ) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
-    let tiles = n.div_ceil(NR);
-    let direct = |t: usize| b.cs == 1 && (t + 1) * NR <= n;
-    // Only tiles that are not read in place are packed (at most the ragged last one when B's
-    // rows are contiguous): no buffer is zeroed for the others.
-    let mut bp = if (0..tiles).all(direct) {
-        Vec::new()
-    } else {
-        vec![0f32; tiles * k * NR]
-    };
-    for t in (0..tiles).filter(|&t| !direct(t)) {
-        let (j0, cols) = (t * NR, NR.min(n - t * NR));
-        for kk in 0..k {
-            let dst = &mut bp[(t * k + kk) * NR..][..cols];
-            for (j, d) in dst.iter_mut().enumerate() {
-                *d = b.at(kk, j0 + j);
+    if k == 0 {
+        c.fill(0.0);
+        return;
+    }
+    let panels = m.div_ceil(MR);
+    let ap = pack_a::<MR>(a, transpose_a);
+    let mut bp = vec![0f32; KC.min(k) * NR];
+    let mut edge = [[0f32; NR]; MR];
+    let edge = edge.as_flattened_mut();
+    for j0 in (0..n).step_by(NR) {
+        let cols = NR.min(n - j0);
+        for k0 in (0..k).step_by(KC) {
+            let kc = KC.min(k - k0);
+            let in_place = b.cs == 1 && cols == NR && (panels <= 2 || b.rs <= 64);
+            let (bb, ldb) = if in_place {
+                (&b.data[k0 * b.rs + j0..][..(kc - 1) * b.rs + NR], b.rs)
+            } else {
+                pack_b::<NR>(b, k0, kc, j0, cols, &mut bp, &transpose_b);
+                (&bp[..kc * NR], NR)
+            };
+            for p in 0..panels {
+                let (i0, rows) = (p * MR, MR.min(m - p * MR));
+                let panel = &ap[(p * k + k0) * MR..][..kc * MR];
+                if rows == MR && cols == NR {
+                    let out = &mut c[i0 * n + j0..][..(MR - 1) * n + NR];
+                    tile(kc, panel, bb, ldb, k0 > 0, out, n);
+                    continue;
+                }
+                let block = &mut c[i0 * n + j0..];
+                if k0 > 0 {
+                    for (r, o) in edge.chunks_exact_mut(NR).enumerate().take(rows) {
+                        copy_short(&mut o[..cols], &block[r * n..][..cols]);
+                    }
+                }
+                tile(kc, panel, bb, ldb, k0 > 0, edge, NR);
+                for (r, o) in edge.chunks_exact(NR).enumerate().take(rows) {
+                    copy_short(&mut block[r * n..][..cols], &o[..cols]);
+                }
             }
         }
     }
-    let mut ap = vec![0f32; k * MR];
-    let mut out = [[0f32; NR]; MR];
-    for i0 in (0..m).step_by(MR) {
-        let rows = MR.min(m - i0);
-        for kk in 0..k {
-            for r in 0..MR {
-                ap[kk * MR + r] = if r < rows { a.at(i0 + r, kk) } else { 0.0 };
+}
+
+/// A copy of a few floats (a ragged edge): a plain loop, cheaper than a call to memcpy there.
+#[inline(always)]
+fn copy_short(dst: &mut [f32], src: &[f32]) {
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d = s;
+    }
+}
+
+/// A as `⌈m / MR⌉` panels, each `k × MR` k-major (`ap[(p·k + kk)·MR + r]` is A's element
+/// `(p·MR + r, kk)`), the rows past m zero. `transpose(src, stride, k, panel)` packs a whole panel
+/// of row-major A, as [`transpose_scalar`] does. Inlined, like the rest of the product, so that
+/// it is compiled for the path's instruction set.
+#[inline(always)]
+fn pack_a<const MR: usize>(
+    a: View,
+    transpose: impl Fn(&[f32], usize, usize, &mut [f32]),
+) -> Vec<f32> {
+    let (m, k) = (a.rows, a.cols);
+    let mut ap = vec![0f32; m.div_ceil(MR) * k * MR];
+    for (p, panel) in ap.chunks_exact_mut(k * MR).enumerate() {
+        let (i0, rows) = (p * MR, MR.min(m - p * MR));
+        if a.rs == 1 && rows == MR {
+            // A read transposed (xᵀ in dW = xᵀ·dz): a panel's rows are contiguous at each kk
+            // (a copy of a known length, a vector move rather than a call to memcpy).
+            for (kk, dst) in panel.chunks_exact_mut(MR).enumerate() {
+                dst.copy_from_slice(&a.data[kk * a.cs + i0..][..MR]);
+            }
+        } else if a.rs == 1 {
+            for (kk, dst) in panel.chunks_exact_mut(MR).enumerate() {
+                copy_short(&mut dst[..rows], &a.data[kk * a.cs + i0..][..rows]);
+            }
+        } else if a.cs == 1 && rows == MR {
+            transpose(&a.data[i0 * a.rs..], a.rs, k, panel);
+        } else {
+            for r in 0..rows {
+                let base = (i0 + r) * a.rs;
+                for (kk, dst) in panel.chunks_exact_mut(MR).enumerate() {
+                    dst[r] = a.data[base + kk * a.cs];
+                }
             }
         }
-        for t in 0..tiles {
-            let (j0, cols) = (t * NR, NR.min(n - t * NR));
-            if k == 0 {
-                out = [[0f32; NR]; MR];
-            } else if direct(t) {
-                let len = (k - 1) * b.rs + NR;
-                tile(k, &ap, &b.data[j0..][..len], b.rs, &mut out);
-            } else {
-                tile(k, &ap, &bp[t * k * NR..][..k * NR], NR, &mut out);
+    }
+    ap
+}
+
+/// B's rows `k0..k0 + kc`, columns `j0..j0 + cols` into `bp` as `kc × NR`, zero-padded.
+/// `transpose(src, stride, kc, bp)` packs a whole tile of B read transposed, as [`transpose_scalar`].
+#[inline(always)]
+fn pack_b<const NR: usize>(
+    b: View,
+    k0: usize,
+    kc: usize,
+    j0: usize,
+    cols: usize,
+    bp: &mut [f32],
+    transpose: impl Fn(&[f32], usize, usize, &mut [f32]),
+) {
+    let bp = &mut bp[..kc * NR];
+    if cols < NR {
+        bp.fill(0.0);
+    }
+    if b.cs == 1 && cols == NR {
+        // A copy of a known length is a few vector moves, not a call to memcpy.
+        for (i, dst) in bp.chunks_exact_mut(NR).enumerate() {
+            dst.copy_from_slice(&b.data[(k0 + i) * b.rs + j0..][..NR]);
+        }
+    } else if b.cs == 1 {
+        for (i, dst) in bp.chunks_exact_mut(NR).enumerate() {
+            copy_short(&mut dst[..cols], &b.data[(k0 + i) * b.rs + j0..][..cols]);
+        }
+    } else if b.rs == 1 && cols == NR {
+        // B read transposed (Wᵀ in dx = dz·Wᵀ).
+        transpose(&b.data[j0 * b.cs + k0..], b.cs, kc, bp);
+    } else {
+        for j in 0..cols {
+            let base = (j0 + j) * b.cs + k0 * b.rs;
+            for (i, dst) in bp.chunks_exact_mut(NR).enumerate() {
+                dst[j] = b.data[base + i * b.rs];
             }
-            for (r, row) in out.iter().enumerate().take(rows) {
-                c[(i0 + r) * n + j0..][..cols].copy_from_slice(&row[..cols]);
-            }
+        }
+    }
+}
+
+/// `W` strided rows of `src` (row j at `src[j * stride..][..len]`) into `dst` as `len × W`,
+/// k-major: `dst[i·W + j] = src[j·stride + i]`. The packing of a whole A panel (`W = MR`) or
+/// of a whole tile of B read transposed (`W = NR`); the fused paths transpose 8 × 8 blocks in
+/// registers.
+#[inline(always)]
+fn transpose_scalar<const W: usize>(src: &[f32], stride: usize, len: usize, dst: &mut [f32]) {
+    for j in 0..W {
+        let row = &src[j * stride..][..len];
+        for (d, &v) in dst.chunks_exact_mut(W).zip(row) {
+            d[j] = v;
         }
     }
 }
@@ -224,9 +354,16 @@ fn portable_tile<const MR: usize, const NR: usize>(
     ap: &[f32],
     b: &[f32],
     ldb: usize,
-    out: &mut [[f32; NR]; MR],
+    carry: bool,
+    out: &mut [f32],
+    ldo: usize,
 ) {
     let mut acc = [[0f32; NR]; MR];
+    if carry {
+        for (r, row) in acc.iter_mut().enumerate() {
+            row.copy_from_slice(&out[r * ldo..][..NR]);
+        }
+    }
     for (kk, a) in ap[..k * MR].chunks_exact(MR).enumerate() {
         let bt = &b[kk * ldb..][..NR];
         for (row, &av) in acc.iter_mut().zip(a) {
@@ -235,35 +372,144 @@ fn portable_tile<const MR: usize, const NR: usize>(
             }
         }
     }
-    *out = acc;
+    for (r, row) in acc.iter().enumerate() {
+        out[r * ldo..][..NR].copy_from_slice(row);
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{drive, View};
+    use super::{drive, transpose_scalar, View};
     use std::arch::x86_64::*;
 
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
     pub(super) unsafe fn gemm_avx512(a: View, b: View, c: &mut [f32]) {
-        drive::<8, 32>(a, b, c, |k, ap, b, ldb, out| {
-            assert!(k > 0 && ap.len() >= k * 8 && b.len() >= (k - 1) * ldb + 32);
-            // SAFETY: AVX-512F is enabled for this function; every load reads inside `ap`
-            // (k·8 floats) and `b` (k rows of 32 at stride ldb), checked above, and every
-            // store writes `out`.
-            unsafe { tile_avx512(k, ap.as_ptr(), b.as_ptr(), ldb, out) }
-        })
+        if b.cols <= 16 {
+            // SAFETY: AVX2 and FMA are enabled here too.
+            return unsafe { gemm_avx2(a, b, c) };
+        }
+        drive::<8, 32>(
+            a,
+            b,
+            c,
+            |k, ap, b, ldb, carry, out, ldo| {
+                assert!(k > 0 && ap.len() >= k * 8 && b.len() >= (k - 1) * ldb + 32);
+                assert!(ldo >= 32 && out.len() >= 7 * ldo + 32);
+                // SAFETY: AVX-512F is enabled for this function; every load reads inside `ap`
+                // (k·8 floats) and `b` (k rows of 32 at stride ldb), and every load and store
+                // of the block inside `out` (8 rows of 32 at stride ldo), checked above.
+                let o = out.as_mut_ptr();
+                unsafe { tile_avx512(k, ap.as_ptr(), b.as_ptr(), ldb, carry, o, ldo) }
+            },
+            transpose::<8>,
+            transpose::<32>,
+        )
     }
 
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn gemm_avx2(a: View, b: View, c: &mut [f32]) {
-        drive::<6, 16>(a, b, c, |k, ap, b, ldb, out| {
-            assert!(k > 0 && ap.len() >= k * 6 && b.len() >= (k - 1) * ldb + 16);
-            // SAFETY: as above, with AVX2 and FMA, panels of 6 and tiles of 16.
-            unsafe { tile_avx2(k, ap.as_ptr(), b.as_ptr(), ldb, out) }
-        })
+        if b.cols <= 8 {
+            return drive::<8, 8>(
+                a,
+                b,
+                c,
+                |k, ap, b, ldb, carry, out, ldo| {
+                    assert!(k > 0 && ap.len() >= k * 8 && b.len() >= (k - 1) * ldb + 8);
+                    assert!(ldo >= 8 && out.len() >= 7 * ldo + 8);
+                    // SAFETY: as in `gemm_avx512`, with AVX2 and FMA, panels of 8 and tiles
+                    // of 8.
+                    let o = out.as_mut_ptr();
+                    unsafe { tile_ymm::<8, 1>(k, ap.as_ptr(), b.as_ptr(), ldb, carry, o, ldo) }
+                },
+                transpose::<8>,
+                transpose::<8>,
+            );
+        }
+        drive::<6, 16>(
+            a,
+            b,
+            c,
+            |k, ap, b, ldb, carry, out, ldo| {
+                assert!(k > 0 && ap.len() >= k * 6 && b.len() >= (k - 1) * ldb + 16);
+                assert!(ldo >= 16 && out.len() >= 5 * ldo + 16);
+                // SAFETY: as in `gemm_avx512`, with AVX2 and FMA, panels of 6 and tiles of 16.
+                let o = out.as_mut_ptr();
+                unsafe { tile_ymm::<6, 2>(k, ap.as_ptr(), b.as_ptr(), ldb, carry, o, ldo) }
+            },
+            transpose_scalar::<6>,
+            transpose::<16>,
+        )
     }
 
-    /// 8 rows × 32 columns: two zmm accumulators per row, one broadcast of A per row and k.
+    /// What the transposes below read and write lies inside `src` and `dst`.
+    #[inline(always)]
+    fn check_transpose<const W: usize>(src: &[f32], stride: usize, len: usize, dst: &[f32]) {
+        assert!(len > 0 && src.len() >= (W - 1) * stride + len && dst.len() >= len * W);
+    }
+
+    /// [`super::transpose_scalar`] for `W` a multiple of 8, in 8 × 8 blocks transposed in
+    /// registers (eight row loads, 24 shuffles, eight stores); the last `len % 8` steps one
+    /// float at a time. Gathers (`vgatherdps`) do the same in fewer instructions, but measured
+    /// several times slower on this machine's processor.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn transpose_pack<const W: usize>(
+        src: *const f32,
+        stride: usize,
+        len: usize,
+        dst: *mut f32,
+    ) {
+        let whole = len / 8 * 8;
+        for j0 in (0..W).step_by(8) {
+            for i0 in (0..whole).step_by(8) {
+                let at = |j: usize| _mm256_loadu_ps(src.add((j0 + j) * stride + i0));
+                let (r0, r1, r2, r3) = (at(0), at(1), at(2), at(3));
+                let (r4, r5, r6, r7) = (at(4), at(5), at(6), at(7));
+                let (t0, t1) = (_mm256_unpacklo_ps(r0, r1), _mm256_unpackhi_ps(r0, r1));
+                let (t2, t3) = (_mm256_unpacklo_ps(r2, r3), _mm256_unpackhi_ps(r2, r3));
+                let (t4, t5) = (_mm256_unpacklo_ps(r4, r5), _mm256_unpackhi_ps(r4, r5));
+                let (t6, t7) = (_mm256_unpacklo_ps(r6, r7), _mm256_unpackhi_ps(r6, r7));
+                let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+                let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+                let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+                let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+                let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+                let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+                let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+                let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+                let cols = [
+                    _mm256_permute2f128_ps::<0x20>(u0, u4),
+                    _mm256_permute2f128_ps::<0x20>(u1, u5),
+                    _mm256_permute2f128_ps::<0x20>(u2, u6),
+                    _mm256_permute2f128_ps::<0x20>(u3, u7),
+                    _mm256_permute2f128_ps::<0x31>(u0, u4),
+                    _mm256_permute2f128_ps::<0x31>(u1, u5),
+                    _mm256_permute2f128_ps::<0x31>(u2, u6),
+                    _mm256_permute2f128_ps::<0x31>(u3, u7),
+                ];
+                for (i, col) in cols.into_iter().enumerate() {
+                    _mm256_storeu_ps(dst.add((i0 + i) * W + j0), col);
+                }
+            }
+        }
+        for i in whole..len {
+            for j in 0..W {
+                *dst.add(i * W + j) = *src.add(j * stride + i);
+            }
+        }
+    }
+
+    /// [`super::transpose_scalar`] for `W` a multiple of 8, by [`transpose_pack`].
+    #[inline(always)]
+    fn transpose<const W: usize>(src: &[f32], stride: usize, len: usize, dst: &mut [f32]) {
+        check_transpose::<W>(src, stride, len, dst);
+        // SAFETY: only called from the fused paths, which have AVX2; the reads and writes are
+        // inside the slices, checked just above.
+        unsafe { transpose_pack::<W>(src.as_ptr(), stride, len, dst.as_mut_ptr()) }
+    }
+
+    /// 8 rows × 32 columns: two zmm accumulators per row, one broadcast of A per row and k;
+    /// the accumulators start from `out` when `carry`.
     #[inline]
     #[target_feature(enable = "avx512f")]
     unsafe fn tile_avx512(
@@ -271,9 +517,17 @@ mod x86 {
         ap: *const f32,
         bp: *const f32,
         ldb: usize,
-        out: &mut [[f32; 32]; 8],
+        carry: bool,
+        out: *mut f32,
+        ldo: usize,
     ) {
         let mut acc = [[_mm512_setzero_ps(); 2]; 8];
+        if carry {
+            for (r, row) in acc.iter_mut().enumerate() {
+                row[0] = _mm512_loadu_ps(out.add(r * ldo));
+                row[1] = _mm512_loadu_ps(out.add(r * ldo + 16));
+            }
+        }
         for kk in 0..k {
             let b0 = _mm512_loadu_ps(bp.add(kk * ldb));
             let b1 = _mm512_loadu_ps(bp.add(kk * ldb + 16));
@@ -283,35 +537,46 @@ mod x86 {
                 row[1] = _mm512_fmadd_ps(av, b1, row[1]);
             }
         }
-        for (row, o) in acc.iter().zip(out.iter_mut()) {
-            _mm512_storeu_ps(o.as_mut_ptr(), row[0]);
-            _mm512_storeu_ps(o.as_mut_ptr().add(16), row[1]);
+        for (r, row) in acc.iter().enumerate() {
+            _mm512_storeu_ps(out.add(r * ldo), row[0]);
+            _mm512_storeu_ps(out.add(r * ldo + 16), row[1]);
         }
     }
 
-    /// 6 rows × 16 columns: two ymm accumulators per row.
+    /// `MR` rows × `8·V` columns in ymm registers, `V` accumulators per row: 6 × 16 (`V` = 2)
+    /// for the AVX2 path, 8 × 8 (`V` = 1) for B at most 8 wide.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn tile_avx2(
+    unsafe fn tile_ymm<const MR: usize, const V: usize>(
         k: usize,
         ap: *const f32,
         bp: *const f32,
         ldb: usize,
-        out: &mut [[f32; 16]; 6],
+        carry: bool,
+        out: *mut f32,
+        ldo: usize,
     ) {
-        let mut acc = [[_mm256_setzero_ps(); 2]; 6];
-        for kk in 0..k {
-            let b0 = _mm256_loadu_ps(bp.add(kk * ldb));
-            let b1 = _mm256_loadu_ps(bp.add(kk * ldb + 8));
+        let mut acc = [[_mm256_setzero_ps(); V]; MR];
+        if carry {
             for (r, row) in acc.iter_mut().enumerate() {
-                let av = _mm256_set1_ps(*ap.add(kk * 6 + r));
-                row[0] = _mm256_fmadd_ps(av, b0, row[0]);
-                row[1] = _mm256_fmadd_ps(av, b1, row[1]);
+                for (v, x) in row.iter_mut().enumerate() {
+                    *x = _mm256_loadu_ps(out.add(r * ldo + 8 * v));
+                }
             }
         }
-        for (row, o) in acc.iter().zip(out.iter_mut()) {
-            _mm256_storeu_ps(o.as_mut_ptr(), row[0]);
-            _mm256_storeu_ps(o.as_mut_ptr().add(8), row[1]);
+        for kk in 0..k {
+            let b: [__m256; V] = std::array::from_fn(|v| _mm256_loadu_ps(bp.add(kk * ldb + 8 * v)));
+            for (r, row) in acc.iter_mut().enumerate() {
+                let av = _mm256_set1_ps(*ap.add(kk * MR + r));
+                for (x, &bv) in row.iter_mut().zip(&b) {
+                    *x = _mm256_fmadd_ps(av, bv, *x);
+                }
+            }
+        }
+        for (r, row) in acc.iter().enumerate() {
+            for (v, x) in row.iter().enumerate() {
+                _mm256_storeu_ps(out.add(r * ldo + 8 * v), *x);
+            }
         }
     }
 }
@@ -353,6 +618,12 @@ mod tests {
             (16, 64, 2),
             (256, 256, 256),
             (64, 512, 1),
+            (9, 300, 70),
+            (64, 256, 8),
+            (64, 128, 1),
+            (70, 200, 13),
+            (17, 16, 5),
+            (3, 260, 64),
             (13, 0, 5),
         ] {
             let (av, bv) = (random(m * k, &mut rng), random(k * n, &mut rng));

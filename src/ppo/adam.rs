@@ -4,7 +4,7 @@
 //! decay 0.01). No weight decay.
 
 use crate::nn::wide::wide;
-use candle_core::{Result, Tensor, Var};
+use candle_core::{CpuStorage, Result, Storage, Tensor, Var};
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Adam {
@@ -44,22 +44,47 @@ impl Adam {
             let step_size = (lrs[k] / bc1) as f32;
             let inv_bc2 = (1.0 / bc2_sqrt) as f32;
             let eps = self.eps as f32;
-            let mut w = var.flatten_all()?.to_vec1::<f32>()?;
+            // The parameter is read in place and the new values written once into the
+            // buffer the variable takes (a copy out with `to_vec1` was 2% of a run).
+            let (storage, layout) = var.storage_and_layout();
+            let old = match (&*storage, layout.contiguous_offsets()) {
+                (Storage::Cpu(CpuStorage::F32(v)), Some((start, end))) => &v[start..end],
+                _ => {
+                    return Err(candle_core::Error::Msg(
+                        "adam: a parameter is not a contiguous f32 tensor on the CPU".into(),
+                    ))
+                }
+            };
+            if [self.m[k].len(), self.v[k].len(), grads[k].len()] != [old.len(); 3] {
+                return Err(candle_core::Error::Msg(format!(
+                    "adam: parameter {k} has {} values, its moments {} and {}, its gradient {}",
+                    old.len(),
+                    self.m[k].len(),
+                    self.v[k].len(),
+                    grads[k].len()
+                )));
+            }
+            let mut w: Vec<f32> = Vec::with_capacity(old.len());
             // Zipped slices, not indices: without bounds checks the loop vectorises, as wide as
             // the processor allows (the same operations per element, so the same bits; it was
-            // 9% of a crane-kumaraswamy run).
+            // 9% of a crane-kumaraswamy run). A plain loop, so that it is inlined there.
             let moments = self.m[k].iter_mut().zip(self.v[k].iter_mut());
+            let slots = w.spare_capacity_mut().iter_mut().zip(old);
             wide(
                 #[inline(always)]
                 || {
-                    for ((w, (m, v)), &g) in w.iter_mut().zip(moments).zip(&grads[k]) {
+                    for (((slot, &w), (m, v)), &g) in slots.zip(moments).zip(&grads[k]) {
                         *m = b1 * *m + c1 * g;
                         *v = b2 * *v + c2 * g * g;
                         let denom = v.sqrt() * inv_bc2 + eps;
-                        *w -= step_size * *m / denom;
+                        slot.write(w - step_size * *m / denom);
                     }
                 },
             );
+            // SAFETY: the loop above wrote all `old.len()` slots: the moments and the gradient
+            // have that many values, checked before it (a shorter one would stop the zip early).
+            unsafe { w.set_len(old.len()) };
+            drop(storage);
             var.set(&Tensor::from_vec(w, var.shape(), var.device())?)?;
         }
         Ok(())

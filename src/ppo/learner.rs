@@ -331,12 +331,29 @@ fn gradients(loss: &Tensor, vars: &[&Var]) -> candle_core::Result<Vec<Vec<f32>>>
 }
 
 /// The global L2 norm over every variable's gradient, actor and critic together.
+///
+/// Summed in f64 over eight interleaved partial sums, so the adds do not wait on each other
+/// (one running sum was 6% of a crane-kumaraswamy run, bound by the add's latency).
 fn global_norm(g: &[Vec<f32>]) -> f64 {
-    g.iter()
-        .flatten()
-        .map(|&x| (x as f64) * (x as f64))
-        .sum::<f64>()
-        .sqrt()
+    let mut lanes = [0f64; 8];
+    wide(
+        #[inline(always)]
+        || {
+            for v in g {
+                let chunks = v.chunks_exact(8);
+                let rest = chunks.remainder();
+                for c in chunks {
+                    for (s, &x) in lanes.iter_mut().zip(c) {
+                        *s += (x as f64) * (x as f64);
+                    }
+                }
+                for (s, &x) in lanes.iter_mut().zip(rest) {
+                    *s += (x as f64) * (x as f64);
+                }
+            }
+        },
+    );
+    lanes.iter().sum::<f64>().sqrt()
 }
 
 /// Scales the gradients to at most `max_norm` (torch's clip_grad_norm_).
