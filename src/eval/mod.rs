@@ -189,6 +189,110 @@ pub fn run_episodes(
     Ok(out)
 }
 
+/// An episode in flight in [`run_episodes_batched`].
+struct Running {
+    j: u64,
+    seed: u64,
+    obs: Vec<f32>,
+    ret: f64,
+    len: u64,
+    t0: Instant,
+}
+
+impl Running {
+    fn start(env: &mut dyn Env, set: SeedSet, j: u64) -> Result<Running> {
+        let (seed, t0) = (set.seed(j), Instant::now());
+        let obs = env.reset(Some(seed), &ResetOptions::default())?;
+        Ok(Running {
+            j,
+            seed,
+            obs,
+            ret: 0.0,
+            len: 0,
+            t0,
+        })
+    }
+}
+
+/// [`run_episodes`] with deterministic actions, one episode per environment of `envs` at a
+/// time and their observations in one forward pass per step: one pass of many rows costs
+/// little more than one of a single row, whose cost is mostly per call. Each episode sees
+/// what [`run_episodes`] shows it (a row's arithmetic does not depend on the rows beside it,
+/// and every episode starts from a reset with its seed), so the results are the same and in
+/// the same order; `wall_s` is each episode's own span, overlapping the others'.
+pub fn run_episodes_batched(
+    ppo: &Ppo,
+    envs: &mut [Box<dyn Env>],
+    obs_norm: &ObsNormalizer,
+    kind: Deterministic,
+    set: SeedSet,
+    (first, n): (u64, u64),
+) -> Result<Vec<EpisodeResult>> {
+    let end = first + n;
+    let mut next = first;
+    let mut slots = Vec::with_capacity(envs.len());
+    for env in envs.iter_mut() {
+        slots.push(if next < end {
+            next += 1;
+            Some(Running::start(env.as_mut(), set, next - 1)?)
+        } else {
+            None
+        });
+    }
+    let mut out = Vec::new();
+    let mut batch = Vec::new();
+    loop {
+        batch.clear();
+        let mut rows = 0;
+        for ep in slots.iter_mut().flatten() {
+            obs_norm.normalize(&mut ep.obs);
+            batch.extend_from_slice(&ep.obs);
+            rows += 1;
+        }
+        if rows == 0 {
+            break;
+        }
+        let acts = ppo.act_deterministic(&batch, rows, kind)?;
+        let mut actions = acts.chunks_exact(acts.len() / rows);
+        for (slot, env) in slots.iter_mut().zip(envs.iter_mut()) {
+            let Some(ep) = slot.as_mut() else {
+                continue;
+            };
+            // One chunk per episode in flight, in the order the batch was stacked.
+            let Some(a) = actions.next() else {
+                break;
+            };
+            let step = env.step(a)?;
+            ep.ret += step.reward;
+            ep.len += 1;
+            if !step.done() {
+                ep.obs = step.obs;
+                continue;
+            }
+            let (success, collision) = outcome(&step.info);
+            out.push((
+                ep.j,
+                EpisodeResult {
+                    seed: ep.seed,
+                    episode_return: ep.ret,
+                    length: ep.len,
+                    success,
+                    collision,
+                    wall_s: ep.t0.elapsed().as_secs_f64(),
+                },
+            ));
+            *slot = if next < end {
+                next += 1;
+                Some(Running::start(env.as_mut(), set, next - 1)?)
+            } else {
+                None
+            };
+        }
+    }
+    out.sort_by_key(|(j, _)| *j);
+    Ok(out.into_iter().map(|(_, e)| e).collect())
+}
+
 /// An episode's (success, collision) from its last `info`: the crane's `success` and
 /// `collision`; LunarLander's `landed`, and `crashed` or `out_of_bounds`; NaN where neither.
 pub fn outcome(info: &crate::env::Info) -> (f64, f64) {
@@ -231,6 +335,55 @@ pub fn summarize(eps: &[EpisodeResult]) -> EvalSummary {
 mod tests {
     use super::*;
     use crate::env::vec_env::episode_seed;
+
+    /// Batched evaluation gives what one episode at a time gives, field for field (wall time
+    /// aside), with episodes refilling freed environments and a batch large enough that the
+    /// products pack B (3 panels of rows) where one row reads it in place.
+    #[test]
+    fn batched_episodes_match_one_at_a_time() {
+        use crate::env::lunar::{LunarConfig, LunarLander};
+        use crate::nn::network::{Activation, NetSpec};
+        let spec = NetSpec {
+            obs_dim: 8,
+            act_dim: 2,
+            actor_hidden: vec![128, 96],
+            critic_hidden: vec![64],
+            activation: Activation::Tanh,
+            log_std: None,
+        };
+        let dist = crate::policy::by_name("kumaraswamy").unwrap();
+        let hyper = crate::config::PpoConfig::default();
+        let ppo = Ppo::new(spec, dist, hyper, &mut Rng::seed_from(5)).unwrap();
+        let norm = ObsNormalizer::new(false, 8);
+        let make = || Box::new(LunarLander::new(LunarConfig::default()).unwrap()) as Box<dyn Env>;
+        let kind = Deterministic::Median;
+        let mut env = make();
+        let one = run_episodes(
+            &ppo,
+            env.as_mut(),
+            &norm,
+            Mode::Deterministic(kind),
+            SeedSet::Validation,
+            (3, 41),
+            None,
+        )
+        .unwrap();
+        let mut envs: Vec<_> = (0..20).map(|_| make()).collect();
+        let batched =
+            run_episodes_batched(&ppo, &mut envs, &norm, kind, SeedSet::Validation, (3, 41))
+                .unwrap();
+        assert_eq!(one.len(), 41);
+        let lengths: Vec<u64> = one.iter().map(|e| e.length).collect();
+        assert!(lengths.iter().any(|&l| l != lengths[0]), "{lengths:?}");
+        for (a, b) in one.iter().zip(&batched) {
+            let b = EpisodeResult {
+                wall_s: a.wall_s,
+                ..b.clone()
+            };
+            assert_eq!(a, &b);
+        }
+        assert_eq!(batched.len(), one.len());
+    }
 
     #[test]
     fn action_histogram_bins_cover_the_action_space() {

@@ -71,12 +71,24 @@ pub struct RunSummary {
     pub wall_s: f64,
 }
 
+/// The most evaluation episodes run at once, one environment each: their observations go
+/// through the policy as one batch (see [`eval::run_episodes_batched`]).
+pub const EVAL_BATCH: u64 = 32;
+
+/// How many evaluation environments a run keeps: enough for its largest evaluation.
+fn eval_batch(t: &crate::config::TrainConfig) -> u64 {
+    t.eval_episodes
+        .max(t.final_eval_episodes)
+        .clamp(1, EVAL_BATCH)
+}
+
 pub struct Trainer {
     cfg: Config,
     dir: PathBuf,
     ppo: Ppo,
     venv: VecEnv,
-    eval_env: Box<dyn Env>,
+    /// One environment per evaluation episode run at once (up to [`EVAL_BATCH`]).
+    eval_envs: Vec<Box<dyn Env>>,
     state: RolloutState,
     obs_norm: ObsNormalizer,
     rew_scale: RewardScaler,
@@ -140,7 +152,9 @@ impl Trainer {
         let dist = crate::policy::by_name(&cfg.policy.distribution)?;
         let ppo = Ppo::new(net_spec(&cfg, od, ad), dist, cfg.ppo.clone(), &mut rng)?;
         Ok(Trainer {
-            eval_env: cfg.env.make()?,
+            eval_envs: (0..eval_batch(&cfg.train))
+                .map(|_| cfg.env.make())
+                .collect::<std::result::Result<Vec<_>, _>>()?,
             obs_norm: ObsNormalizer::new(o.normalize_obs, od),
             rew_scale: RewardScaler::new(o.normalize_reward, o.n_envs, o.gamma),
             buf: RolloutBuffer::new(o.n_steps, o.n_envs, od, ad),
@@ -223,15 +237,13 @@ impl Trainer {
         is_final: bool,
         observer: &mut dyn Observer,
     ) -> Result<(EvalSummary, Control)> {
-        let mode = eval::Mode::Deterministic(self.cfg.policy.deterministic);
-        let eps = eval::run_episodes(
+        let eps = eval::run_episodes_batched(
             &self.ppo,
-            self.eval_env.as_mut(),
+            &mut self.eval_envs,
             &self.obs_norm,
-            mode,
+            self.cfg.policy.deterministic,
             eval::SeedSet::Validation,
             (0, episodes),
-            None,
         )?;
         let s = eval::summarize(&eps);
         self.evals.row(&[
