@@ -74,20 +74,10 @@ fn bench(c: &mut Criterion) {
     g.bench_function("adam_step", |bch| {
         bch.iter(|| adam.step(&vars, &grads, &lrs).unwrap())
     });
-    let gs = loss(&net, dist.as_ref()).backward().unwrap();
-    g.bench_function("grads_to_host", |bch| {
-        bch.iter(|| {
-            vars.iter()
-                .map(|v| {
-                    gs.get(v.as_tensor())
-                        .unwrap()
-                        .flatten_all()
-                        .unwrap()
-                        .to_vec1::<f32>()
-                        .unwrap()
-                })
-                .collect::<Vec<_>>()
-        })
+    // Back-propagation and the gradients in host vectors, as the learner takes them (the
+    // dense layers leave theirs in sinks, the rest come from candle's store).
+    g.bench_function("gradients", |bch| {
+        bch.iter(|| net.params.gradients(&loss(&net, dist.as_ref())).unwrap())
     });
     g.finish();
 }

@@ -6,6 +6,8 @@
 //! forward pass is one tiled product plus a pass over the output, and the backward pass
 //! `dz = g ⊙ act'(y)`, `dx = dz·Wᵀ`, `dW = xᵀ·dz`, `db = Σ dz` is three products.
 
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+
 use candle_core::{CpuStorage, CustomOp3, DType, Layout, Result, Shape, Storage, Tensor};
 
 use super::gemm::{gemm, View};
@@ -23,10 +25,58 @@ pub enum Act {
 
 /// `act(x·W + b)` for x `[batch, in]`, W `[in, out]`, b `[out]` (f32).
 pub fn dense(x: &Tensor, w: &Tensor, b: &Tensor, act: Act) -> Result<Tensor> {
-    x.apply_op3(w, b, Dense(act))
+    x.apply_op3(w, b, Dense { act, sinks: None })
 }
 
-struct Dense(Act);
+/// [`dense`] whose backward pass leaves dW and db in `sinks` instead of candle's gradient
+/// store; dx still flows through candle to the layers below.
+///
+/// Why: candle adds every gradient it receives to a zeroed tensor of the parameter's size,
+/// a fresh buffer, a memset and an add pass per parameter per minibatch (6 to 8% of a
+/// crane-kumaraswamy run); a sink keeps the buffer the backward pass wrote.
+pub fn dense_into(x: &Tensor, w: &Tensor, b: &Tensor, act: Act, sinks: &Sinks) -> Result<Tensor> {
+    x.apply_op3(
+        w,
+        b,
+        Dense {
+            act,
+            sinks: Some(sinks.clone()),
+        },
+    )
+}
+
+/// A parameter's gradient left by the backward passes since it was last taken (summed when a
+/// layer is used more than once in one graph).
+#[derive(Debug, Default)]
+pub struct GradSink(Mutex<Option<Vec<f32>>>);
+
+impl GradSink {
+    fn slot(&self) -> MutexGuard<'_, Option<Vec<f32>>> {
+        // A panic elsewhere while the lock was held leaves a whole gradient or none.
+        self.0.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn deposit(&self, g: Vec<f32>) {
+        let mut slot = self.slot();
+        match slot.as_mut() {
+            Some(sum) => sum.iter_mut().zip(&g).for_each(|(s, x)| *s += x),
+            None => *slot = Some(g),
+        }
+    }
+
+    /// The gradient left here, if any, leaving the sink empty.
+    pub fn take(&self) -> Option<Vec<f32>> {
+        self.slot().take()
+    }
+}
+
+/// The sinks of a layer's weight and bias.
+pub type Sinks = (Arc<GradSink>, Arc<GradSink>);
+
+struct Dense {
+    act: Act,
+    sinks: Option<Sinks>,
+}
 
 fn f32s<'a>(s: &'a CpuStorage, l: &Layout) -> Result<View<'a>> {
     match s {
@@ -86,7 +136,7 @@ impl CustomOp3 for Dense {
         gemm(x, w, &mut y);
         wide(
             #[inline(always)]
-            || add_bias_and_activate(&mut y, b, self.0),
+            || add_bias_and_activate(&mut y, b, self.act),
         );
         Ok((CpuStorage::F32(y), Shape::from((m, n))))
     }
@@ -112,7 +162,7 @@ impl CustomOp3 for Dense {
         let yv = &host(&ys, yl)?.data[..m * n];
         wide(
             #[inline(always)]
-            || match self.0 {
+            || match self.act {
                 Act::Identity => {}
                 Act::Tanh => dz.iter_mut().zip(yv).for_each(|(d, y)| *d *= 1.0 - y * y),
                 Act::Relu => dz.iter_mut().zip(yv).for_each(|(d, y)| {
@@ -141,6 +191,11 @@ impl CustomOp3 for Dense {
             for (s, d) in db.iter_mut().zip(row) {
                 *s += d;
             }
+        }
+        if let Some((sw, sb)) = &self.sinks {
+            sw.deposit(dw);
+            sb.deposit(db);
+            return Ok((dx, None, None));
         }
         let dev = x.device();
         Ok((

@@ -11,7 +11,9 @@
 use candle_core::{DType, Device, Result, Tensor, Var};
 use nalgebra::DMatrix;
 
-use super::dense::{dense, Act};
+use std::sync::Arc;
+
+use super::dense::{dense_into, Act, GradSink, Sinks};
 use crate::rng::Rng;
 
 /// Hidden-layer activation.
@@ -45,13 +47,49 @@ pub enum LogStd {
 #[derive(Default)]
 pub struct Params {
     pub vars: Vec<(String, Var)>,
+    /// Beside each variable, the sink its layer's backward pass leaves its gradient in (the
+    /// dense layers' weights and biases), or `None` (candle's gradient store has it).
+    sinks: Vec<Option<Arc<GradSink>>>,
 }
 
 impl Params {
     fn push(&mut self, name: String, t: Tensor) -> Result<Var> {
         let v = Var::from_tensor(&t)?;
         self.vars.push((name, v.clone()));
+        self.sinks.push(None);
         Ok(v)
+    }
+
+    /// A variable whose gradient arrives in the sink returned with it.
+    fn push_sunk(&mut self, name: String, t: Tensor) -> Result<(Var, Arc<GradSink>)> {
+        let v = self.push(name, t)?;
+        let sink = Arc::new(GradSink::default());
+        if let Some(last) = self.sinks.last_mut() {
+            *last = Some(sink.clone());
+        }
+        Ok((v, sink))
+    }
+
+    /// Back-propagates `loss` and returns every variable's gradient, flattened, in the order
+    /// of `vars` (zeros for one the loss does not depend on). Whatever an earlier backward
+    /// pass left in the sinks and nobody took is dropped first.
+    pub fn gradients(&self, loss: &Tensor) -> Result<Vec<Vec<f32>>> {
+        self.sinks.iter().flatten().for_each(|s| drop(s.take()));
+        let grads = loss.backward()?;
+        self.vars
+            .iter()
+            .zip(&self.sinks)
+            .map(|((_, var), sink)| {
+                let taken = match sink {
+                    Some(s) => s.take(),
+                    None => match grads.get(var.as_tensor()) {
+                        Some(t) => Some(t.flatten_all()?.to_vec1::<f32>()?),
+                        None => None,
+                    },
+                };
+                Ok(taken.unwrap_or_else(|| vec![0.0; var.elem_count()]))
+            })
+            .collect()
     }
 
     pub fn get(&self, name: &str) -> Option<&Var> {
@@ -85,6 +123,7 @@ pub fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut Rng) -> DMatrix
 struct Linear {
     w: Var,
     b: Var,
+    sinks: Sinks,
 }
 
 impl Linear {
@@ -102,19 +141,23 @@ impl Linear {
             .flat_map(|i| (0..out).map(move |o| (i, o)))
             .map(|(i, o)| m[(i, o)] as f32)
             .collect();
-        let w = p.push(
+        let (w, sw) = p.push_sunk(
             format!("{name}.weight"),
             Tensor::from_vec(w, (inp, out), &Device::Cpu)?,
         )?;
-        let b = p.push(
+        let (b, sb) = p.push_sunk(
             format!("{name}.bias"),
             Tensor::zeros(out, DType::F32, &Device::Cpu)?,
         )?;
-        Ok(Linear { w, b })
+        Ok(Linear {
+            w,
+            b,
+            sinks: (sw, sb),
+        })
     }
 
     fn forward(&self, x: &Tensor, act: Act) -> Result<Tensor> {
-        dense(x, self.w.as_tensor(), self.b.as_tensor(), act)
+        dense_into(x, self.w.as_tensor(), self.b.as_tensor(), act, &self.sinks)
     }
 }
 
@@ -274,6 +317,64 @@ impl ActorCritic {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The gradients the dense layers leave in their sinks are candle's for the same network
+    /// composed of candle's own ops (matmul, broadcast add, tanh), for every parameter, and
+    /// nothing an earlier, uncollected backward pass left is carried over.
+    #[test]
+    fn sunk_gradients_match_candle_composition() {
+        let spec = NetSpec {
+            obs_dim: 5,
+            act_dim: 2,
+            actor_hidden: vec![7, 6],
+            critic_hidden: vec![4],
+            activation: Activation::Tanh,
+            log_std: Some((LogStd::StateIndependent, -0.5)),
+        };
+        let net = ActorCritic::new(spec, &mut Rng::seed_from(2)).unwrap();
+        let mut rng = Rng::seed_from(3);
+        let obs: Vec<f32> = (0..9 * 5).map(|_| rng.normal() as f32).collect();
+        let x = Tensor::from_vec(obs, (9, 5), &Device::Cpu).unwrap();
+        let loss_of = |p0: &Tensor, p1: &Tensor, v: &Tensor| {
+            let a = p0.sqr().unwrap().sum_all().unwrap();
+            let b = p1.exp().unwrap().sum_all().unwrap();
+            let c = (v * 3.0).unwrap().sin().unwrap().sum_all().unwrap();
+            ((a + b).unwrap() + c).unwrap()
+        };
+        let h = net.actor(&x).unwrap();
+        let loss = loss_of(&h.p0, &h.p1, &net.value(&x).unwrap());
+        loss.backward().unwrap(); // left in the sinks, never taken
+        let got = net.params.gradients(&loss).unwrap();
+
+        let var = |name: &str| net.params.get(name).unwrap().as_tensor().clone();
+        let layer = |h: &Tensor, name: &str, tanh: bool| {
+            let w = var(&format!("{name}.weight"));
+            let b = var(&format!("{name}.bias"));
+            let z = h.matmul(&w).unwrap().broadcast_add(&b).unwrap();
+            if tanh {
+                z.tanh().unwrap()
+            } else {
+                z
+            }
+        };
+        let t = layer(&layer(&x, "actor.trunk.0", true), "actor.trunk.1", true);
+        let p0 = layer(&t, "actor.head0", false);
+        let p1 = var("actor.log_std").broadcast_as(p0.shape()).unwrap();
+        let v = layer(&layer(&x, "critic.trunk.0", true), "critic.value", false)
+            .squeeze(1)
+            .unwrap();
+        let grads = loss_of(&p0, &p1, &v).backward().unwrap();
+        assert_eq!(got.len(), net.params.vars.len());
+        for ((name, v), g) in net.params.vars.iter().zip(&got) {
+            let want = grads.get(v.as_tensor()).unwrap();
+            let want = want.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            assert_eq!(g.len(), want.len(), "{name}");
+            for (a, b) in g.iter().zip(&want) {
+                assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "{name}: {a} vs {b}");
+            }
+        }
+        assert!(got.iter().flatten().any(|&g| g != 0.0));
+    }
 
     #[test]
     fn orthogonal_is_orthogonal_with_gain() {

@@ -185,7 +185,7 @@ impl Ppo {
                         return Err(nonfinite(what));
                     }
                 }
-                let mut g = gradients(&loss, &vars)?;
+                let mut g = self.net.params.gradients(&loss)?;
                 let norm = global_norm(&g);
                 if !norm.is_finite() {
                     return Err(nonfinite("gradient"));
@@ -317,17 +317,6 @@ fn kl_and_clip_fraction(log_ratio: &Tensor, clip_range: f64) -> candle_core::Res
         .filter(|l| (l.exp() - 1.0).abs() > clip_range)
         .count();
     Ok((kl, clipped as f64 / b))
-}
-
-/// The gradient of `loss` for each variable, flattened (zeros where it does not depend on one).
-fn gradients(loss: &Tensor, vars: &[&Var]) -> candle_core::Result<Vec<Vec<f32>>> {
-    let grads = loss.backward()?;
-    vars.iter()
-        .map(|var| match grads.get(var.as_tensor()) {
-            Some(t) => t.flatten_all()?.to_vec1::<f32>(),
-            None => Ok(vec![0.0; var.elem_count()]),
-        })
-        .collect()
 }
 
 /// The global L2 norm over every variable's gradient, actor and critic together.
