@@ -192,11 +192,11 @@ const KC: usize = 128;
 /// `b[kk * ldb..][..NR]`) into `out` (row r at `out[r * ldo..][..NR]`: C itself, or a scratch
 /// block at C's ragged edges), starting from what `out` holds when `carry` (the block before
 /// left it there) or from zero otherwise. Continuing the chain through `out` keeps every
-/// element of C the one chain of
-/// multiply-adds over k in order, whatever `KC` is. A whole tile of row-major B is read in
-/// place when packing does not pay: with one or two panels (a rollout's forward pass) each
-/// element of B is used once or twice, and rows of at most 64 floats (256 bytes apart) spread
-/// over enough of L1's sets not to evict each other.
+/// element of C the one chain of multiply-adds over k in order, whatever `KC` is.
+///
+/// A whole tile of row-major B is read in place when packing does not pay: with one or two
+/// panels (a rollout's forward pass) each element of B is used once or twice, and rows of at
+/// most 64 floats (256 bytes apart) spread over enough of L1's sets not to evict each other.
 #[inline(always)]
 fn drive<const MR: usize, const NR: usize>(
     a: View,
