@@ -63,8 +63,10 @@ fn bench(c: &mut Criterion) {
         bch.iter(|| dist.log_prob_and_entropy(&p0, &p1, &latent).unwrap())
     });
     g.bench_function("forward", |bch| bch.iter(|| loss(&net, dist.as_ref())));
+    // Back-propagation and the gradients in host vectors, as the learner takes them (the
+    // dense layers leave theirs in sinks, the rest come from candle's store).
     g.bench_function("forward_backward", |bch| {
-        bch.iter(|| loss(&net, dist.as_ref()).backward().unwrap())
+        bch.iter(|| net.params.gradients(&loss(&net, dist.as_ref())).unwrap())
     });
     let vars: Vec<&Var> = net.params.vars.iter().map(|(_, v)| v).collect();
     let sizes: Vec<usize> = vars.iter().map(|v| v.elem_count()).collect();
@@ -73,11 +75,6 @@ fn bench(c: &mut Criterion) {
     let lrs = vec![1e-4; vars.len()];
     g.bench_function("adam_step", |bch| {
         bch.iter(|| adam.step(&vars, &grads, &lrs).unwrap())
-    });
-    // Back-propagation and the gradients in host vectors, as the learner takes them (the
-    // dense layers leave theirs in sinks, the rest come from candle's store).
-    g.bench_function("gradients", |bch| {
-        bch.iter(|| net.params.gradients(&loss(&net, dist.as_ref())).unwrap())
     });
     g.finish();
 }

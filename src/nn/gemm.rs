@@ -213,7 +213,8 @@ fn drive<const MR: usize, const NR: usize>(
     }
     let panels = m.div_ceil(MR);
     let ap = pack_a::<MR>(a, transpose_a);
-    let mut bp = vec![0f32; KC.min(k) * NR];
+    // Allocated on first use: a rollout's forward pass reads every tile in place.
+    let mut bp = Vec::new();
     let mut edge = [[0f32; NR]; MR];
     let edge = edge.as_flattened_mut();
     for j0 in (0..n).step_by(NR) {
@@ -224,6 +225,9 @@ fn drive<const MR: usize, const NR: usize>(
             let (bb, ldb) = if in_place {
                 (&b.data[k0 * b.rs + j0..][..(kc - 1) * b.rs + NR], b.rs)
             } else {
+                if bp.is_empty() {
+                    bp = vec![0f32; KC.min(k) * NR];
+                }
                 pack_b::<NR>(b, k0, kc, j0, cols, &mut bp, &transpose_b);
                 (&bp[..kc * NR], NR)
             };

@@ -54,20 +54,20 @@ pub struct Params {
 
 impl Params {
     fn push(&mut self, name: String, t: Tensor) -> Result<Var> {
-        let v = Var::from_tensor(&t)?;
-        self.vars.push((name, v.clone()));
-        self.sinks.push(None);
-        Ok(v)
+        self.push_with(name, t, None)
     }
 
     /// A variable whose gradient arrives in the sink returned with it.
     fn push_sunk(&mut self, name: String, t: Tensor) -> Result<(Var, Arc<GradSink>)> {
-        let v = self.push(name, t)?;
         let sink = Arc::new(GradSink::default());
-        if let Some(last) = self.sinks.last_mut() {
-            *last = Some(sink.clone());
-        }
-        Ok((v, sink))
+        Ok((self.push_with(name, t, Some(sink.clone()))?, sink))
+    }
+
+    fn push_with(&mut self, name: String, t: Tensor, sink: Option<Arc<GradSink>>) -> Result<Var> {
+        let v = Var::from_tensor(&t)?;
+        self.vars.push((name, v.clone()));
+        self.sinks.push(sink);
+        Ok(v)
     }
 
     /// Back-propagates `loss` and returns every variable's gradient, flattened, in the order
