@@ -35,12 +35,15 @@ def last_row(path):
 def pair_rate(binary, config, steps, jobs, tmp):
     """Combined steps/s of `jobs` trainings of `config` run at once (seeds 0..jobs-1)."""
     procs, dirs = [], []
+    # As the sweeper and tuner do with --jobs: each training takes its share of the cores
+    # (train.env_threads = "auto" would give a lone `train` all of them).
+    threads = max(1, (os.cpu_count() or 1) // jobs)
     for seed in range(jobs):
         out = os.path.join(tmp, f"{os.path.basename(config)}-{seed}")
         dirs.append(out)
         procs.append(subprocess.Popen(
             [binary, "train", "--config", config, "--seed", str(seed), "--out", out, "--no-progress",
-             "--set", f"train.total_timesteps={steps}"],
+             "--set", f"train.total_timesteps={steps}", "--set", f"train.env_threads={threads}"],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
             env={**os.environ, "RAYON_NUM_THREADS": "1"}))
     for p in procs:

@@ -99,6 +99,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
         )));
     }
     let jobs = trainings_at_once(args.jobs)?;
+    crate::run::set_trainings_at_once(jobs);
     let scoring = Scoring {
         episodes: args.episodes,
         deterministic: args

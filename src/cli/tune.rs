@@ -111,6 +111,7 @@ pub fn run(args: &TuneArgs, out: &mut dyn Write) -> Result<()> {
         emit(out, &format!("enqueued trials {n:?}\n"))?;
     }
     if args.worker || args.jobs == 1 {
+        crate::run::set_trainings_at_once(args.jobs as usize);
         let mut failed: Option<Error> = None;
         study.run_worker(&mut |ev| {
             if failed.is_none() {
@@ -148,13 +149,14 @@ pub fn run(args: &TuneArgs, out: &mut dyn Write) -> Result<()> {
 fn spawn_workers(args: &TuneArgs) -> Result<()> {
     let exe = std::env::current_exe().map_err(|e| Error::io("<current exe>", e))?;
     let mut argv: Vec<String> = std::env::args().skip(1).collect();
-    // Drop --jobs (and --enqueue, done once here) from the workers' arguments.
+    // Drop --enqueue, done once here, from the workers' arguments; they keep --jobs, which
+    // tells each its share of the cores.
     let mut i = 0;
     while i < argv.len() {
         let a = argv[i].clone();
-        if a == "--jobs" || a == "--enqueue" {
+        if a == "--enqueue" {
             argv.drain(i..(i + 2).min(argv.len()));
-        } else if a.starts_with("--jobs=") || a.starts_with("--enqueue=") {
+        } else if a.starts_with("--enqueue=") {
             argv.remove(i);
         } else {
             i += 1;

@@ -25,6 +25,7 @@ pub struct WorkerArgs {
 pub fn run(args: &WorkerArgs, out: &mut dyn Write) -> Result<()> {
     let at = Location::parse(&args.storage)?;
     let jobs = super::eval::trainings_at_once(args.jobs)?;
+    crate::run::set_trainings_at_once(jobs);
     super::eval::work_queue(&at, &args.study, jobs)?;
     emit(
         out,

@@ -139,7 +139,7 @@ pub struct TrainConfig {
     /// Updates between checkpoints.
     pub checkpoint_every: u64,
     /// Threads stepping the environments (the network math always uses one).
-    pub env_threads: usize,
+    pub env_threads: EnvThreads,
 }
 
 impl Default for TrainConfig {
@@ -151,8 +151,68 @@ impl Default for TrainConfig {
             eval_episodes: 10,
             final_eval_episodes: 25,
             checkpoint_every: 5,
-            env_threads: 1,
+            env_threads: EnvThreads::Auto,
         }
+    }
+}
+
+/// `train.env_threads`: a thread count, or `"auto"`: the cores this run may take (all of them
+/// for a run alone, a share when the sweeper or tuner trains several at once), at most one
+/// per environment. Stepping is the same on any number of threads, bit for bit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EnvThreads {
+    Auto,
+    Fixed(usize),
+}
+
+impl EnvThreads {
+    /// The thread count for `n_envs` environments when `cores` cores are this run's.
+    pub fn resolve(self, n_envs: usize, cores: usize) -> usize {
+        match self {
+            EnvThreads::Fixed(n) => n,
+            EnvThreads::Auto => cores.clamp(1, n_envs.max(1)),
+        }
+    }
+}
+
+impl Serialize for EnvThreads {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        match self {
+            EnvThreads::Auto => s.serialize_str("auto"),
+            EnvThreads::Fixed(n) => s.serialize_u64(*n as u64),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for EnvThreads {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = EnvThreads;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a thread count or \"auto\"")
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> std::result::Result<Self::Value, E> {
+                match u64::try_from(v) {
+                    Ok(v) => self.visit_u64(v),
+                    Err(_) => Err(E::invalid_value(serde::de::Unexpected::Signed(v), &self)),
+                }
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> std::result::Result<Self::Value, E> {
+                // The range (1 to 64) is checked with the other rules.
+                Ok(EnvThreads::Fixed(usize::try_from(v).unwrap_or(usize::MAX)))
+            }
+            fn visit_str<E: serde::de::Error>(
+                self,
+                v: &str,
+            ) -> std::result::Result<Self::Value, E> {
+                match v {
+                    "auto" => Ok(EnvThreads::Auto),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Str(v), &self)),
+                }
+            }
+        }
+        d.deserialize_any(Visitor)
     }
 }
 
@@ -290,6 +350,37 @@ mod tests {
         assert!(e.contains("batch_size = 9") && e.contains("8"), "{e}");
         let e = err("[env\nid = 1", &[]);
         assert!(e.contains("line 1"), "{e}");
+    }
+
+    #[test]
+    fn env_threads_is_a_count_or_auto() {
+        let with = |v: &str| format!("{GOOD}[train]\nenv_threads = {v}\n");
+        assert_eq!(
+            parse_str(GOOD, &[]).unwrap().train.env_threads,
+            EnvThreads::Auto
+        );
+        let c = parse_str(&with("3"), &[]).unwrap();
+        assert_eq!(c.train.env_threads, EnvThreads::Fixed(3));
+        assert_eq!(parse_str(&c.to_toml().unwrap(), &[]).unwrap(), c);
+        let c = parse_str(&with("2"), &["train.env_threads=auto"]).unwrap();
+        assert_eq!(c.train.env_threads, EnvThreads::Auto);
+        assert_eq!(parse_str(&c.to_toml().unwrap(), &[]).unwrap(), c);
+        let e = err(&with("\"many\""), &[]);
+        assert!(e.contains("env_threads") && e.contains("\"auto\""), "{e}");
+        for bad in ["0", "65"] {
+            let e = err(&with(bad), &[]);
+            assert!(
+                e.contains("env_threads") && e.contains("1 to 64"),
+                "{bad}: {e}"
+            );
+        }
+        let e = err(&with("-1"), &[]);
+        assert!(e.contains("env_threads") && e.contains("\"auto\""), "{e}");
+        // Auto takes the run's cores, one thread per environment at most.
+        assert_eq!(EnvThreads::Auto.resolve(16, 2), 2);
+        assert_eq!(EnvThreads::Auto.resolve(1, 8), 1);
+        assert_eq!(EnvThreads::Auto.resolve(16, 0), 1);
+        assert_eq!(EnvThreads::Fixed(3).resolve(1, 8), 3);
     }
 
     #[test]

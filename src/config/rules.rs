@@ -5,7 +5,7 @@ use std::fmt::Display;
 use std::ops::{Bound, RangeBounds};
 
 use super::parse::{shown, Origin};
-use super::Config;
+use super::{Config, EnvThreads};
 use crate::error::Result;
 use crate::policy::gaussian::{LOG_STD_MAX, LOG_STD_MIN};
 
@@ -113,7 +113,10 @@ fn rules(c: &Config) -> Vec<Rule> {
         count("train.eval_episodes", t.eval_episodes, 1, u64::MAX),
         count("train.final_eval_episodes", t.final_eval_episodes, 1, u64::MAX),
         count("train.checkpoint_every", t.checkpoint_every, 1, u64::MAX),
-        count("train.env_threads", as_u64(t.env_threads), 1, 64),
+        match t.env_threads {
+            EnvThreads::Fixed(n) => count("train.env_threads", as_u64(n), 1, 64),
+            EnvThreads::Auto => rule("train.env_threads", "\"auto\"", true, String::new()),
+        },
     ]
 }
 

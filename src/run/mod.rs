@@ -27,7 +27,7 @@ pub use logs::{ProgressRow, EVAL_HEADER, PROGRESS_HEADER};
 pub use weights::TrainedPolicy;
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -41,6 +41,21 @@ use crate::nn::network::NetSpec;
 use crate::ppo::rollout::RolloutState;
 use crate::ppo::{collect_rollout, ObsNormalizer, Ppo, RewardScaler, RolloutBuffer, UpdateError};
 use crate::rng::{derive_seed, Rng};
+
+/// Trainings this process runs at once (the sweeper's and tuner's `--jobs`); a run's
+/// `env_threads = "auto"` takes its share of the cores.
+static TRAININGS_AT_ONCE: AtomicUsize = AtomicUsize::new(1);
+
+/// Tells the runs started from now on that `n` trainings share this machine's cores.
+pub fn set_trainings_at_once(n: usize) {
+    TRAININGS_AT_ONCE.store(n.max(1), Ordering::Relaxed);
+}
+
+/// The cores a run started now may take: the machine's, shared by the trainings at once.
+fn cores_per_training() -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (cores / TRAININGS_AT_ONCE.load(Ordering::Relaxed)).max(1)
+}
 
 /// What an [`Observer`] tells the run after an evaluation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -146,7 +161,11 @@ impl Trainer {
         let envs = (0..o.n_envs)
             .map(|_| cfg.env.make())
             .collect::<std::result::Result<Vec<_>, _>>()?;
-        let venv = VecEnv::new(envs, cfg.train.seed, cfg.train.env_threads)?;
+        let threads = cfg
+            .train
+            .env_threads
+            .resolve(o.n_envs, cores_per_training());
+        let venv = VecEnv::new(envs, cfg.train.seed, threads)?;
         let (od, ad) = (venv.obs_dim(), venv.act_dim());
         let mut rng = Rng::seed_from(derive_seed(cfg.train.seed, 0x005E_ED0F_A6E7));
         let dist = crate::policy::by_name(&cfg.policy.distribution)?;
