@@ -74,7 +74,7 @@ fn bench(c: &mut Criterion) {
     let grads: Vec<Vec<f32>> = sizes.iter().map(|&n| vec![1e-3; n]).collect();
     let lrs = vec![1e-4; vars.len()];
     g.bench_function("adam_step", |bch| {
-        bch.iter(|| adam.step(&vars, &grads, &lrs).unwrap())
+        bch.iter(|| adam.step(&vars, &grads, &lrs, 1.0).unwrap())
     });
     g.finish();
 }

@@ -4,7 +4,9 @@
 //! decay 0.01). No weight decay.
 
 use crate::nn::wide::wide;
-use candle_core::{CpuStorage, Result, Storage, Tensor, Var};
+use std::sync::{Mutex, PoisonError};
+
+use candle_core::{CpuStorage, InplaceOp1, Layout, Result, Var};
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Adam {
@@ -31,8 +33,17 @@ impl Adam {
         }
     }
 
-    /// One step: parameter k moves by its gradient `grads[k]` at learning rate `lrs[k]`.
-    pub fn step(&mut self, vars: &[&Var], grads: &[Vec<f32>], lrs: &[f64]) -> Result<()> {
+    /// One step: parameter k moves by its gradient `grads[k]`, scaled by `scale` (the gradient
+    /// clipping's factor, 1 when none), at learning rate `lrs[k]`. Each parameter is updated in
+    /// place, in one pass that also applies the scale (a separate clipping pass, a new buffer
+    /// and `Var::set`'s copy were 4% of a crane-kumaraswamy run).
+    pub fn step(
+        &mut self,
+        vars: &[&Var],
+        grads: &[Vec<f32>],
+        lrs: &[f64],
+        scale: f32,
+    ) -> Result<()> {
         self.t += 1;
         let t = self.t as i32;
         let bc1 = 1.0 - self.beta1.powi(t);
@@ -41,52 +52,83 @@ impl Adam {
         let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
         let (c1, c2) = ((1.0 - self.beta1) as f32, (1.0 - self.beta2) as f32);
         for (k, var) in vars.iter().enumerate() {
-            let step_size = (lrs[k] / bc1) as f32;
-            let inv_bc2 = (1.0 / bc2_sqrt) as f32;
-            let eps = self.eps as f32;
-            // The parameter is read in place and the new values written once into the
-            // buffer the variable takes (a copy out with `to_vec1` was 2% of a run).
-            let (storage, layout) = var.storage_and_layout();
-            let old = match (&*storage, layout.contiguous_offsets()) {
-                (Storage::Cpu(CpuStorage::F32(v)), Some((start, end))) => &v[start..end],
-                _ => {
-                    return Err(candle_core::Error::Msg(
-                        "adam: a parameter is not a contiguous f32 tensor on the CPU".into(),
-                    ))
-                }
-            };
-            if [self.m[k].len(), self.v[k].len(), grads[k].len()] != [old.len(); 3] {
+            let n = var.elem_count();
+            if [self.m[k].len(), self.v[k].len(), grads[k].len()] != [n; 3] {
                 return Err(candle_core::Error::Msg(format!(
-                    "adam: parameter {k} has {} values, its moments {} and {}, its gradient {}",
-                    old.len(),
+                    "adam: parameter {k} has {n} values, its moments {} and {}, its gradient {}",
                     self.m[k].len(),
                     self.v[k].len(),
                     grads[k].len()
                 )));
             }
-            let mut w: Vec<f32> = Vec::with_capacity(old.len());
-            // Zipped slices, not indices: without bounds checks the loop vectorises, as wide as
-            // the processor allows (the same operations per element, so the same bits; it was
-            // 9% of a crane-kumaraswamy run). A plain loop, so that it is inlined there.
-            let moments = self.m[k].iter_mut().zip(self.v[k].iter_mut());
-            let slots = w.spare_capacity_mut().iter_mut().zip(old);
-            wide(
-                #[inline(always)]
-                || {
-                    for (((slot, &w), (m, v)), &g) in slots.zip(moments).zip(&grads[k]) {
-                        *m = b1 * *m + c1 * g;
-                        *v = b2 * *v + c2 * g * g;
-                        let denom = v.sqrt() * inv_bc2 + eps;
-                        slot.write(w - step_size * *m / denom);
-                    }
-                },
-            );
-            // SAFETY: the loop above wrote all `old.len()` slots: the moments and the gradient
-            // have that many values, checked before it (a shorter one would stop the zip early).
-            unsafe { w.set_len(old.len()) };
-            drop(storage);
-            var.set(&Tensor::from_vec(w, var.shape(), var.device())?)?;
+            let op = AdamOp {
+                state: Mutex::new((&mut self.m[k], &mut self.v[k])),
+                g: &grads[k],
+                scale,
+                betas: (b1, b2),
+                one_minus_betas: (c1, c2),
+                step_size: (lrs[k] / bc1) as f32,
+                inv_bc2: (1.0 / bc2_sqrt) as f32,
+                eps: self.eps as f32,
+            };
+            var.as_tensor().inplace_op1(&op)?;
         }
+        Ok(())
+    }
+}
+
+/// One parameter's Adam step, applied to the parameter's own storage.
+struct AdamOp<'a> {
+    /// The first and second moments (a lock because candle hands the op over by `&`).
+    state: Mutex<(&'a mut Vec<f32>, &'a mut Vec<f32>)>,
+    g: &'a [f32],
+    scale: f32,
+    betas: (f32, f32),
+    one_minus_betas: (f32, f32),
+    step_size: f32,
+    inv_bc2: f32,
+    eps: f32,
+}
+
+impl InplaceOp1 for AdamOp<'_> {
+    fn name(&self) -> &'static str {
+        "adam"
+    }
+
+    fn cpu_fwd(&self, storage: &mut CpuStorage, layout: &Layout) -> Result<()> {
+        let w = match (storage, layout.contiguous_offsets()) {
+            (CpuStorage::F32(v), Some((start, end))) if end - start == self.g.len() => {
+                &mut v[start..end]
+            }
+            _ => {
+                return Err(candle_core::Error::Msg(
+                    "adam: a parameter is not a contiguous f32 tensor of its gradient's size"
+                        .into(),
+                ))
+            }
+        };
+        let mut state = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        let (m, v) = &mut *state;
+        let (b1, b2) = self.betas;
+        let (c1, c2) = self.one_minus_betas;
+        let (scale, step_size, inv_bc2, eps) = (self.scale, self.step_size, self.inv_bc2, self.eps);
+        // Zipped slices, not indices: without bounds checks the loop vectorises, as wide as
+        // the processor allows (the same operations per element, so the same bits; it was
+        // 9% of a crane-kumaraswamy run). A plain loop, so that it is inlined there.
+        let moments = m.iter_mut().zip(v.iter_mut());
+        wide(
+            #[inline(always)]
+            || {
+                for ((w, (m, v)), &g) in w.iter_mut().zip(moments).zip(self.g) {
+                    // torch's clip_grad_norm_ scales the gradient first; × 1 changes nothing.
+                    let g = g * scale;
+                    *m = b1 * *m + c1 * g;
+                    *v = b2 * *v + c2 * g * g;
+                    let denom = v.sqrt() * inv_bc2 + eps;
+                    *w -= step_size * *m / denom;
+                }
+            },
+        );
         Ok(())
     }
 }
@@ -107,7 +149,7 @@ mod tests {
         let (mut rw, mut m, mut v) = (1.0f64, 0.0f64, 0.0f64);
         for t in 1..=50 {
             let x = w.to_vec1::<f32>().unwrap()[0];
-            adam.step(&[&w], &[vec![2.0 * x]], &[lr]).unwrap();
+            adam.step(&[&w], &[vec![2.0 * x]], &[lr], 1.0).unwrap();
             let g = 2.0 * rw;
             m = 0.9 * m + 0.1 * g;
             v = 0.999 * v + 0.001 * g * g;
@@ -124,5 +166,38 @@ mod tests {
             assert!((got - rw).abs() < 1e-5, "step {t}: {got} vs {rw}");
         }
         assert_eq!(adam.t, 50);
+    }
+
+    /// The scale is the clipping's: a step with it is the step on the scaled gradient, bit for
+    /// bit, on every parameter (here wider than a vector, with a ragged end).
+    #[test]
+    fn scale_is_applied_as_clipping_would() {
+        let dev = Device::Cpu;
+        let init: Vec<f32> = (0..37).map(|i| (i as f32 * 0.37).sin()).collect();
+        let grads: Vec<Vec<f32>> = (0..3)
+            .map(|t| (0..37).map(|i| ((i + t) as f32 * 1.3).cos()).collect())
+            .collect();
+        let (a, b) = (
+            Var::new(init.as_slice(), &dev).unwrap(),
+            Var::new(init.as_slice(), &dev).unwrap(),
+        );
+        let (mut adam_a, mut adam_b) = (Adam::new(&[37]), Adam::new(&[37]));
+        for g in &grads {
+            let scaled: Vec<f32> = g.iter().map(|x| x * 0.3).collect();
+            adam_a
+                .step(&[&a], std::slice::from_ref(g), &[1e-2], 0.3)
+                .unwrap();
+            adam_b.step(&[&b], &[scaled], &[1e-2], 1.0).unwrap();
+        }
+        let bits = |v: &Var| -> Vec<u32> {
+            v.to_vec1::<f32>()
+                .unwrap()
+                .iter()
+                .map(|x| x.to_bits())
+                .collect()
+        };
+        assert_eq!(bits(&a), bits(&b));
+        assert_eq!(adam_a, adam_b);
+        assert_ne!(a.to_vec1::<f32>().unwrap(), init);
     }
 }
