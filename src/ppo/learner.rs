@@ -185,14 +185,14 @@ impl Ppo {
                         return Err(nonfinite(what));
                     }
                 }
-                let mut g = self.net.params.gradients(&loss)?;
+                let g = self.net.params.gradients(&loss)?;
                 let norm = global_norm(&g);
                 if !norm.is_finite() {
                     return Err(nonfinite("gradient"));
                 }
                 tally.grad_var.push(&g[..self.net.n_actor]);
-                clip_to_norm(&mut g, norm, h.max_grad_norm);
-                self.adam.step(&vars, &g, &lr_of)?;
+                self.adam
+                    .step(&vars, &g, &lr_of, clip_scale(norm, h.max_grad_norm))?;
                 tally.add(pl, vl, en, norm);
             }
             epochs_done = epoch + 1;
@@ -345,12 +345,10 @@ fn global_norm(g: &[Vec<f32>]) -> f64 {
     lanes.iter().sum::<f64>().sqrt()
 }
 
-/// Scales the gradients to at most `max_norm` (torch's clip_grad_norm_).
-fn clip_to_norm(g: &mut [Vec<f32>], norm: f64, max_norm: f64) {
-    let coef = (max_norm / (norm + 1e-6)).min(1.0) as f32;
-    if coef < 1.0 {
-        g.iter_mut().flatten().for_each(|x| *x *= coef);
-    }
+/// The factor that scales gradients of norm `norm` to at most `max_norm`, as torch's
+/// clip_grad_norm_ computes it (1 when they are within).
+fn clip_scale(norm: f64, max_norm: f64) -> f32 {
+    (max_norm / (norm + 1e-6)).min(1.0) as f32
 }
 
 /// Sums over an update's minibatches, turned into [`UpdateStats`] at the end.
@@ -401,11 +399,16 @@ fn mean(x: &[f64]) -> f64 {
 }
 
 /// Welford's running mean and variance of a flattened gradient, one coordinate at a time.
+///
+/// The running values are f32, as the gradients are: in f64 this diagnostic read and wrote
+/// 16 bytes per coordinate per minibatch and took 7% of a crane-kumaraswamy run. Welford's
+/// update keeps f32's relative error per coordinate near √n·2⁻²⁴ (1e-5 at the 1,280
+/// minibatches of an update), and the mean over coordinates is summed in f64.
 #[derive(Default)]
 struct GradVariance {
     n: usize,
-    mean: Vec<f64>,
-    m2: Vec<f64>,
+    mean: Vec<f32>,
+    m2: Vec<f32>,
 }
 
 impl GradVariance {
@@ -415,7 +418,7 @@ impl GradVariance {
             (self.mean, self.m2) = (vec![0.0; len], vec![0.0; len]);
         }
         self.n += 1;
-        let n = self.n as f64;
+        let inv_n = 1.0 / self.n as f32;
         // One gradient at a time over matching slices, which vectorises (a flattened iterator
         // kept the loop scalar); the arithmetic is the same.
         let mut start = 0;
@@ -426,9 +429,9 @@ impl GradVariance {
                 #[inline(always)]
                 || {
                     for ((m, m2), &x) in mean.iter_mut().zip(m2.iter_mut()).zip(g) {
-                        let d = x as f64 - *m;
-                        *m += d / n;
-                        *m2 += d * (x as f64 - *m);
+                        let d = x - *m;
+                        *m += d * inv_n;
+                        *m2 += d * (x - *m);
                     }
                 },
             );
@@ -441,7 +444,8 @@ impl GradVariance {
         if self.n < 2 || self.m2.is_empty() {
             return f64::NAN;
         }
-        self.m2.iter().sum::<f64>() / ((self.n - 1) as f64 * self.m2.len() as f64)
+        self.m2.iter().map(|&x| x as f64).sum::<f64>()
+            / ((self.n - 1) as f64 * self.m2.len() as f64)
     }
 }
 
@@ -460,5 +464,38 @@ mod tests {
         let mut one = GradVariance::default();
         one.push(&[vec![1.0]]);
         assert!(one.mean_variance().is_nan());
+    }
+
+    /// Against the two-pass variance in f64 over an update's worth of minibatches, with
+    /// coordinates whose mean is 10 to 1000 times their spread (the hard case for running
+    /// sums): within 1e-5 relative (3e-7 here).
+    #[test]
+    fn grad_variance_holds_f64_two_pass_accuracy() {
+        let mut rng = crate::rng::Rng::seed_from(3);
+        let (n, dims) = (1280, 64);
+        let scale: Vec<f64> = (0..dims)
+            .map(|i| 10f64.powf(1.0 + 2.0 * i as f64 / dims as f64))
+            .collect();
+        let draws: Vec<Vec<f32>> = (0..n)
+            .map(|_| {
+                (0..dims)
+                    .map(|i| ((scale[i] + rng.normal()) * 1e-4) as f32)
+                    .collect()
+            })
+            .collect();
+        let mut g = GradVariance::default();
+        for d in &draws {
+            g.push(&[d[..40].to_vec(), d[40..].to_vec()]);
+        }
+        let exact: f64 = (0..dims)
+            .map(|i| {
+                let mean = draws.iter().map(|d| d[i] as f64).sum::<f64>() / n as f64;
+                let ss: f64 = draws.iter().map(|d| (d[i] as f64 - mean).powi(2)).sum();
+                ss / (n - 1) as f64
+            })
+            .sum::<f64>()
+            / dims as f64;
+        let rel = (g.mean_variance() - exact).abs() / exact;
+        assert!(rel < 1e-5, "{} vs {exact}: {rel:e}", g.mean_variance());
     }
 }
