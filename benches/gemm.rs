@@ -101,8 +101,9 @@ fn random(len: usize, rng: &mut Rng) -> Vec<f32> {
     (0..len).map(|_| rng.normal() as f32).collect()
 }
 
-/// `(batch, in, out)` of the shipped configs' layers (crane: 16 inputs; LunarLander: 8).
-const SHAPES: [(usize, usize, usize); 9] = [
+/// `(batch, in, out)` of the shipped configs' layers (crane: 16 inputs; LunarLander: 8), and
+/// two heads: crane-kumaraswamy's actor (8 outputs, two per action) and a critic's value.
+const SHAPES: [(usize, usize, usize); 11] = [
     (64, 8, 64),
     (64, 64, 64),
     (256, 16, 128),
@@ -112,6 +113,8 @@ const SHAPES: [(usize, usize, usize); 9] = [
     (256, 256, 512),
     (256, 512, 512),
     (16, 256, 256),
+    (64, 256, 8),
+    (64, 128, 1),
 ];
 
 fn main() {

@@ -23,6 +23,7 @@
 //! are bit for bit the same; the portable path rounds each product separately and agrees with
 //! them to float tolerance.
 
+use std::cell::RefCell;
 use std::sync::OnceLock;
 
 /// A row-major or strided matrix: element `(i, j)` is `data[i * rs + j * cs]`.
@@ -212,9 +213,11 @@ fn drive<const MR: usize, const NR: usize>(
         return;
     }
     let panels = m.div_ceil(MR);
-    let ap = pack_a::<MR>(a, transpose_a);
-    // Allocated on first use: a rollout's forward pass reads every tile in place.
-    let mut bp = Vec::new();
+    // The packed operands live in this thread's scratch, reused from call to call (a fresh
+    // zeroed buffer per product was 2% of a crane-kumaraswamy run in memset and malloc).
+    let mut scratch = Scratch::take();
+    let (ap, bp) = (&mut scratch.a, &mut scratch.b);
+    pack_a::<MR>(a, transpose_a, ap);
     let mut edge = [[0f32; NR]; MR];
     let edge = edge.as_flattened_mut();
     for j0 in (0..n).step_by(NR) {
@@ -225,10 +228,10 @@ fn drive<const MR: usize, const NR: usize>(
             let (bb, ldb) = if in_place {
                 (&b.data[k0 * b.rs + j0..][..(kc - 1) * b.rs + NR], b.rs)
             } else {
-                if bp.is_empty() {
-                    bp = vec![0f32; KC.min(k) * NR];
+                if bp.len() < KC.min(k) * NR {
+                    bp.resize(KC.min(k) * NR, 0.0);
                 }
-                pack_b::<NR>(b, k0, kc, j0, cols, &mut bp, &transpose_b);
+                pack_b::<NR>(b, k0, kc, j0, cols, bp, &transpose_b);
                 (&bp[..kc * NR], NR)
             };
             for p in 0..panels {
@@ -252,6 +255,30 @@ fn drive<const MR: usize, const NR: usize>(
             }
         }
     }
+    scratch.give_back();
+}
+
+/// The packing buffers of one thread's products, kept between calls.
+#[derive(Default)]
+struct Scratch {
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Scratch> = RefCell::default();
+}
+
+impl Scratch {
+    /// This thread's buffers, left empty in their place until given back (a product never
+    /// runs inside another, but if one did it would just allocate its own).
+    fn take() -> Scratch {
+        SCRATCH.with(|s| std::mem::take(&mut *s.borrow_mut()))
+    }
+
+    fn give_back(self) {
+        SCRATCH.with(|s| *s.borrow_mut() = self);
+    }
 }
 
 /// A copy of a few floats (a ragged edge): a plain loop, cheaper than a call to memcpy there.
@@ -270,11 +297,19 @@ fn copy_short(dst: &mut [f32], src: &[f32]) {
 fn pack_a<const MR: usize>(
     a: View,
     transpose: impl Fn(&[f32], usize, usize, &mut [f32]),
-) -> Vec<f32> {
+    ap: &mut Vec<f32>,
+) {
     let (m, k) = (a.rows, a.cols);
-    let mut ap = vec![0f32; m.div_ceil(MR) * k * MR];
-    for (p, panel) in ap.chunks_exact_mut(k * MR).enumerate() {
+    let len = m.div_ceil(MR) * k * MR;
+    if ap.len() < len {
+        ap.resize(len, 0.0);
+    }
+    for (p, panel) in ap[..len].chunks_exact_mut(k * MR).enumerate() {
         let (i0, rows) = (p * MR, MR.min(m - p * MR));
+        if rows < MR {
+            // The rows past m are zero (the buffer holds an earlier call's values).
+            panel.fill(0.0);
+        }
         if a.rs == 1 && rows == MR {
             // A read transposed (xᵀ in dW = xᵀ·dz): a panel's rows are contiguous at each kk
             // (a copy of a known length, a vector move rather than a call to memcpy).
@@ -296,7 +331,6 @@ fn pack_a<const MR: usize>(
             }
         }
     }
-    ap
 }
 
 /// B's rows `k0..k0 + kc`, columns `j0..j0 + cols` into `bp` as `kc × NR`, zero-padded.
@@ -412,6 +446,10 @@ mod x86 {
 
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn gemm_avx2(a: View, b: View, c: &mut [f32]) {
+        if b.cols <= 8 && a.cs == 1 {
+            // SAFETY: AVX2 and FMA are enabled here.
+            return unsafe { narrow(a, b, c) };
+        }
         if b.cols <= 8 {
             return drive::<8, 8>(
                 a,
@@ -547,6 +585,84 @@ mod x86 {
         }
     }
 
+    /// C = A·B for B at most 8 columns wide and row-major A (a network's output heads, going
+    /// forward): A is read in place, eight rows at a time, and B once, whole (at most k × 8,
+    /// packed only when it is not already rows of 8). Packing A as [`drive`] does cost as much
+    /// as the product at these widths (64×256×8 ran at 15 GFLOP/s, 64×128×1 at 2). Each element
+    /// of C is the same chain of multiply-adds over k as on the other paths.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn narrow(a: View, b: View, c: &mut [f32]) {
+        let (m, k, n) = (a.rows, a.cols, b.cols);
+        assert!(a.cs == 1 && n <= 8 && c.len() == m * n);
+        if k == 0 {
+            c.fill(0.0);
+            return;
+        }
+        assert!(a.data.len() >= (m - 1) * a.rs + k);
+        let packed: Vec<f32>;
+        let bb: &[f32] = if b.cs == 1 && n == 8 && b.rs == 8 {
+            &b.data[..k * 8]
+        } else {
+            let mut p = vec![0f32; k * 8];
+            for (kk, row) in p.chunks_exact_mut(8).enumerate() {
+                for (j, x) in row.iter_mut().enumerate().take(n) {
+                    *x = b.data[kk * b.rs + j * b.cs];
+                }
+            }
+            packed = p;
+            &packed
+        };
+        let mut out = [0f32; 64];
+        let mut i0 = 0;
+        while i0 < m {
+            let rows = 8.min(m - i0);
+            let at = a.data[i0 * a.rs..].as_ptr();
+            // SAFETY: rows < `rows` of A start inside `a.data` and hold k floats each (checked
+            // above), `bb` holds k rows of 8, `out` 8 rows of 8.
+            unsafe {
+                match rows {
+                    8 => rows_ymm::<8>(k, at, a.rs, bb.as_ptr(), out.as_mut_ptr()),
+                    _ => (0..rows).for_each(|r| {
+                        rows_ymm::<1>(
+                            k,
+                            at.add(r * a.rs),
+                            a.rs,
+                            bb.as_ptr(),
+                            out[r * 8..].as_mut_ptr(),
+                        )
+                    }),
+                }
+            }
+            for r in 0..rows {
+                let dst = &mut c[(i0 + r) * n..][..n];
+                dst.copy_from_slice(&out[r * 8..][..n]);
+            }
+            i0 += rows;
+        }
+    }
+
+    /// `R` rows of row-major A (stride `lda`) times k rows of 8 of B, into `R` rows of 8.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn rows_ymm<const R: usize>(
+        k: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        out: *mut f32,
+    ) {
+        let mut acc = [_mm256_setzero_ps(); R];
+        for kk in 0..k {
+            let bv = _mm256_loadu_ps(b.add(kk * 8));
+            for (r, x) in acc.iter_mut().enumerate() {
+                *x = _mm256_fmadd_ps(_mm256_set1_ps(*a.add(r * lda + kk)), bv, *x);
+            }
+        }
+        for (r, x) in acc.iter().enumerate() {
+            _mm256_storeu_ps(out.add(r * 8), *x);
+        }
+    }
+
     /// `MR` rows × `8·V` columns in ymm registers, `V` accumulators per row: 6 × 16 (`V` = 2)
     /// for the AVX2 path, 8 × 8 (`V` = 1) for B at most 8 wide.
     #[inline]
@@ -661,6 +777,20 @@ mod tests {
                             None => fused = Some(c),
                         }
                     }
+                }
+                // Narrow B with row-major A takes its own kernel on the fused paths: the same
+                // product with A stored column-major goes through the blocked drive instead,
+                // and must give the same bits.
+                if let (Some(f), false, true) = (&fused, ta, n <= 8) {
+                    let mut at = vec![0f32; m * k];
+                    for i in 0..m {
+                        for kk in 0..k {
+                            at[kk * m + i] = av[i * k + kk];
+                        }
+                    }
+                    let mut c = vec![f32::NAN; m * n];
+                    gemm(View::transposed(&at, m, k), b, &mut c);
+                    assert_eq!(f, &c, "narrow kernel differs from the drive at {m}x{k}x{n}");
                 }
             }
         }
