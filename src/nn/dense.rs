@@ -46,14 +46,32 @@ pub fn dense_into(x: &Tensor, w: &Tensor, b: &Tensor, act: Act, sinks: &Sinks) -
 }
 
 /// A parameter's gradient left by the backward passes since it was last taken (summed when a
-/// layer is used more than once in one graph).
+/// layer is used more than once in one graph), and a spare buffer for the next one.
 #[derive(Debug, Default)]
-pub struct GradSink(Mutex<Option<Vec<f32>>>);
+pub struct GradSink(Mutex<Option<Vec<f32>>>, Mutex<Option<Vec<f32>>>);
+
+/// A lock whose holder panicked still holds a whole buffer or none.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
 
 impl GradSink {
     fn slot(&self) -> MutexGuard<'_, Option<Vec<f32>>> {
-        // A panic elsewhere while the lock was held leaves a whole gradient or none.
-        self.0.lock().unwrap_or_else(PoisonError::into_inner)
+        lock(&self.0)
+    }
+
+    /// A buffer of `len` floats for a product to overwrite: the spare one when it fits (no
+    /// allocation or memset; dW's zeroed buffers were 1.5% of a crane-kumaraswamy run).
+    fn buffer(&self, len: usize) -> Vec<f32> {
+        match lock(&self.1).take() {
+            Some(v) if v.len() == len => v,
+            _ => vec![0.0; len],
+        }
+    }
+
+    /// Keeps a taken gradient's buffer for the next backward pass to write into.
+    pub fn give_spare(&self, buffer: Vec<f32>) {
+        *lock(&self.1) = Some(buffer);
     }
 
     fn deposit(&self, g: Vec<f32>) {
@@ -183,8 +201,11 @@ impl CustomOp3 for Dense {
         } else {
             None
         };
-        // dW = xᵀ · dz   [k, m]·[m, n]
-        let mut dw = vec![0f32; k * n];
+        // dW = xᵀ · dz   [k, m]·[m, n], overwriting its buffer.
+        let mut dw = match &self.sinks {
+            Some((sw, _)) => sw.buffer(k * n),
+            None => vec![0f32; k * n],
+        };
         gemm(xv.t(), View::rows(&dz, m, n), &mut dw);
         let mut db = vec![0f32; n];
         for row in dz.chunks(n) {

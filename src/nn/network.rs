@@ -92,6 +92,16 @@ impl Params {
             .collect()
     }
 
+    /// Hands gradients taken with [`gradients`](Self::gradients) back, once used, as the
+    /// buffers the next backward pass writes its weight gradients into.
+    pub fn recycle(&self, grads: Vec<Vec<f32>>) {
+        for (sink, g) in self.sinks.iter().zip(grads) {
+            if let Some(s) = sink {
+                s.give_spare(g);
+            }
+        }
+    }
+
     pub fn get(&self, name: &str) -> Option<&Var> {
         self.vars.iter().find(|(n, _)| n == name).map(|(_, v)| v)
     }
@@ -374,6 +384,10 @@ mod tests {
             }
         }
         assert!(got.iter().flatten().any(|&g| g != 0.0));
+        // Buffers handed back are overwritten whole: the same gradients again, to the bit.
+        net.params
+            .recycle(got.iter().map(|g| vec![f32::NAN; g.len()]).collect());
+        assert_eq!(net.params.gradients(&loss).unwrap(), got);
     }
 
     #[test]

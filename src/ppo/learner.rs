@@ -193,6 +193,7 @@ impl Ppo {
                 tally.grad_var.push(&g[..self.net.n_actor]);
                 self.adam
                     .step(&vars, &g, &lr_of, clip_scale(norm, h.max_grad_norm))?;
+                self.net.params.recycle(g);
                 tally.add(pl, vl, en, norm);
             }
             epochs_done = epoch + 1;
