@@ -62,7 +62,7 @@ impl GradSink {
 
     /// A buffer of `len` floats for a product to overwrite: the spare one when it fits (no
     /// allocation or memset; dW's zeroed buffers were 1.5% of a crane-kumaraswamy run).
-    fn buffer(&self, len: usize) -> Vec<f32> {
+    pub(super) fn buffer(&self, len: usize) -> Vec<f32> {
         match lock(&self.1).take() {
             Some(v) if v.len() == len => v,
             _ => vec![0.0; len],
@@ -74,7 +74,7 @@ impl GradSink {
         *lock(&self.1) = Some(buffer);
     }
 
-    fn deposit(&self, g: Vec<f32>) {
+    pub(super) fn deposit(&self, g: Vec<f32>) {
         let mut slot = self.slot();
         match slot.as_mut() {
             Some(sum) => sum.iter_mut().zip(&g).for_each(|(s, x)| *s += x),
@@ -96,7 +96,7 @@ struct Dense {
     sinks: Option<Sinks>,
 }
 
-fn f32s<'a>(s: &'a CpuStorage, l: &Layout) -> Result<View<'a>> {
+pub(super) fn f32s<'a>(s: &'a CpuStorage, l: &Layout) -> Result<View<'a>> {
     match s {
         CpuStorage::F32(v) => view(v, l),
         _ => Err(candle_core::Error::UnsupportedDTypeForOp(
@@ -107,7 +107,7 @@ fn f32s<'a>(s: &'a CpuStorage, l: &Layout) -> Result<View<'a>> {
 }
 
 /// A tensor's f32 values as a strided view, borrowed.
-fn host<'a>(s: &'a Storage, l: &Layout) -> Result<View<'a>> {
+pub(super) fn host<'a>(s: &'a Storage, l: &Layout) -> Result<View<'a>> {
     match s {
         Storage::Cpu(c) => f32s(c, l),
         _ => Err(candle_core::Error::Msg("dense runs on the CPU".into())),
@@ -180,15 +180,7 @@ impl CustomOp3 for Dense {
         let yv = &host(&ys, yl)?.data[..m * n];
         wide(
             #[inline(always)]
-            || match self.act {
-                Act::Identity => {}
-                Act::Tanh => dz.iter_mut().zip(yv).for_each(|(d, y)| *d *= 1.0 - y * y),
-                Act::Relu => dz.iter_mut().zip(yv).for_each(|(d, y)| {
-                    if *y <= 0.0 {
-                        *d = 0.0
-                    }
-                }),
-            },
+            || through_activation(&mut dz, yv, self.act),
         );
         let (xs, xl) = x.storage_and_layout();
         let (ws, wl) = w.storage_and_layout();
@@ -227,10 +219,24 @@ impl CustomOp3 for Dense {
     }
 }
 
+/// dz ← dz ⊙ act'(y), from the activation's output `y`. Always inlined, as below.
+#[inline(always)]
+pub(super) fn through_activation(dz: &mut [f32], y: &[f32], act: Act) {
+    match act {
+        Act::Identity => {}
+        Act::Tanh => dz.iter_mut().zip(y).for_each(|(d, y)| *d *= 1.0 - y * y),
+        Act::Relu => dz.iter_mut().zip(y).for_each(|(d, y)| {
+            if *y <= 0.0 {
+                *d = 0.0
+            }
+        }),
+    }
+}
+
 /// y ← act(y + b) row by row (`b` has one entry per column). Always inlined, so that it is
 /// compiled for the vector width of the [`wide`] caller.
 #[inline(always)]
-fn add_bias_and_activate(y: &mut [f32], b: &[f32], act: Act) {
+pub(super) fn add_bias_and_activate(y: &mut [f32], b: &[f32], act: Act) {
     for row in y.chunks_mut(b.len()) {
         for (v, bias) in row.iter_mut().zip(b) {
             *v += bias;

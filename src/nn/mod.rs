@@ -7,6 +7,7 @@
 //! not arithmetic, dominates PPO's 64-row minibatches; both multiply with [`gemm`]. [`lanes`]
 //! holds branch-free f64 functions for 8 lanes at a time (the vectorised Kumaraswamy kernel);
 //! [`wide`] compiles element-wise loops (activations, Adam) for AVX-512 or AVX2.
+//! [`stack`] runs a whole MLP as one op.
 //! [`network`] is the actor (one head per distribution parameter) and the critic. This module depends only on [`crate::rng`] (for
 //! initialisation); it knows no distribution family and no environment.
 
@@ -16,4 +17,5 @@ pub mod lanes;
 pub mod matmul;
 pub mod network;
 pub mod ops;
+pub mod stack;
 pub mod wide;

@@ -13,7 +13,8 @@ use nalgebra::DMatrix;
 
 use std::sync::Arc;
 
-use super::dense::{dense_into, Act, GradSink, Sinks};
+use super::dense::{Act, GradSink, Sinks};
+use super::stack::{anchor, stack, Layer};
 use crate::rng::Rng;
 
 /// Hidden-layer activation.
@@ -166,8 +167,13 @@ impl Linear {
         })
     }
 
-    fn forward(&self, x: &Tensor, act: Act) -> Result<Tensor> {
-        dense_into(x, self.w.as_tensor(), self.b.as_tensor(), act, &self.sinks)
+    fn layer(&self, act: Act) -> Layer {
+        Layer {
+            w: self.w.clone(),
+            b: self.b.clone(),
+            act,
+            sinks: self.sinks.clone(),
+        }
     }
 }
 
@@ -204,12 +210,9 @@ impl Mlp {
         })
     }
 
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let mut h = x.clone();
-        for l in &self.layers {
-            h = l.forward(&h, self.activation.act())?;
-        }
-        Ok(h)
+    fn layers(&self) -> Vec<Layer> {
+        let act = self.activation.act();
+        self.layers.iter().map(|l| l.layer(act)).collect()
     }
 }
 
@@ -235,12 +238,12 @@ pub struct ActorCritic {
     pub params: Params,
     /// Names of the actor's parameters come first in `params`; this many of them.
     pub n_actor: usize,
-    trunk: Mlp,
-    head0: Linear,
-    head1: Option<Linear>,
+    /// The actor's trunk and heads (one, or two without a state-independent ln σ), and the
+    /// critic's trunk and value head, each network run as one op.
+    actor: (Vec<Layer>, Vec<Layer>),
     log_std: Option<Var>,
-    critic: Mlp,
-    value: Linear,
+    critic: (Vec<Layer>, Vec<Layer>),
+    anchor: Var,
     pub spec: NetSpec,
 }
 
@@ -291,36 +294,44 @@ impl ActorCritic {
         if let (Some((LogStd::Head, init)), Some(h1)) = (spec.log_std, head1.as_ref()) {
             h1.b.set(&Tensor::full(init as f32, spec.act_dim, &Device::Cpu)?)?;
         }
+        let heads = std::iter::once(&head0).chain(&head1);
         Ok(ActorCritic {
             params: p,
             n_actor,
-            trunk,
-            head0,
-            head1,
+            actor: (
+                trunk.layers(),
+                heads.map(|h| h.layer(Act::Identity)).collect(),
+            ),
             log_std,
-            critic,
-            value,
+            critic: (critic.layers(), vec![value.layer(Act::Identity)]),
+            anchor: anchor()?,
             spec,
         })
     }
 
     /// The actor's raw heads for observations `[batch, obs_dim]`.
     pub fn actor(&self, obs: &Tensor) -> Result<Heads> {
-        let h = self.trunk.forward(obs)?;
-        let p0 = self.head0.forward(&h, Act::Identity)?;
-        let p1 = match (&self.head1, &self.log_std) {
-            (Some(l), _) => l.forward(&h, Act::Identity)?,
-            (None, Some(ls)) => ls.as_tensor().broadcast_as(p0.shape())?,
-            (None, None) => unreachable!("the constructor makes a head or a log_std"),
-        };
-        Ok(Heads { p0, p1 })
+        let (trunk, heads) = &self.actor;
+        let out = stack(obs, &self.anchor, trunk, heads)?;
+        match &self.log_std {
+            Some(ls) => Ok(Heads {
+                p1: ls.as_tensor().broadcast_as(out.shape())?,
+                p0: out,
+            }),
+            None => {
+                let a = self.spec.act_dim;
+                Ok(Heads {
+                    p0: out.narrow(1, 0, a)?,
+                    p1: out.narrow(1, a, a)?,
+                })
+            }
+        }
     }
 
     /// State values `[batch]`.
     pub fn value(&self, obs: &Tensor) -> Result<Tensor> {
-        self.value
-            .forward(&self.critic.forward(obs)?, Act::Identity)?
-            .squeeze(1)
+        let (trunk, head) = &self.critic;
+        stack(obs, &self.anchor, trunk, head)?.squeeze(1)
     }
 }
 

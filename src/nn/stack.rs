@@ -1,0 +1,331 @@
+//! A whole MLP as one candle op: a trunk of dense layers, then one or more heads on the
+//! trunk's output, their outputs side by side.
+//!
+//! Why: with each layer its own op, candle's backward pass gives every activation between
+//! layers a zeroed buffer and adds the incoming gradient into it, and each layer copies that
+//! gradient out again: 8 to 10% of a crane-kumaraswamy run in `zeros_like`, `add`, the
+//! gradient store and the allocator. Here the activations stay in the op and the backward
+//! pass runs layer after layer on its own buffers. Each layer does exactly what
+//! [`super::dense`] does, and the gradients between layers are summed as candle sums them
+//! (from +0, so a −0 arrives as +0), so the results are the same to the bit.
+
+use std::sync::{Arc, Mutex, PoisonError};
+
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor, Var};
+
+use super::dense::{add_bias_and_activate, f32s, host, through_activation, Act, Sinks};
+use super::gemm::{gemm, View};
+use super::wide::wide;
+
+/// One dense layer of a [`stack`]: `act(x·W + b)`, its gradients left in `sinks`.
+#[derive(Clone)]
+pub struct Layer {
+    pub w: Var,
+    pub b: Var,
+    pub act: Act,
+    pub sinks: Sinks,
+}
+
+/// `x` through `trunk`, then through each of `heads`, the heads' outputs side by side:
+/// `[batch, Σ head widths]`. The weights' gradients arrive in the layers' sinks; `anchor` is
+/// any variable that is not a parameter (candle follows an op backwards only when one of its
+/// inputs is a variable, and the observations are not).
+pub fn stack(x: &Tensor, anchor: &Var, trunk: &[Layer], heads: &[Layer]) -> Result<Tensor> {
+    x.apply_op2(
+        anchor.as_tensor(),
+        Stack {
+            trunk: trunk.to_vec(),
+            heads: heads.to_vec(),
+            outputs: Mutex::default(),
+        },
+    )
+}
+
+/// A zero-sized variable to pass as a [`stack`]'s anchor.
+pub fn anchor() -> Result<Var> {
+    Var::zeros(0, candle_core::DType::F32, &candle_core::Device::Cpu)
+}
+
+struct Stack {
+    trunk: Vec<Layer>,
+    heads: Vec<Layer>,
+    /// The trunk layers' outputs, kept by the forward pass for the backward pass.
+    outputs: Mutex<Vec<Arc<Vec<f32>>>>,
+}
+
+/// `act(x·W + b)` for row-major x `[m, k]`: what [`super::dense`]'s forward pass computes.
+fn forward(x: View, layer: &Layer) -> Result<Vec<f32>> {
+    let (ws, wl) = layer.w.storage_and_layout();
+    let (bs, bl) = layer.b.storage_and_layout();
+    let w = host(&ws, wl)?;
+    let bias = match (&*bs, bl.contiguous_offsets()) {
+        (Storage::Cpu(CpuStorage::F32(v)), Some((s, e))) => &v[s..e],
+        _ => return Err(candle_core::Error::RequiresContiguous { op: "stack" }),
+    };
+    if w.rows != x.cols || bias.len() != w.cols {
+        return Err(candle_core::Error::Msg(format!(
+            "stack: a layer of {} × {} (bias {}) after {} inputs",
+            w.rows,
+            w.cols,
+            bias.len(),
+            x.cols
+        )));
+    }
+    let mut y = vec![0f32; x.rows * w.cols];
+    gemm(x, w, &mut y);
+    wide(
+        #[inline(always)]
+        || add_bias_and_activate(&mut y, bias, layer.act),
+    );
+    Ok(y)
+}
+
+/// One layer's backward pass from `g`, the gradient at its output `y` (pre-activation
+/// gradient formed in place), its input `x`: leaves dW and db in its sinks and returns dx,
+/// as candle would hand it on (summed into +0), when `want_dx`.
+fn backward(
+    layer: &Layer,
+    x: View,
+    y: &[f32],
+    mut dz: Vec<f32>,
+    want_dx: bool,
+) -> Result<Option<Vec<f32>>> {
+    let (m, k) = (x.rows, x.cols);
+    let n = dz.len() / m.max(1);
+    wide(
+        #[inline(always)]
+        || through_activation(&mut dz, y, layer.act),
+    );
+    let (ws, wl) = layer.w.storage_and_layout();
+    let w = host(&ws, wl)?;
+    let dx = if want_dx {
+        let mut dx = vec![0f32; m * k];
+        gemm(View::rows(&dz, m, n), w.t(), &mut dx);
+        dx.iter_mut().for_each(|v| *v += 0.0);
+        Some(dx)
+    } else {
+        None
+    };
+    let (sw, sb) = &layer.sinks;
+    let mut dw = sw.buffer(k * n);
+    gemm(x.t(), View::rows(&dz, m, n), &mut dw);
+    let mut db = vec![0f32; n];
+    for row in dz.chunks(n) {
+        for (s, d) in db.iter_mut().zip(row) {
+            *s += d;
+        }
+    }
+    sw.deposit(dw);
+    sb.deposit(db);
+    Ok(dx)
+}
+
+impl Stack {
+    fn widths(&self) -> Vec<usize> {
+        self.heads.iter().map(|h| h.w.dim(1).unwrap_or(0)).collect()
+    }
+}
+
+impl CustomOp2 for Stack {
+    fn name(&self) -> &'static str {
+        "stack"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        _: &CpuStorage,
+        _: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = f32s(s1, l1)?;
+        let m = x.rows;
+        let mut outputs: Vec<Arc<Vec<f32>>> = Vec::with_capacity(self.trunk.len());
+        for layer in &self.trunk {
+            let input = match outputs.last() {
+                Some(h) => View::rows(h, m, h.len() / m.max(1)),
+                None => x,
+            };
+            outputs.push(Arc::new(forward(input, layer)?));
+        }
+        let h = match outputs.last() {
+            Some(h) => View::rows(h, m, h.len() / m.max(1)),
+            None => x,
+        };
+        let widths = self.widths();
+        let total: usize = widths.iter().sum();
+        let mut out = Vec::with_capacity(m * total);
+        if let [head] = self.heads.as_slice() {
+            out = forward(h, head)?;
+        } else {
+            let ys = (self.heads.iter())
+                .map(|head| forward(h, head))
+                .collect::<Result<Vec<_>>>()?;
+            for i in 0..m {
+                for (y, &n) in ys.iter().zip(&widths) {
+                    out.extend_from_slice(&y[i * n..][..n]);
+                }
+            }
+        }
+        *self.outputs.lock().unwrap_or_else(PoisonError::into_inner) = outputs;
+        Ok((CpuStorage::F32(out), Shape::from((m, total))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        _: &Tensor,
+        _: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let outputs = self
+            .outputs
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone();
+        let g = grad.flatten_all()?.to_vec1::<f32>()?;
+        let (xs, xl) = x.storage_and_layout();
+        let xv = host(&xs, xl)?;
+        let m = xv.rows;
+        fn rows(v: &[f32], m: usize) -> View<'_> {
+            View::rows(v, m, v.len() / m.max(1))
+        }
+        let want_x = x.track_op();
+        // The heads, each from its columns of the gradient, all on the trunk's output.
+        let h = outputs.last().map_or(xv, |h| rows(h, m));
+        let widths = self.widths();
+        let total: usize = widths.iter().sum();
+        let mut dh: Option<Vec<f32>> = None;
+        let mut at = 0;
+        for (head, &n) in self.heads.iter().zip(&widths) {
+            let dz: Vec<f32> = if self.heads.len() == 1 {
+                g.clone()
+            } else {
+                g.chunks(total)
+                    .flat_map(|r| r[at..][..n].iter().copied())
+                    .collect()
+            };
+            at += n;
+            let want = want_x || !outputs.is_empty();
+            if let Some(dx) = backward(head, h, &[], dz, want)? {
+                match dh.as_mut() {
+                    Some(sum) => sum.iter_mut().zip(&dx).for_each(|(s, d)| *s += d),
+                    None => dh = Some(dx),
+                }
+            }
+        }
+        // The trunk, last layer first.
+        for (i, layer) in self.trunk.iter().enumerate().rev() {
+            let Some(g) = dh.take() else { break };
+            let input = if i == 0 { xv } else { rows(&outputs[i - 1], m) };
+            dh = backward(layer, input, &outputs[i], g, i > 0 || want_x)?;
+        }
+        let dx = match (want_x, dh) {
+            (true, Some(dx)) => Some(Tensor::from_vec(dx, x.shape(), x.device())?),
+            _ => None,
+        };
+        Ok((dx, None))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::dense::{dense_into, GradSink};
+    use crate::rng::Rng;
+    use candle_core::Device;
+
+    fn layer(inp: usize, out: usize, act: Act, rng: &mut Rng) -> Layer {
+        let mut t = |n: usize, shape: &[usize]| {
+            let v: Vec<f32> = (0..n).map(|_| rng.normal() as f32).collect();
+            Var::from_tensor(&Tensor::from_vec(v, shape, &Device::Cpu).unwrap()).unwrap()
+        };
+        Layer {
+            w: t(inp * out, &[inp, out]),
+            b: t(out, &[out]),
+            act,
+            sinks: (Arc::new(GradSink::default()), Arc::new(GradSink::default())),
+        }
+    }
+
+    fn taken(layers: &[&Layer]) -> Vec<Vec<u32>> {
+        let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect();
+        let mut out = Vec::new();
+        for l in layers {
+            out.push(bits(l.sinks.0.take().unwrap()));
+            out.push(bits(l.sinks.1.take().unwrap()));
+        }
+        out
+    }
+
+    /// The stack against the same layers as separate dense ops, outputs and every gradient
+    /// bit for bit: two heads or one, tanh and ReLU, no trunk, a tracked input, ragged sizes,
+    /// and a loss whose gradient has exact zeros of both signs.
+    #[test]
+    fn a_stack_is_its_layers_to_the_bit() {
+        let mut rng = Rng::seed_from(11);
+        let anchor = anchor().unwrap();
+        for (trunk_sizes, heads, act, track) in [
+            (vec![7, 33], 2, Act::Tanh, false),
+            (vec![16], 1, Act::Relu, false),
+            (vec![], 2, Act::Tanh, false),
+            (vec![9, 5], 1, Act::Tanh, true),
+        ] {
+            let (m, inp, out) = (13, 6, 3);
+            let mut d = inp;
+            let trunk: Vec<Layer> = trunk_sizes
+                .iter()
+                .map(|&h| {
+                    let l = layer(d, h, act, &mut rng);
+                    d = h;
+                    l
+                })
+                .collect();
+            let heads: Vec<Layer> = (0..heads)
+                .map(|_| layer(d, out, Act::Identity, &mut rng))
+                .collect();
+            let xv: Vec<f32> = (0..m * inp).map(|_| rng.normal() as f32).collect();
+            let x0 = Tensor::from_vec(xv, (m, inp), &Device::Cpu).unwrap();
+            let xvar = Var::from_tensor(&x0).unwrap();
+            let x = if track { xvar.as_tensor().clone() } else { x0 };
+            // A loss with some exactly-zero gradients: relu of half the outputs.
+            let loss = |y: &Tensor| {
+                let wt: Vec<f32> = (0..y.elem_count()).map(|i| (i % 5) as f32 - 2.0).collect();
+                let wt = Tensor::from_vec(wt, y.shape(), &Device::Cpu).unwrap();
+                ((y * wt).unwrap().relu().unwrap().sum_all().unwrap()
+                    + y.sqr().unwrap().sum_all().unwrap())
+                .unwrap()
+            };
+            let ours = stack(&x, &anchor, &trunk, &heads).unwrap();
+            let g_ours = loss(&ours).backward().unwrap();
+            let all: Vec<&Layer> = trunk.iter().chain(&heads).collect();
+            let got = taken(&all);
+
+            let mut h = x.clone();
+            for l in &trunk {
+                h = dense_into(&h, l.w.as_tensor(), l.b.as_tensor(), l.act, &l.sinks).unwrap();
+            }
+            let outs: Vec<Tensor> = heads
+                .iter()
+                .map(|l| dense_into(&h, l.w.as_tensor(), l.b.as_tensor(), l.act, &l.sinks).unwrap())
+                .collect();
+            let theirs = Tensor::cat(&outs, 1).unwrap();
+            let g_theirs = loss(&theirs).backward().unwrap();
+            let bits = |t: &Tensor| -> Vec<u32> {
+                t.flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+                    .into_iter()
+                    .map(f32::to_bits)
+                    .collect()
+            };
+            assert_eq!(bits(&ours), bits(&theirs), "{trunk_sizes:?}");
+            assert_eq!(got, taken(&all), "{trunk_sizes:?}");
+            if track {
+                let dx = |g: &candle_core::backprop::GradStore| bits(g.get(&x).unwrap());
+                assert_eq!(dx(&g_ours), dx(&g_theirs));
+            }
+        }
+    }
+}
