@@ -90,8 +90,7 @@ fn backward(
     mut dz: Vec<f32>,
     want_dx: bool,
 ) -> Result<Option<Vec<f32>>> {
-    let (m, k) = (x.rows, x.cols);
-    let n = dz.len() / m.max(1);
+    let (m, k, n) = (x.rows, x.cols, layer.width());
     wide(
         #[inline(always)]
         || through_activation(&mut dz, y, layer.act),
@@ -120,9 +119,28 @@ fn backward(
     Ok(dx)
 }
 
+impl Layer {
+    /// Outputs per row.
+    fn width(&self) -> usize {
+        self.w.dim(1).unwrap_or(0)
+    }
+}
+
 impl Stack {
     fn widths(&self) -> Vec<usize> {
-        self.heads.iter().map(|h| h.w.dim(1).unwrap_or(0)).collect()
+        self.heads.iter().map(Layer::width).collect()
+    }
+
+    /// What trunk layer `i` reads, from the trunk's `outputs` of `m` rows: `None` for the first,
+    /// which reads the op's input.
+    fn trunk_output<'a>(
+        &self,
+        outputs: &'a [Arc<Vec<f32>>],
+        i: usize,
+        m: usize,
+    ) -> Option<View<'a>> {
+        let h = outputs.get(i.checked_sub(1)?)?;
+        Some(View::rows(h, m, self.trunk[i - 1].width()))
     }
 }
 
@@ -141,17 +159,13 @@ impl CustomOp2 for Stack {
         let x = f32s(s1, l1)?;
         let m = x.rows;
         let mut outputs: Vec<Arc<Vec<f32>>> = Vec::with_capacity(self.trunk.len());
-        for layer in &self.trunk {
-            let input = match outputs.last() {
-                Some(h) => View::rows(h, m, h.len() / m.max(1)),
-                None => x,
-            };
+        for (i, layer) in self.trunk.iter().enumerate() {
+            let input = self.trunk_output(&outputs, i, m).unwrap_or(x);
             outputs.push(Arc::new(forward(input, layer)?));
         }
-        let h = match outputs.last() {
-            Some(h) => View::rows(h, m, h.len() / m.max(1)),
-            None => x,
-        };
+        let h = self
+            .trunk_output(&outputs, self.trunk.len(), m)
+            .unwrap_or(x);
         let widths = self.widths();
         let total: usize = widths.iter().sum();
         let mut out = Vec::with_capacity(m * total);
@@ -187,12 +201,11 @@ impl CustomOp2 for Stack {
         let (xs, xl) = x.storage_and_layout();
         let xv = host(&xs, xl)?;
         let m = xv.rows;
-        fn rows(v: &[f32], m: usize) -> View<'_> {
-            View::rows(v, m, v.len() / m.max(1))
-        }
         let want_x = x.track_op();
         // The heads, each from its columns of the gradient, all on the trunk's output.
-        let h = outputs.last().map_or(xv, |h| rows(h, m));
+        let h = self
+            .trunk_output(&outputs, self.trunk.len(), m)
+            .unwrap_or(xv);
         let widths = self.widths();
         let total: usize = widths.iter().sum();
         let mut dh: Option<Vec<f32>> = None;
@@ -217,7 +230,7 @@ impl CustomOp2 for Stack {
         // The trunk, last layer first.
         for (i, layer) in self.trunk.iter().enumerate().rev() {
             let Some(g) = dh.take() else { break };
-            let input = if i == 0 { xv } else { rows(&outputs[i - 1], m) };
+            let input = self.trunk_output(&outputs, i, m).unwrap_or(xv);
             dh = backward(layer, input, &outputs[i], g, i > 0 || want_x)?;
         }
         let dx = match (want_x, dh) {
@@ -265,13 +278,14 @@ mod tests {
     fn a_stack_is_its_layers_to_the_bit() {
         let mut rng = Rng::seed_from(11);
         let anchor = anchor().unwrap();
-        for (trunk_sizes, heads, act, track) in [
-            (vec![7, 33], 2, Act::Tanh, false),
-            (vec![16], 1, Act::Relu, false),
-            (vec![], 2, Act::Tanh, false),
-            (vec![9, 5], 1, Act::Tanh, true),
+        for (trunk_sizes, heads, act, track, m) in [
+            (vec![7, 33], 2, Act::Tanh, false, 13),
+            (vec![16], 1, Act::Relu, false, 13),
+            (vec![], 2, Act::Tanh, false, 13),
+            (vec![9, 5], 1, Act::Tanh, true, 13),
+            (vec![9, 5], 2, Act::Tanh, false, 1),
         ] {
-            let (m, inp, out) = (13, 6, 3);
+            let (inp, out) = (6, 3);
             let mut d = inp;
             let trunk: Vec<Layer> = trunk_sizes
                 .iter()
