@@ -150,13 +150,10 @@ impl CustomOp3 for Dense {
                 l3.dims()
             )));
         }
-        let mut y = vec![0f32; m * n];
-        gemm(x, w, &mut y);
-        wide(
-            #[inline(always)]
-            || add_bias_and_activate(&mut y, b, self.act),
-        );
-        Ok((CpuStorage::F32(y), Shape::from((m, n))))
+        Ok((
+            CpuStorage::F32(forward(x, w, b, self.act)),
+            Shape::from((m, n)),
+        ))
     }
 
     fn bwd(
@@ -178,33 +175,18 @@ impl CustomOp3 for Dense {
             return Err(candle_core::Error::RequiresContiguous { op: "dense" });
         }
         let yv = &host(&ys, yl)?.data[..m * n];
-        wide(
-            #[inline(always)]
-            || through_activation(&mut dz, yv, self.act),
-        );
         let (xs, xl) = x.storage_and_layout();
         let (ws, wl) = w.storage_and_layout();
         let (xv, wv) = (host(&xs, xl)?, host(&ws, wl)?);
-        // dx = dz · Wᵀ   [m, n]·[n, k], skipped when x is not tracked (the observations).
-        let dx = if x.track_op() {
-            let mut dx = vec![0f32; m * k];
-            gemm(View::rows(&dz, m, n), wv.t(), &mut dx);
-            Some(Tensor::from_vec(dx, (m, k), x.device())?)
-        } else {
-            None
-        };
-        // dW = xᵀ · dz   [k, m]·[m, n], overwriting its buffer.
         let mut dw = match &self.sinks {
             Some((sw, _)) => sw.buffer(k * n),
             None => vec![0f32; k * n],
         };
-        gemm(xv.t(), View::rows(&dz, m, n), &mut dw);
-        let mut db = vec![0f32; n];
-        for row in dz.chunks(n) {
-            for (s, d) in db.iter_mut().zip(row) {
-                *s += d;
-            }
-        }
+        // dx is skipped when x is not tracked (the observations).
+        let (dx, db) = backward(xv, wv, yv, self.act, &mut dz, x.track_op(), &mut dw);
+        let dx = dx
+            .map(|dx| Tensor::from_vec(dx, (m, k), x.device()))
+            .transpose()?;
         if let Some((sw, sb)) = &self.sinks {
             sw.deposit(dw);
             sb.deposit(db);
@@ -219,9 +201,55 @@ impl CustomOp3 for Dense {
     }
 }
 
+/// One layer's forward pass, `act(x·W + b)` into a new `[x.rows, W.cols]` buffer (shapes
+/// checked by the caller).
+pub(super) fn forward(x: View, w: View, b: &[f32], act: Act) -> Vec<f32> {
+    let mut y = vec![0f32; x.rows * w.cols];
+    gemm(x, w, &mut y);
+    wide(
+        #[inline(always)]
+        || add_bias_and_activate(&mut y, b, act),
+    );
+    y
+}
+
+/// One layer's backward pass from `dz`, the gradient at its output `y` (turned into the
+/// gradient before the activation in place), its input `x` and weights `w`: writes dW = xᵀ·dz
+/// into `dw` (overwritten) and returns dx = dz·Wᵀ when `want_dx`, and db = Σ dz.
+pub(super) fn backward(
+    x: View,
+    w: View,
+    y: &[f32],
+    act: Act,
+    dz: &mut [f32],
+    want_dx: bool,
+    dw: &mut [f32],
+) -> (Option<Vec<f32>>, Vec<f32>) {
+    let (m, k, n) = (x.rows, x.cols, w.cols);
+    wide(
+        #[inline(always)]
+        || through_activation(dz, y, act),
+    );
+    // dx = dz · Wᵀ   [m, n]·[n, k]
+    let dx = want_dx.then(|| {
+        let mut dx = vec![0f32; m * k];
+        gemm(View::rows(dz, m, n), w.t(), &mut dx);
+        dx
+    });
+    // dW = xᵀ · dz   [k, m]·[m, n]
+    gemm(x.t(), View::rows(dz, m, n), dw);
+    let mut db = vec![0f32; n];
+    for row in dz.chunks(n) {
+        for (s, d) in db.iter_mut().zip(row) {
+            *s += d;
+        }
+    }
+    (dx, db)
+}
+
 /// dz ← dz ⊙ act'(y), from the activation's output `y`. Always inlined, as below.
 #[inline(always)]
-pub(super) fn through_activation(dz: &mut [f32], y: &[f32], act: Act) {
+fn through_activation(dz: &mut [f32], y: &[f32], act: Act) {
     match act {
         Act::Identity => {}
         Act::Tanh => dz.iter_mut().zip(y).for_each(|(d, y)| *d *= 1.0 - y * y),
@@ -236,7 +264,7 @@ pub(super) fn through_activation(dz: &mut [f32], y: &[f32], act: Act) {
 /// y ← act(y + b) row by row (`b` has one entry per column). Always inlined, so that it is
 /// compiled for the vector width of the [`wide`] caller.
 #[inline(always)]
-pub(super) fn add_bias_and_activate(y: &mut [f32], b: &[f32], act: Act) {
+fn add_bias_and_activate(y: &mut [f32], b: &[f32], act: Act) {
     for row in y.chunks_mut(b.len()) {
         for (v, bias) in row.iter_mut().zip(b) {
             *v += bias;

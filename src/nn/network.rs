@@ -13,7 +13,7 @@ use nalgebra::DMatrix;
 
 use std::sync::Arc;
 
-use super::dense::{Act, GradSink, Sinks};
+use super::dense::{Act, GradSink};
 use super::stack::{anchor, stack, Layer};
 use crate::rng::Rng;
 
@@ -130,90 +130,56 @@ pub fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut Rng) -> DMatrix
     q * gain
 }
 
-/// One dense layer.
-struct Linear {
-    w: Var,
-    b: Var,
-    sinks: Sinks,
+/// One dense layer, its weight orthogonal with `gain` and its bias zero.
+#[allow(clippy::too_many_arguments)]
+fn linear(
+    p: &mut Params,
+    name: &str,
+    inp: usize,
+    out: usize,
+    gain: f64,
+    act: Act,
+    rng: &mut Rng,
+) -> Result<Layer> {
+    // Stored [in, out]: the orthogonal matrix of torch's [out, in] layout, transposed.
+    let m = orthogonal(out, inp, gain, rng).transpose();
+    let w: Vec<f32> = (0..inp)
+        .flat_map(|i| (0..out).map(move |o| (i, o)))
+        .map(|(i, o)| m[(i, o)] as f32)
+        .collect();
+    let (w, sw) = p.push_sunk(
+        format!("{name}.weight"),
+        Tensor::from_vec(w, (inp, out), &Device::Cpu)?,
+    )?;
+    let (b, sb) = p.push_sunk(
+        format!("{name}.bias"),
+        Tensor::zeros(out, DType::F32, &Device::Cpu)?,
+    )?;
+    Ok(Layer {
+        w,
+        b,
+        act,
+        sinks: (sw, sb),
+    })
 }
 
-impl Linear {
-    fn new(
-        p: &mut Params,
-        name: &str,
-        inp: usize,
-        out: usize,
-        gain: f64,
-        rng: &mut Rng,
-    ) -> Result<Self> {
-        // Stored [in, out]: the orthogonal matrix of torch's [out, in] layout, transposed.
-        let m = orthogonal(out, inp, gain, rng).transpose();
-        let w: Vec<f32> = (0..inp)
-            .flat_map(|i| (0..out).map(move |o| (i, o)))
-            .map(|(i, o)| m[(i, o)] as f32)
-            .collect();
-        let (w, sw) = p.push_sunk(
-            format!("{name}.weight"),
-            Tensor::from_vec(w, (inp, out), &Device::Cpu)?,
-        )?;
-        let (b, sb) = p.push_sunk(
-            format!("{name}.bias"),
-            Tensor::zeros(out, DType::F32, &Device::Cpu)?,
-        )?;
-        Ok(Linear {
-            w,
-            b,
-            sinks: (sw, sb),
-        })
+/// The hidden layers of an MLP (gain √2).
+fn mlp(
+    p: &mut Params,
+    name: &str,
+    inp: usize,
+    hidden: &[usize],
+    act: Activation,
+    rng: &mut Rng,
+) -> Result<Arc<[Layer]>> {
+    let mut d = inp;
+    let mut layers = Vec::new();
+    for (i, &h) in hidden.iter().enumerate() {
+        let name = format!("{name}.{i}");
+        layers.push(linear(p, &name, d, h, 2f64.sqrt(), act.act(), rng)?);
+        d = h;
     }
-
-    fn layer(&self, act: Act) -> Layer {
-        Layer {
-            w: self.w.clone(),
-            b: self.b.clone(),
-            act,
-            sinks: self.sinks.clone(),
-        }
-    }
-}
-
-struct Mlp {
-    layers: Vec<Linear>,
-    activation: Activation,
-}
-
-impl Mlp {
-    fn new(
-        p: &mut Params,
-        name: &str,
-        inp: usize,
-        hidden: &[usize],
-        act: Activation,
-        rng: &mut Rng,
-    ) -> Result<Self> {
-        let mut layers = Vec::new();
-        let mut d = inp;
-        for (i, &h) in hidden.iter().enumerate() {
-            layers.push(Linear::new(
-                p,
-                &format!("{name}.{i}"),
-                d,
-                h,
-                2f64.sqrt(),
-                rng,
-            )?);
-            d = h;
-        }
-        Ok(Mlp {
-            layers,
-            activation: act,
-        })
-    }
-
-    fn layers(&self) -> Vec<Layer> {
-        let act = self.activation.act();
-        self.layers.iter().map(|l| l.layer(act)).collect()
-    }
+    Ok(layers.into())
 }
 
 /// Shape of the networks.
@@ -240,9 +206,9 @@ pub struct ActorCritic {
     pub n_actor: usize,
     /// The actor's trunk and heads (one, or two without a state-independent ln σ), and the
     /// critic's trunk and value head, each network run as one op.
-    actor: (Vec<Layer>, Vec<Layer>),
+    actor: (Arc<[Layer]>, Arc<[Layer]>),
     log_std: Option<Var>,
-    critic: (Vec<Layer>, Vec<Layer>),
+    critic: (Arc<[Layer]>, Arc<[Layer]>),
     anchor: Var,
     pub spec: NetSpec,
 }
@@ -252,7 +218,7 @@ impl ActorCritic {
     /// 1 value head, zero biases.
     pub fn new(spec: NetSpec, rng: &mut Rng) -> Result<Self> {
         let mut p = Params::default();
-        let trunk = Mlp::new(
+        let trunk = mlp(
             &mut p,
             "actor.trunk",
             spec.obs_dim,
@@ -261,26 +227,20 @@ impl ActorCritic {
             rng,
         )?;
         let h = *spec.actor_hidden.last().unwrap_or(&spec.obs_dim);
-        let head0 = Linear::new(&mut p, "actor.head0", h, spec.act_dim, 0.01, rng)?;
-        let (head1, log_std) = match spec.log_std {
+        let (a, id) = (spec.act_dim, Act::Identity);
+        let mut heads = vec![linear(&mut p, "actor.head0", h, a, 0.01, id, rng)?];
+        let log_std = match spec.log_std {
             Some((LogStd::StateIndependent, init)) => {
-                let t = Tensor::full(init as f32, (1, spec.act_dim), &Device::Cpu)?;
-                (None, Some(p.push("actor.log_std".into(), t)?))
+                let t = Tensor::full(init as f32, (1, a), &Device::Cpu)?;
+                Some(p.push("actor.log_std".into(), t)?)
             }
-            _ => (
-                Some(Linear::new(
-                    &mut p,
-                    "actor.head1",
-                    h,
-                    spec.act_dim,
-                    0.01,
-                    rng,
-                )?),
-                None,
-            ),
+            _ => {
+                heads.push(linear(&mut p, "actor.head1", h, a, 0.01, id, rng)?);
+                None
+            }
         };
         let n_actor = p.vars.len();
-        let critic = Mlp::new(
+        let critic = mlp(
             &mut p,
             "critic.trunk",
             spec.obs_dim,
@@ -289,21 +249,17 @@ impl ActorCritic {
             rng,
         )?;
         let hc = *spec.critic_hidden.last().unwrap_or(&spec.obs_dim);
-        let value = Linear::new(&mut p, "critic.value", hc, 1, 1.0, rng)?;
+        let value = linear(&mut p, "critic.value", hc, 1, 1.0, id, rng)?;
         // A head-produced ln σ starts at its configured value through the bias.
-        if let (Some((LogStd::Head, init)), Some(h1)) = (spec.log_std, head1.as_ref()) {
-            h1.b.set(&Tensor::full(init as f32, spec.act_dim, &Device::Cpu)?)?;
+        if let (Some((LogStd::Head, init)), Some(h1)) = (spec.log_std, heads.get(1)) {
+            h1.b.set(&Tensor::full(init as f32, a, &Device::Cpu)?)?;
         }
-        let heads = std::iter::once(&head0).chain(&head1);
         Ok(ActorCritic {
             params: p,
             n_actor,
-            actor: (
-                trunk.layers(),
-                heads.map(|h| h.layer(Act::Identity)).collect(),
-            ),
+            actor: (trunk, heads.into()),
             log_std,
-            critic: (critic.layers(), vec![value.layer(Act::Identity)]),
+            critic: (critic, Arc::new([value])),
             anchor: anchor()?,
             spec,
         })

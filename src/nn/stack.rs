@@ -13,9 +13,8 @@ use std::sync::{Arc, Mutex, PoisonError};
 
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor, Var};
 
-use super::dense::{add_bias_and_activate, f32s, host, through_activation, Act, Sinks};
-use super::gemm::{gemm, View};
-use super::wide::wide;
+use super::dense::{self, f32s, host, Act, Sinks};
+use super::gemm::View;
 
 /// One dense layer of a [`stack`]: `act(x·W + b)`, its gradients left in `sinks`.
 #[derive(Clone)]
@@ -30,12 +29,17 @@ pub struct Layer {
 /// `[batch, Σ head widths]`. The weights' gradients arrive in the layers' sinks; `anchor` is
 /// any variable that is not a parameter (candle follows an op backwards only when one of its
 /// inputs is a variable, and the observations are not).
-pub fn stack(x: &Tensor, anchor: &Var, trunk: &[Layer], heads: &[Layer]) -> Result<Tensor> {
+pub fn stack(
+    x: &Tensor,
+    anchor: &Var,
+    trunk: &Arc<[Layer]>,
+    heads: &Arc<[Layer]>,
+) -> Result<Tensor> {
     x.apply_op2(
         anchor.as_tensor(),
         Stack {
-            trunk: trunk.to_vec(),
-            heads: heads.to_vec(),
+            trunk: trunk.clone(),
+            heads: heads.clone(),
             outputs: Mutex::default(),
         },
     )
@@ -47,82 +51,60 @@ pub fn anchor() -> Result<Var> {
 }
 
 struct Stack {
-    trunk: Vec<Layer>,
-    heads: Vec<Layer>,
+    trunk: Arc<[Layer]>,
+    heads: Arc<[Layer]>,
     /// The trunk layers' outputs, kept by the forward pass for the backward pass.
-    outputs: Mutex<Vec<Arc<Vec<f32>>>>,
-}
-
-/// `act(x·W + b)` for row-major x `[m, k]`: what [`super::dense`]'s forward pass computes.
-fn forward(x: View, layer: &Layer) -> Result<Vec<f32>> {
-    let (ws, wl) = layer.w.storage_and_layout();
-    let (bs, bl) = layer.b.storage_and_layout();
-    let w = host(&ws, wl)?;
-    let bias = match (&*bs, bl.contiguous_offsets()) {
-        (Storage::Cpu(CpuStorage::F32(v)), Some((s, e))) => &v[s..e],
-        _ => return Err(candle_core::Error::RequiresContiguous { op: "stack" }),
-    };
-    if w.rows != x.cols || bias.len() != w.cols {
-        return Err(candle_core::Error::Msg(format!(
-            "stack: a layer of {} × {} (bias {}) after {} inputs",
-            w.rows,
-            w.cols,
-            bias.len(),
-            x.cols
-        )));
-    }
-    let mut y = vec![0f32; x.rows * w.cols];
-    gemm(x, w, &mut y);
-    wide(
-        #[inline(always)]
-        || add_bias_and_activate(&mut y, bias, layer.act),
-    );
-    Ok(y)
-}
-
-/// One layer's backward pass from `g`, the gradient at its output `y` (pre-activation
-/// gradient formed in place), its input `x`: leaves dW and db in its sinks and returns dx,
-/// as candle would hand it on (summed into +0), when `want_dx`.
-fn backward(
-    layer: &Layer,
-    x: View,
-    y: &[f32],
-    mut dz: Vec<f32>,
-    want_dx: bool,
-) -> Result<Option<Vec<f32>>> {
-    let (m, k, n) = (x.rows, x.cols, layer.width());
-    wide(
-        #[inline(always)]
-        || through_activation(&mut dz, y, layer.act),
-    );
-    let (ws, wl) = layer.w.storage_and_layout();
-    let w = host(&ws, wl)?;
-    let dx = if want_dx {
-        let mut dx = vec![0f32; m * k];
-        gemm(View::rows(&dz, m, n), w.t(), &mut dx);
-        dx.iter_mut().for_each(|v| *v += 0.0);
-        Some(dx)
-    } else {
-        None
-    };
-    let (sw, sb) = &layer.sinks;
-    let mut dw = sw.buffer(k * n);
-    gemm(x.t(), View::rows(&dz, m, n), &mut dw);
-    let mut db = vec![0f32; n];
-    for row in dz.chunks(n) {
-        for (s, d) in db.iter_mut().zip(row) {
-            *s += d;
-        }
-    }
-    sw.deposit(dw);
-    sb.deposit(db);
-    Ok(dx)
+    outputs: Mutex<Vec<Vec<f32>>>,
 }
 
 impl Layer {
     /// Outputs per row.
     fn width(&self) -> usize {
         self.w.dim(1).unwrap_or(0)
+    }
+
+    /// [`dense::forward`] on this layer's parameters, for row-major or strided x.
+    fn forward(&self, x: View) -> Result<Vec<f32>> {
+        let (ws, wl) = self.w.storage_and_layout();
+        let (bs, bl) = self.b.storage_and_layout();
+        let w = host(&ws, wl)?;
+        let bias = match (&*bs, bl.contiguous_offsets()) {
+            (Storage::Cpu(CpuStorage::F32(v)), Some((s, e))) => &v[s..e],
+            _ => return Err(candle_core::Error::RequiresContiguous { op: "stack" }),
+        };
+        if w.rows != x.cols || bias.len() != w.cols {
+            return Err(candle_core::Error::Msg(format!(
+                "stack: a layer of {} × {} (bias {}) after {} inputs",
+                w.rows,
+                w.cols,
+                bias.len(),
+                x.cols
+            )));
+        }
+        Ok(dense::forward(x, w, bias, self.act))
+    }
+
+    /// [`dense::backward`] from `dz`, the gradient at this layer's output `y`, its input `x`:
+    /// leaves dW and db in the sinks and returns dx, as candle would hand it on (summed into
+    /// +0, which turns a −0 into +0), when `want_dx`.
+    fn backward(
+        &self,
+        x: View,
+        y: &[f32],
+        mut dz: Vec<f32>,
+        want_dx: bool,
+    ) -> Result<Option<Vec<f32>>> {
+        let (ws, wl) = self.w.storage_and_layout();
+        let w = host(&ws, wl)?;
+        let (sw, sb) = &self.sinks;
+        let mut dw = sw.buffer(x.cols * w.cols);
+        let (mut dx, db) = dense::backward(x, w, y, self.act, &mut dz, want_dx, &mut dw);
+        if let Some(dx) = dx.as_mut() {
+            dx.iter_mut().for_each(|v| *v += 0.0);
+        }
+        sw.deposit(dw);
+        sb.deposit(db);
+        Ok(dx)
     }
 }
 
@@ -133,12 +115,7 @@ impl Stack {
 
     /// What trunk layer `i` reads, from the trunk's `outputs` of `m` rows: `None` for the first,
     /// which reads the op's input.
-    fn trunk_output<'a>(
-        &self,
-        outputs: &'a [Arc<Vec<f32>>],
-        i: usize,
-        m: usize,
-    ) -> Option<View<'a>> {
+    fn trunk_output<'a>(&self, outputs: &'a [Vec<f32>], i: usize, m: usize) -> Option<View<'a>> {
         let h = outputs.get(i.checked_sub(1)?)?;
         Some(View::rows(h, m, self.trunk[i - 1].width()))
     }
@@ -158,29 +135,31 @@ impl CustomOp2 for Stack {
     ) -> Result<(CpuStorage, Shape)> {
         let x = f32s(s1, l1)?;
         let m = x.rows;
-        let mut outputs: Vec<Arc<Vec<f32>>> = Vec::with_capacity(self.trunk.len());
+        let mut outputs: Vec<Vec<f32>> = Vec::with_capacity(self.trunk.len());
         for (i, layer) in self.trunk.iter().enumerate() {
             let input = self.trunk_output(&outputs, i, m).unwrap_or(x);
-            outputs.push(Arc::new(forward(input, layer)?));
+            outputs.push(layer.forward(input)?);
         }
         let h = self
             .trunk_output(&outputs, self.trunk.len(), m)
             .unwrap_or(x);
         let widths = self.widths();
         let total: usize = widths.iter().sum();
-        let mut out = Vec::with_capacity(m * total);
-        if let [head] = self.heads.as_slice() {
-            out = forward(h, head)?;
-        } else {
-            let ys = (self.heads.iter())
-                .map(|head| forward(h, head))
-                .collect::<Result<Vec<_>>>()?;
-            for i in 0..m {
-                for (y, &n) in ys.iter().zip(&widths) {
-                    out.extend_from_slice(&y[i * n..][..n]);
+        let out = match &self.heads[..] {
+            [head] => head.forward(h)?,
+            heads => {
+                let ys = (heads.iter())
+                    .map(|head| head.forward(h))
+                    .collect::<Result<Vec<_>>>()?;
+                let mut out = Vec::with_capacity(m * total);
+                for i in 0..m {
+                    for (y, &n) in ys.iter().zip(&widths) {
+                        out.extend_from_slice(&y[i * n..][..n]);
+                    }
                 }
+                out
             }
-        }
+        };
         *self.outputs.lock().unwrap_or_else(PoisonError::into_inner) = outputs;
         Ok((CpuStorage::F32(out), Shape::from((m, total))))
     }
@@ -192,12 +171,9 @@ impl CustomOp2 for Stack {
         _: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let outputs = self
-            .outputs
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .clone();
-        let g = grad.flatten_all()?.to_vec1::<f32>()?;
+        // Held, not taken: a graph may be walked backwards more than once.
+        let outputs = self.outputs.lock().unwrap_or_else(PoisonError::into_inner);
+        let mut g = grad.flatten_all()?.to_vec1::<f32>()?;
         let (xs, xl) = x.storage_and_layout();
         let xv = host(&xs, xl)?;
         let m = xv.rows;
@@ -206,21 +182,21 @@ impl CustomOp2 for Stack {
         let h = self
             .trunk_output(&outputs, self.trunk.len(), m)
             .unwrap_or(xv);
+        let want_dh = want_x || !outputs.is_empty();
         let widths = self.widths();
         let total: usize = widths.iter().sum();
         let mut dh: Option<Vec<f32>> = None;
         let mut at = 0;
         for (head, &n) in self.heads.iter().zip(&widths) {
             let dz: Vec<f32> = if self.heads.len() == 1 {
-                g.clone()
+                std::mem::take(&mut g)
             } else {
                 g.chunks(total)
                     .flat_map(|r| r[at..][..n].iter().copied())
                     .collect()
             };
             at += n;
-            let want = want_x || !outputs.is_empty();
-            if let Some(dx) = backward(head, h, &[], dz, want)? {
+            if let Some(dx) = head.backward(h, &[], dz, want_dh)? {
                 match dh.as_mut() {
                     Some(sum) => sum.iter_mut().zip(&dx).for_each(|(s, d)| *s += d),
                     None => dh = Some(dx),
@@ -231,7 +207,7 @@ impl CustomOp2 for Stack {
         for (i, layer) in self.trunk.iter().enumerate().rev() {
             let Some(g) = dh.take() else { break };
             let input = self.trunk_output(&outputs, i, m).unwrap_or(xv);
-            dh = backward(layer, input, &outputs[i], g, i > 0 || want_x)?;
+            dh = layer.backward(input, &outputs[i], g, i > 0 || want_x)?;
         }
         let dx = match (want_x, dh) {
             (true, Some(dx)) => Some(Tensor::from_vec(dx, x.shape(), x.device())?),
@@ -287,7 +263,7 @@ mod tests {
         ] {
             let (inp, out) = (6, 3);
             let mut d = inp;
-            let trunk: Vec<Layer> = trunk_sizes
+            let trunk: Arc<[Layer]> = trunk_sizes
                 .iter()
                 .map(|&h| {
                     let l = layer(d, h, act, &mut rng);
@@ -295,7 +271,7 @@ mod tests {
                     l
                 })
                 .collect();
-            let heads: Vec<Layer> = (0..heads)
+            let heads: Arc<[Layer]> = (0..heads)
                 .map(|_| layer(d, out, Act::Identity, &mut rng))
                 .collect();
             let xv: Vec<f32> = (0..m * inp).map(|_| rng.normal() as f32).collect();
@@ -312,11 +288,11 @@ mod tests {
             };
             let ours = stack(&x, &anchor, &trunk, &heads).unwrap();
             let g_ours = loss(&ours).backward().unwrap();
-            let all: Vec<&Layer> = trunk.iter().chain(&heads).collect();
+            let all: Vec<&Layer> = trunk.iter().chain(heads.iter()).collect();
             let got = taken(&all);
 
             let mut h = x.clone();
-            for l in &trunk {
+            for l in trunk.iter() {
                 h = dense_into(&h, l.w.as_tensor(), l.b.as_tensor(), l.act, &l.sinks).unwrap();
             }
             let outs: Vec<Tensor> = heads
