@@ -12,7 +12,7 @@
 
 use std::time::Instant;
 
-use crate::env::{Env, ResetOptions};
+use crate::env::{Env, Info, ResetOptions};
 use crate::error::Result;
 use crate::policy::Deterministic;
 use crate::ppo::{ObsNormalizer, Ppo};
@@ -101,6 +101,22 @@ pub struct EpisodeResult {
     pub wall_s: f64,
 }
 
+impl EpisodeResult {
+    /// The episode of `seed` that ended with `info` after `length` steps and `episode_return`,
+    /// started at `t0`.
+    fn ended(seed: u64, episode_return: f64, length: u64, info: &Info, t0: Instant) -> Self {
+        let (success, collision) = outcome(info);
+        EpisodeResult {
+            seed,
+            episode_return,
+            length,
+            success,
+            collision,
+            wall_s: t0.elapsed().as_secs_f64(),
+        }
+    }
+}
+
 /// Summary of an evaluation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EvalSummary {
@@ -172,15 +188,7 @@ pub fn run_episodes(
             ret += step.reward;
             len += 1;
             if step.done() {
-                let (success, collision) = outcome(&step.info);
-                out.push(EpisodeResult {
-                    seed,
-                    episode_return: ret,
-                    length: len,
-                    success,
-                    collision,
-                    wall_s: t0.elapsed().as_secs_f64(),
-                });
+                out.push(EpisodeResult::ended(seed, ret, len, &step.info, t0));
                 break;
             }
             obs = step.obs;
@@ -269,17 +277,9 @@ pub fn run_episodes_batched(
                 ep.obs = step.obs;
                 continue;
             }
-            let (success, collision) = outcome(&step.info);
             out.push((
                 ep.j,
-                EpisodeResult {
-                    seed: ep.seed,
-                    episode_return: ep.ret,
-                    length: ep.len,
-                    success,
-                    collision,
-                    wall_s: ep.t0.elapsed().as_secs_f64(),
-                },
+                EpisodeResult::ended(ep.seed, ep.ret, ep.len, &step.info, ep.t0),
             ));
             *slot = if next < end {
                 next += 1;
@@ -295,7 +295,7 @@ pub fn run_episodes_batched(
 
 /// An episode's (success, collision) from its last `info`: the crane's `success` and
 /// `collision`; LunarLander's `landed`, and `crashed` or `out_of_bounds`; NaN where neither.
-pub fn outcome(info: &crate::env::Info) -> (f64, f64) {
+pub fn outcome(info: &Info) -> (f64, f64) {
     let success = info.metric("success").or_else(|| info.metric("landed"));
     let collision = info.metric("collision").or_else(|| {
         let c = info.metric("crashed")?;
