@@ -88,6 +88,37 @@ impl GradSink {
     }
 }
 
+thread_local! {
+    /// Buffers of finished activations and gradients, kept by this thread for the next
+    /// products to overwrite: a fresh zeroed buffer per layer output and per dx was 3 to 4% of
+    /// a crane-kumaraswamy run in memset and the allocator's zeroing.
+    static SPARE: std::cell::RefCell<Vec<Vec<f32>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// At most this many spare buffers are kept (a network's activations and gradients of one
+/// minibatch are about a dozen).
+const SPARES: usize = 24;
+
+/// A buffer of `len` floats for a product to overwrite whole: a spare one of that length, its
+/// old values still in it, or zeros.
+pub(super) fn overwritable(len: usize) -> Vec<f32> {
+    SPARE
+        .with_borrow_mut(|spare| {
+            let at = spare.iter().position(|v| v.len() == len)?;
+            Some(spare.swap_remove(at))
+        })
+        .unwrap_or_else(|| vec![0.0; len])
+}
+
+/// Keeps a buffer nobody reads any more for [`overwritable`].
+pub(super) fn give_back(v: Vec<f32>) {
+    SPARE.with_borrow_mut(|spare| {
+        if spare.len() < SPARES && !v.is_empty() {
+            spare.push(v);
+        }
+    });
+}
+
 /// The sinks of a layer's weight and bias.
 pub type Sinks = (Arc<GradSink>, Arc<GradSink>);
 
@@ -204,7 +235,8 @@ impl CustomOp3 for Dense {
 /// One layer's forward pass, `act(x·W + b)` into a new `[x.rows, W.cols]` buffer (shapes
 /// checked by the caller).
 pub(super) fn forward(x: View, w: View, b: &[f32], act: Act) -> Vec<f32> {
-    let mut y = vec![0f32; x.rows * w.cols];
+    // The product writes every element (zeros when x has no columns).
+    let mut y = overwritable(x.rows * w.cols);
     gemm(x, w, &mut y);
     wide(
         #[inline(always)]
@@ -232,7 +264,7 @@ pub(super) fn backward(
     );
     // dx = dz · Wᵀ   [m, n]·[n, k]
     let dx = want_dx.then(|| {
-        let mut dx = vec![0f32; m * k];
+        let mut dx = overwritable(m * k);
         gemm(View::rows(dz, m, n), w.t(), &mut dx);
         dx
     });
@@ -301,6 +333,35 @@ mod tests {
             .unwrap()
             .to_scalar::<f32>()
             .unwrap()
+    }
+
+    /// Spare buffers full of NaN, of exactly the lengths the layer's output and dx take, change
+    /// nothing: the products overwrite every element.
+    #[test]
+    fn spare_buffers_leave_no_trace() {
+        let mut rng = Rng::seed_from(8);
+        for (m, k, n) in [(64, 16, 256), (13, 9, 5), (3, 40, 8), (5, 7, 1)] {
+            let x = Var::from_tensor(&random((m, k), &mut rng)).unwrap();
+            let w = Var::from_tensor(&random((k, n), &mut rng)).unwrap();
+            let b = Var::from_tensor(&random((1, n), &mut rng).squeeze(0).unwrap()).unwrap();
+            let run = || {
+                let y = dense(x.as_tensor(), w.as_tensor(), b.as_tensor(), Act::Tanh).unwrap();
+                let g = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+                let bits = |t: &Tensor| -> Vec<u32> {
+                    let v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                    v.into_iter().map(f32::to_bits).collect()
+                };
+                let dx = bits(g.get(x.as_tensor()).unwrap());
+                (bits(&y), dx, bits(g.get(w.as_tensor()).unwrap()))
+            };
+            let fresh = run();
+            SPARE.with_borrow_mut(Vec::clear);
+            for _ in 0..SPARES / 2 {
+                give_back(vec![f32::NAN; m * n]);
+                give_back(vec![f32::NAN; m * k]);
+            }
+            assert_eq!(run(), fresh, "{m}x{k}x{n}");
+        }
     }
 
     /// The op against the same layer composed of candle's own ops, values and all gradients.

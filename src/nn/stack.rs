@@ -57,6 +57,18 @@ struct Stack {
     outputs: Mutex<Vec<Vec<f32>>>,
 }
 
+/// The trunk's activations, no longer needed once the graph that holds the op is dropped,
+/// become buffers for the next products.
+impl Drop for Stack {
+    fn drop(&mut self) {
+        let outputs = self
+            .outputs
+            .get_mut()
+            .unwrap_or_else(PoisonError::into_inner);
+        outputs.drain(..).for_each(dense::give_back);
+    }
+}
+
 impl Layer {
     /// Outputs per row.
     fn width(&self) -> usize {
@@ -99,6 +111,7 @@ impl Layer {
         let (sw, sb) = &self.sinks;
         let mut dw = sw.buffer(x.cols * w.cols);
         let (mut dx, db) = dense::backward(x, w, y, self.act, &mut dz, want_dx, &mut dw);
+        dense::give_back(dz);
         if let Some(dx) = dx.as_mut() {
             dx.iter_mut().for_each(|v| *v += 0.0);
         }
@@ -157,10 +170,14 @@ impl CustomOp2 for Stack {
                         out.extend_from_slice(&y[i * n..][..n]);
                     }
                 }
+                ys.into_iter().for_each(dense::give_back);
                 out
             }
         };
-        *self.outputs.lock().unwrap_or_else(PoisonError::into_inner) = outputs;
+        let mut kept = self.outputs.lock().unwrap_or_else(PoisonError::into_inner);
+        std::mem::replace(&mut *kept, outputs)
+            .into_iter()
+            .for_each(dense::give_back);
         Ok((CpuStorage::F32(out), Shape::from((m, total))))
     }
 
@@ -198,11 +215,15 @@ impl CustomOp2 for Stack {
             at += n;
             if let Some(dx) = head.backward(h, &[], dz, want_dh)? {
                 match dh.as_mut() {
-                    Some(sum) => sum.iter_mut().zip(&dx).for_each(|(s, d)| *s += d),
+                    Some(sum) => {
+                        sum.iter_mut().zip(&dx).for_each(|(s, d)| *s += d);
+                        dense::give_back(dx);
+                    }
                     None => dh = Some(dx),
                 }
             }
         }
+        dense::give_back(g);
         // The trunk, last layer first.
         for (i, layer) in self.trunk.iter().enumerate().rev() {
             let Some(g) = dh.take() else { break };
