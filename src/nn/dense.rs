@@ -104,18 +104,23 @@ const SPARES: usize = 24;
 pub(super) fn overwritable(len: usize) -> Vec<f32> {
     SPARE
         .with_borrow_mut(|spare| {
-            let at = spare.iter().position(|v| v.len() == len)?;
-            Some(spare.swap_remove(at))
+            let at = spare.iter().rposition(|v| v.len() == len)?;
+            Some(spare.remove(at))
         })
         .unwrap_or_else(|| vec![0.0; len])
 }
 
-/// Keeps a buffer nobody reads any more for [`overwritable`].
+/// Keeps a buffer nobody reads any more for [`overwritable`], in place of the longest-kept one
+/// when the list is full (so lengths nobody asks for again do not crowd out the rest).
 pub(super) fn give_back(v: Vec<f32>) {
+    if v.is_empty() {
+        return;
+    }
     SPARE.with_borrow_mut(|spare| {
-        if spare.len() < SPARES && !v.is_empty() {
-            spare.push(v);
+        if spare.len() == SPARES {
+            spare.remove(0);
         }
+        spare.push(v);
     });
 }
 
