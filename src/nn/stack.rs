@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor, Var};
 
 use super::dense::{self, f32s, host, Act, Sinks};
-use super::gemm::View;
+use super::gemm::{gemm, View};
 
 /// One dense layer of a [`stack`]: `act(x·W + b)`, its gradients left in `sinks`.
 #[derive(Clone)]
@@ -69,6 +69,14 @@ impl Drop for Stack {
     }
 }
 
+/// A contiguous f32 tensor's values (a bias), borrowed.
+fn contiguous<'a>(s: &'a Storage, l: &Layout) -> Result<&'a [f32]> {
+    match (s, l.contiguous_offsets()) {
+        (Storage::Cpu(CpuStorage::F32(v)), Some((start, end))) => Ok(&v[start..end]),
+        _ => Err(candle_core::Error::RequiresContiguous { op: "stack" }),
+    }
+}
+
 impl Layer {
     /// Outputs per row.
     fn width(&self) -> usize {
@@ -80,10 +88,7 @@ impl Layer {
         let (ws, wl) = self.w.storage_and_layout();
         let (bs, bl) = self.b.storage_and_layout();
         let w = host(&ws, wl)?;
-        let bias = match (&*bs, bl.contiguous_offsets()) {
-            (Storage::Cpu(CpuStorage::F32(v)), Some((s, e))) => &v[s..e],
-            _ => return Err(candle_core::Error::RequiresContiguous { op: "stack" }),
-        };
+        let bias = contiguous(&bs, bl)?;
         if w.rows != x.cols || bias.len() != w.cols {
             return Err(candle_core::Error::Msg(format!(
                 "stack: a layer of {} × {} (bias {}) after {} inputs",
@@ -126,6 +131,84 @@ impl Stack {
         self.heads.iter().map(Layer::width).collect()
     }
 
+    /// The heads' weights side by side (`[k, Σ widths]`, row-major) and their biases, checked
+    /// against `k` inputs; heads are affine.
+    fn joined_heads(&self, k: usize) -> Result<(Vec<f32>, Vec<f32>)> {
+        let total: usize = self.widths().iter().sum();
+        let (mut w, mut b) = (dense::overwritable(k * total), Vec::with_capacity(total));
+        let mut at = 0;
+        for head in self.heads.iter() {
+            let (ws, wl) = head.w.storage_and_layout();
+            let (bs, bl) = head.b.storage_and_layout();
+            let hw = host(&ws, wl)?;
+            let hb = contiguous(&bs, bl)?;
+            if hw.rows != k || hb.len() != hw.cols || head.act != Act::Identity {
+                return Err(candle_core::Error::Msg(format!(
+                    "stack: a head of {} × {} (bias {}, {:?}) after {k} inputs",
+                    hw.rows,
+                    hw.cols,
+                    hb.len(),
+                    head.act
+                )));
+            }
+            for i in 0..k {
+                for j in 0..hw.cols {
+                    w[i * total + at + j] = hw.data[i * hw.rs + j * hw.cs];
+                }
+            }
+            b.extend_from_slice(hb);
+            at += hw.cols;
+        }
+        Ok((w, b))
+    }
+
+    /// The backward pass of two or more heads from `g`, the gradient at their joined output,
+    /// on the trunk's output `h`: dW and db of all heads in one product over `g` (each element
+    /// the same chain as its own head's), then dx = Σ dz·Wᵀ head by head, as
+    /// [`Layer::backward`] forms and candle sums them, when `want_dh`.
+    fn heads_backward(&self, h: View, g: &[f32], want_dh: bool) -> Result<Option<Vec<f32>>> {
+        let (m, k) = (h.rows, h.cols);
+        let widths = self.widths();
+        let total: usize = widths.iter().sum();
+        let mut dw = dense::overwritable(k * total);
+        gemm(h.t(), View::rows(g, m, total), &mut dw);
+        let mut db = vec![0f32; total];
+        for row in g.chunks(total) {
+            db.iter_mut().zip(row).for_each(|(s, d)| *s += d);
+        }
+        let mut dh: Option<Vec<f32>> = None;
+        let mut at = 0;
+        for (head, &n) in self.heads.iter().zip(&widths) {
+            let (sw, sb) = &head.sinks;
+            let mut hw = sw.buffer(k * n);
+            for (i, row) in hw.chunks_exact_mut(n).enumerate() {
+                row.copy_from_slice(&dw[i * total + at..][..n]);
+            }
+            sw.deposit(hw);
+            sb.deposit(db[at..at + n].to_vec());
+            if want_dh {
+                let dz: Vec<f32> = g
+                    .chunks(total)
+                    .flat_map(|r| r[at..][..n].iter().copied())
+                    .collect();
+                let (ws, wl) = head.w.storage_and_layout();
+                let mut dx = dense::overwritable(m * k);
+                gemm(View::rows(&dz, m, n), host(&ws, wl)?.t(), &mut dx);
+                dx.iter_mut().for_each(|v| *v += 0.0);
+                match dh.as_mut() {
+                    Some(sum) => {
+                        sum.iter_mut().zip(&dx).for_each(|(s, d)| *s += d);
+                        dense::give_back(dx);
+                    }
+                    None => dh = Some(dx),
+                }
+            }
+            at += n;
+        }
+        dense::give_back(dw);
+        Ok(dh)
+    }
+
     /// What trunk layer `i` reads, from the trunk's `outputs` of `m` rows: `None` for the first,
     /// which reads the op's input.
     fn trunk_output<'a>(&self, outputs: &'a [Vec<f32>], i: usize, m: usize) -> Option<View<'a>> {
@@ -156,21 +239,16 @@ impl CustomOp2 for Stack {
         let h = self
             .trunk_output(&outputs, self.trunk.len(), m)
             .unwrap_or(x);
-        let widths = self.widths();
-        let total: usize = widths.iter().sum();
+        let total: usize = self.widths().iter().sum();
         let out = match &self.heads[..] {
             [head] => head.forward(h)?,
-            heads => {
-                let ys = (heads.iter())
-                    .map(|head| head.forward(h))
-                    .collect::<Result<Vec<_>>>()?;
-                let mut out = Vec::with_capacity(m * total);
-                for i in 0..m {
-                    for (y, &n) in ys.iter().zip(&widths) {
-                        out.extend_from_slice(&y[i * n..][..n]);
-                    }
-                }
-                ys.into_iter().for_each(dense::give_back);
+            _ => {
+                // One product with the heads' weights side by side: each output is the same
+                // chain of multiply-adds as its own head's, and its columns are already the
+                // heads' outputs side by side.
+                let (w, b) = self.joined_heads(h.cols)?;
+                let out = dense::forward(h, View::rows(&w, h.cols, total), &b, Act::Identity);
+                dense::give_back(w);
                 out
             }
         };
@@ -195,34 +273,16 @@ impl CustomOp2 for Stack {
         let xv = host(&xs, xl)?;
         let m = xv.rows;
         let want_x = x.track_op();
-        // The heads, each from its columns of the gradient, all on the trunk's output.
+        // The heads, on the trunk's output.
         let h = self
             .trunk_output(&outputs, self.trunk.len(), m)
             .unwrap_or(xv);
         let want_dh = want_x || !outputs.is_empty();
-        let widths = self.widths();
-        let total: usize = widths.iter().sum();
-        let mut dh: Option<Vec<f32>> = None;
-        let mut at = 0;
-        for (head, &n) in self.heads.iter().zip(&widths) {
-            let dz: Vec<f32> = if self.heads.len() == 1 {
-                std::mem::take(&mut g)
-            } else {
-                g.chunks(total)
-                    .flat_map(|r| r[at..][..n].iter().copied())
-                    .collect()
-            };
-            at += n;
-            if let Some(dx) = head.backward(h, &[], dz, want_dh)? {
-                match dh.as_mut() {
-                    Some(sum) => {
-                        sum.iter_mut().zip(&dx).for_each(|(s, d)| *s += d);
-                        dense::give_back(dx);
-                    }
-                    None => dh = Some(dx),
-                }
-            }
-        }
+        let mut dh = if self.heads.len() == 1 {
+            self.heads[0].backward(h, &[], std::mem::take(&mut g), want_dh)?
+        } else {
+            self.heads_backward(h, &g, want_dh)?
+        };
         dense::give_back(g);
         // The trunk, last layer first.
         for (i, layer) in self.trunk.iter().enumerate().rev() {
