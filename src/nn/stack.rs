@@ -26,15 +26,22 @@ pub struct Layer {
 }
 
 /// `x` through `trunk`, then through each of `heads`, the heads' outputs side by side:
-/// `[batch, Σ head widths]`. The weights' gradients arrive in the layers' sinks; `anchor` is
-/// any variable that is not a parameter (candle follows an op backwards only when one of its
-/// inputs is a variable, and the observations are not).
+/// `[batch, Σ head widths]`. Heads are affine (`Act::Identity`; others are refused). The
+/// weights' gradients arrive in the layers' sinks; `anchor` is any variable that is not a
+/// parameter (candle follows an op backwards only when one of its inputs is a variable, and the
+/// observations are not).
 pub fn stack(
     x: &Tensor,
     anchor: &Var,
     trunk: &Arc<[Layer]>,
     heads: &Arc<[Layer]>,
 ) -> Result<Tensor> {
+    if let Some(head) = heads.iter().find(|h| h.act != Act::Identity) {
+        return Err(candle_core::Error::Msg(format!(
+            "stack: a head with activation {:?} (heads are affine)",
+            head.act
+        )));
+    }
     x.apply_op2(
         anchor.as_tensor(),
         Stack {
@@ -132,7 +139,7 @@ impl Stack {
     }
 
     /// The heads' weights side by side (`[k, Σ widths]`, row-major) and their biases, checked
-    /// against `k` inputs; heads are affine.
+    /// against `k` inputs.
     fn joined_heads(&self, k: usize) -> Result<(Vec<f32>, Vec<f32>)> {
         let total: usize = self.widths().iter().sum();
         let (mut w, mut b) = (dense::overwritable(k * total), Vec::with_capacity(total));
@@ -142,13 +149,12 @@ impl Stack {
             let (bs, bl) = head.b.storage_and_layout();
             let hw = host(&ws, wl)?;
             let hb = contiguous(&bs, bl)?;
-            if hw.rows != k || hb.len() != hw.cols || head.act != Act::Identity {
+            if hw.rows != k || hb.len() != hw.cols {
                 return Err(candle_core::Error::Msg(format!(
-                    "stack: a head of {} × {} (bias {}, {:?}) after {k} inputs",
+                    "stack: a head of {} × {} (bias {}) after {k} inputs",
                     hw.rows,
                     hw.cols,
-                    hb.len(),
-                    head.act
+                    hb.len()
                 )));
             }
             for i in 0..k {
@@ -326,6 +332,17 @@ mod tests {
             out.push(bits(l.sinks.1.take().unwrap()));
         }
         out
+    }
+
+    /// A head that is not affine is refused (the backward pass takes heads as affine).
+    #[test]
+    fn a_head_with_an_activation_is_refused() {
+        let mut rng = Rng::seed_from(12);
+        let trunk: Arc<[Layer]> = vec![layer(3, 4, Act::Tanh, &mut rng)].into();
+        let heads: Arc<[Layer]> = vec![layer(4, 2, Act::Tanh, &mut rng)].into();
+        let x = Tensor::zeros((2, 3), candle_core::DType::F32, &Device::Cpu).unwrap();
+        let err = stack(&x, &anchor().unwrap(), &trunk, &heads).unwrap_err();
+        assert!(err.to_string().contains("heads are affine"), "{err}");
     }
 
     /// The stack against the same layers as separate dense ops, outputs and every gradient
