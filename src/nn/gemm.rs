@@ -422,6 +422,10 @@ mod x86 {
 
     #[target_feature(enable = "avx512f,avx2,fma")]
     pub(super) unsafe fn gemm_avx512(a: View, b: View, c: &mut [f32]) {
+        if b.cols <= 8 && a.rs == 1 && a.cs != 1 && a.cols > 0 {
+            // SAFETY: AVX-512F is enabled here.
+            return unsafe { narrow_t(a, b, c) };
+        }
         if b.cols <= 16 {
             // SAFETY: AVX2 and FMA are enabled here too.
             return unsafe { gemm_avx2(a, b, c) };
@@ -585,6 +589,76 @@ mod x86 {
         }
     }
 
+    /// C = A·B for B at most 8 columns wide and A read transposed, so that each of A's columns
+    /// lies contiguous (the heads' dW = hᵀ·dz): 32 rows of C at a time in zmm accumulators,
+    /// one per column and 16 rows, each column of A read in place (masked past m) and each
+    /// element of B broadcast; nothing is packed. The drive packed A and padded B to 8
+    /// columns, and ran 256×64×8 at 24 GFLOP/s and 128×64×1 at 3. Each element of C is the
+    /// same chain of multiply-adds over k as on the other paths.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn narrow_t(a: View, b: View, c: &mut [f32]) {
+        let (m, k, n) = (a.rows, a.cols, b.cols);
+        assert!(a.rs == 1 && n <= 8 && k > 0 && c.len() == m * n);
+        assert!(a.data.len() >= (k - 1) * a.cs + m);
+        assert!(n == 0 || b.data.len() > (k - 1) * b.rs + (n - 1) * b.cs);
+        // SAFETY: AVX-512F is enabled here; the reads of A and B lie inside their slices
+        // (checked above) and `narrow_t_cols` writes only C's m × n elements.
+        unsafe {
+            match n {
+                0 => {}
+                1 => narrow_t_cols::<1>(a, b, c),
+                2 => narrow_t_cols::<2>(a, b, c),
+                3 | 4 => narrow_t_cols::<4>(a, b, c),
+                _ => narrow_t_cols::<8>(a, b, c),
+            }
+        }
+    }
+
+    /// [`narrow_t`] with `N` accumulators per 16 rows, for B's first `n ≤ N` columns (the
+    /// columns past n multiply a broadcast zero and are not stored).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn narrow_t_cols<const N: usize>(a: View, b: View, c: &mut [f32]) {
+        let (m, k, n) = (a.rows, a.cols, b.cols);
+        let lanes = |rows: usize| -> __mmask16 { ((1u32 << rows.min(16)) - 1) as __mmask16 };
+        let mut i0 = 0;
+        while i0 < m {
+            let rows = (m - i0).min(32);
+            let masks = [lanes(rows), lanes(rows.saturating_sub(16))];
+            let mut acc = [[_mm512_setzero_ps(); N]; 2];
+            for kk in 0..k {
+                // Masked lanes are not read, so the pointer may run past A's end there.
+                let col = a.data.as_ptr().wrapping_add(kk * a.cs + i0);
+                let av = [
+                    _mm512_maskz_loadu_ps(masks[0], col),
+                    _mm512_maskz_loadu_ps(masks[1], col.wrapping_add(16)),
+                ];
+                let bv: [__m512; N] = std::array::from_fn(|j| match j < n {
+                    true => _mm512_set1_ps(*b.data.get_unchecked(kk * b.rs + j * b.cs)),
+                    false => _mm512_setzero_ps(),
+                });
+                for (row, &x) in acc.iter_mut().zip(&av) {
+                    for (s, &y) in row.iter_mut().zip(&bv) {
+                        *s = _mm512_fmadd_ps(x, y, *s);
+                    }
+                }
+            }
+            let mut out = [[0f32; 16]; N];
+            for (half, row) in acc.iter().enumerate() {
+                for (o, v) in out.iter_mut().zip(row) {
+                    _mm512_storeu_ps(o.as_mut_ptr(), *v);
+                }
+                for l in 0..rows.saturating_sub(16 * half).min(16) {
+                    let dst = &mut c[(i0 + 16 * half + l) * n..][..n];
+                    for (j, d) in dst.iter_mut().enumerate() {
+                        *d = out[j][l];
+                    }
+                }
+            }
+            i0 += rows;
+        }
+    }
+
     /// C = A·B for B at most 8 columns wide and row-major A (a network's output heads, going
     /// forward): A is read in place, eight rows at a time, and B once, whole (at most k × 8,
     /// packed only when it is not already rows of 8). Packing A as [`drive`] does cost as much
@@ -744,6 +818,10 @@ mod tests {
             (70, 200, 13),
             (17, 16, 5),
             (3, 260, 64),
+            (256, 64, 8),
+            (128, 64, 1),
+            (45, 70, 4),
+            (37, 9, 3),
             (13, 0, 5),
         ] {
             let (av, bv) = (random(m * k, &mut rng), random(k * n, &mut rng));
@@ -779,8 +857,9 @@ mod tests {
                     }
                 }
                 // Narrow B with row-major A takes its own kernel on the fused paths: the same
-                // product with A stored column-major goes through the blocked drive instead,
-                // and must give the same bits.
+                // product with A stored column-major (through the blocked drive on AVX2, its
+                // own kernel on AVX-512, compared with each other above) must give the same
+                // bits.
                 if let (Some(f), false, true) = (&fused, ta, n <= 8) {
                     let mut at = vec![0f32; m * k];
                     for i in 0..m {
