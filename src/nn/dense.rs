@@ -262,26 +262,31 @@ pub(super) fn backward(
     want_dx: bool,
     dw: &mut [f32],
 ) -> (Option<Vec<f32>>, Vec<f32>) {
-    let (m, k, n) = (x.rows, x.cols, w.cols);
+    let (m, n) = (x.rows, w.cols);
     wide(
         #[inline(always)]
         || through_activation(dz, y, act),
     );
-    // dx = dz · Wᵀ   [m, n]·[n, k]
-    let dx = want_dx.then(|| {
-        let mut dx = overwritable(m * k);
-        gemm(View::rows(dz, m, n), w.t(), &mut dx);
-        dx
-    });
+    let dx = want_dx.then(|| input_gradient(dz, w, m));
     // dW = xᵀ · dz   [k, m]·[m, n]
     gemm(x.t(), View::rows(dz, m, n), dw);
-    let mut db = vec![0f32; n];
-    for row in dz.chunks(n) {
-        for (s, d) in db.iter_mut().zip(row) {
-            *s += d;
-        }
+    (dx, column_sums(dz, n))
+}
+
+/// dx = dz·Wᵀ for `m` rows of dz (`[m, n]·[n, k]`), into a buffer the product overwrites.
+pub(super) fn input_gradient(dz: &[f32], w: View, m: usize) -> Vec<f32> {
+    let mut dx = overwritable(m * w.rows);
+    gemm(View::rows(dz, m, w.cols), w.t(), &mut dx);
+    dx
+}
+
+/// The sums of `n`-wide rows' columns, row after row (a layer's db = Σ dz).
+pub(super) fn column_sums(rows: &[f32], n: usize) -> Vec<f32> {
+    let mut sums = vec![0f32; n];
+    for row in rows.chunks(n) {
+        sums.iter_mut().zip(row).for_each(|(s, d)| *s += d);
     }
-    (dx, db)
+    sums
 }
 
 /// dz ← dz ⊙ act'(y), from the activation's output `y`. Always inlined, as below.

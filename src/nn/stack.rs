@@ -125,12 +125,17 @@ impl Layer {
         let (mut dx, db) = dense::backward(x, w, y, self.act, &mut dz, want_dx, &mut dw);
         dense::give_back(dz);
         if let Some(dx) = dx.as_mut() {
-            dx.iter_mut().for_each(|v| *v += 0.0);
+            as_candle_hands_on(dx);
         }
         sw.deposit(dw);
         sb.deposit(db);
         Ok(dx)
     }
+}
+
+/// A gradient as candle hands it to the op below: summed into +0, which turns a −0 into +0.
+fn as_candle_hands_on(dx: &mut [f32]) {
+    dx.iter_mut().for_each(|v| *v += 0.0);
 }
 
 impl Stack {
@@ -178,10 +183,7 @@ impl Stack {
         let total: usize = widths.iter().sum();
         let mut dw = dense::overwritable(k * total);
         gemm(h.t(), View::rows(g, m, total), &mut dw);
-        let mut db = vec![0f32; total];
-        for row in g.chunks(total) {
-            db.iter_mut().zip(row).for_each(|(s, d)| *s += d);
-        }
+        let db = dense::column_sums(g, total);
         let mut dh: Option<Vec<f32>> = None;
         let mut at = 0;
         for (head, &n) in self.heads.iter().zip(&widths) {
@@ -198,9 +200,8 @@ impl Stack {
                     .flat_map(|r| r[at..][..n].iter().copied())
                     .collect();
                 let (ws, wl) = head.w.storage_and_layout();
-                let mut dx = dense::overwritable(m * k);
-                gemm(View::rows(&dz, m, n), host(&ws, wl)?.t(), &mut dx);
-                dx.iter_mut().for_each(|v| *v += 0.0);
+                let mut dx = dense::input_gradient(&dz, host(&ws, wl)?, m);
+                as_candle_hands_on(&mut dx);
                 match dh.as_mut() {
                     Some(sum) => {
                         sum.iter_mut().zip(&dx).for_each(|(s, d)| *s += d);
