@@ -11,6 +11,7 @@
 use std::collections::BTreeMap;
 
 pub mod crane;
+mod crew;
 pub mod lunar;
 pub mod vec_env;
 

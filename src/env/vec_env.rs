@@ -8,8 +8,9 @@
 //! so a [`VecEnv::snapshot`] (episode index + actions so far) restores the exact state by
 //! replay: that is how a checkpointed run resumes bit for bit without serialising physics.
 
-use rayon::prelude::*;
+use std::sync::Arc;
 
+use super::crew::{Board, Cell, Helper};
 use super::{Env, EnvError, Info, ResetOptions};
 use crate::rng::derive_seed;
 
@@ -29,7 +30,7 @@ pub struct EpisodeEnd {
     pub info: Info,
 }
 
-struct Slot {
+pub(super) struct Slot {
     env: Box<dyn Env>,
     episode_return: f64,
     length: u32,
@@ -55,16 +56,18 @@ pub struct EnvCursor {
 
 /// N boxed environments with the same spaces.
 pub struct VecEnv {
-    slots: Vec<Slot>,
+    /// The envs, each behind its own lock, shared with the helpers.
+    board: Arc<Board>,
     obs_dim: usize,
     act_dim: usize,
     run_seed: u64,
-    /// `None` steps inline (threads = 1).
-    pool: Option<rayon::ThreadPool>,
+    /// One per thread but the caller's.
+    helpers: Vec<Helper>,
 }
 
 impl VecEnv {
-    /// `threads` = 1 steps inline; more steps the envs across a pool of that size.
+    /// `threads` = 1 steps inline. More also steps envs on `threads - 1` helper threads: the
+    /// caller and the helpers each take the next env not yet stepped until none is left.
     pub fn new(envs: Vec<Box<dyn Env>>, run_seed: u64, threads: usize) -> Result<Self, EnvError> {
         let first = envs
             .first()
@@ -79,19 +82,12 @@ impl VecEnv {
                 "all envs of a VecEnv need the same spaces".into(),
             ));
         }
-        let pool = match threads {
-            0 => return Err(EnvError::Config("threads must be at least 1".into())),
-            1 => None,
-            n => Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(n)
-                    .build()
-                    .map_err(|e| EnvError::Config(format!("thread pool: {e}")))?,
-            ),
-        };
-        Ok(VecEnv {
-            slots: envs
-                .into_iter()
+        if threads == 0 {
+            return Err(EnvError::Config("threads must be at least 1".into()));
+        }
+        let board = Arc::new(Board::new(
+            run_seed,
+            envs.into_iter()
                 .map(|env| Slot {
                     env,
                     episode_return: 0.0,
@@ -100,15 +96,21 @@ impl VecEnv {
                     actions: Vec::new(),
                 })
                 .collect(),
+        ));
+        let helpers = (1..threads.min(board.len()))
+            .map(|_| Helper::start(Arc::clone(&board)))
+            .collect::<Result<_, _>>()?;
+        Ok(VecEnv {
+            board,
             obs_dim,
             act_dim,
             run_seed,
-            pool,
+            helpers,
         })
     }
 
     pub fn num_envs(&self) -> usize {
-        self.slots.len()
+        self.board.len()
     }
 
     pub fn obs_dim(&self) -> usize {
@@ -131,7 +133,7 @@ impl VecEnv {
 
     /// Resets every env with its derived seed; writes `n_envs × obs_dim` observations.
     pub fn reset(&mut self, obs: &mut [f32]) -> Result<(), EnvError> {
-        let n = self.slots.len();
+        let n = self.num_envs();
         self.restore(
             &vec![
                 EnvCursor {
@@ -146,11 +148,13 @@ impl VecEnv {
 
     /// Where each env is now.
     pub fn snapshot(&self) -> Vec<EnvCursor> {
-        self.slots
-            .iter()
-            .map(|s| EnvCursor {
-                episode: s.episode,
-                actions: s.actions.clone(),
+        (0..self.num_envs())
+            .map(|i| {
+                let cell = self.board.cell(i);
+                EnvCursor {
+                    episode: cell.slot.episode,
+                    actions: cell.slot.actions.clone(),
+                }
             })
             .collect()
     }
@@ -158,17 +162,13 @@ impl VecEnv {
     /// Puts every env where a [`snapshot`](Self::snapshot) found it: resets it with its
     /// episode's seed and replays the recorded actions. Writes the current observations.
     pub fn restore(&mut self, cursors: &[EnvCursor], obs: &mut [f32]) -> Result<(), EnvError> {
-        Self::check_len("obs", obs.len(), self.slots.len() * self.obs_dim)?;
-        Self::check_len("cursors", cursors.len(), self.slots.len())?;
+        Self::check_len("obs", obs.len(), self.num_envs() * self.obs_dim)?;
+        Self::check_len("cursors", cursors.len(), self.num_envs())?;
         let options = ResetOptions::default();
         let (od, ad) = (self.obs_dim, self.act_dim);
-        for (i, ((slot, out), cur)) in self
-            .slots
-            .iter_mut()
-            .zip(obs.chunks_mut(od))
-            .zip(cursors)
-            .enumerate()
-        {
+        for (i, (out, cur)) in obs.chunks_mut(od).zip(cursors).enumerate() {
+            let mut cell = self.board.cell(i);
+            let slot = &mut cell.slot;
             if cur.actions.len() % ad != 0 {
                 return Err(EnvError::Config(format!(
                     "env {i}: {} recorded action values is not a multiple of {ad}",
@@ -209,97 +209,100 @@ impl VecEnv {
         truncated: &mut [bool],
         ends: &mut Vec<EpisodeEnd>,
     ) -> Result<(), EnvError> {
-        let n = self.slots.len();
+        let n = self.num_envs();
         Self::check_len("actions", actions.len(), n * self.act_dim)?;
         Self::check_len("obs", obs.len(), n * self.obs_dim)?;
         Self::check_len("rewards", rewards.len(), n)?;
         Self::check_len("terminated", terminated.len(), n)?;
         Self::check_len("truncated", truncated.len(), n)?;
         let (od, ad) = (self.obs_dim, self.act_dim);
-        let run_seed = self.run_seed;
-        match &self.pool {
-            None => {
-                for (i, ((((slot, a), o), r), (te, tr))) in self
-                    .slots
-                    .iter_mut()
-                    .zip(actions.chunks(ad))
-                    .zip(obs.chunks_mut(od))
-                    .zip(rewards.iter_mut())
-                    .zip(terminated.iter_mut().zip(truncated.iter_mut()))
-                    .enumerate()
-                {
-                    if let Some(end) = step_slot(run_seed, i, slot, a, o, r, te, tr)? {
-                        ends.push(end);
-                    }
+        for (i, a) in actions.chunks(ad).enumerate() {
+            let mut cell = self.board.cell(i);
+            cell.action.clear();
+            cell.action.extend_from_slice(a);
+        }
+        self.board.open();
+        for h in &self.helpers {
+            h.hand_over();
+        }
+        self.board.work();
+        for h in &mut self.helpers {
+            h.wait();
+        }
+        // Gathered in env order whatever happened, so that a failed step leaves no result
+        // behind for the next; the first error is returned.
+        let mut result = Ok(());
+        for (i, (o, (r, (te, tr)))) in obs
+            .chunks_mut(od)
+            .zip(rewards.iter_mut().zip(terminated.iter_mut().zip(truncated)))
+            .enumerate()
+        {
+            match self.board.cell(i).out.take() {
+                Some(Ok(s)) => {
+                    o.copy_from_slice(&s.obs);
+                    (*r, *te, *tr) = (s.reward, s.terminated, s.truncated);
+                    ends.extend(s.end);
                 }
-            }
-            Some(pool) => {
-                let slots = &mut self.slots;
-                let results: Vec<Result<Option<EpisodeEnd>, EnvError>> = pool.install(|| {
-                    slots
-                        .par_iter_mut()
-                        .zip(actions.par_chunks(ad))
-                        .zip(obs.par_chunks_mut(od))
-                        .zip(rewards.par_iter_mut())
-                        .zip(terminated.par_iter_mut().zip(truncated.par_iter_mut()))
-                        .enumerate()
-                        .map(|(i, ((((slot, a), o), r), (te, tr)))| {
-                            step_slot(run_seed, i, slot, a, o, r, te, tr)
-                        })
-                        .collect()
-                });
-                for r in results {
-                    if let Some(end) = r? {
-                        ends.push(end);
-                    }
-                }
+                Some(Err(e)) if result.is_ok() => result = Err(e),
+                _ => {}
             }
         }
-        Ok(())
+        result
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn step_slot(
-    run_seed: u64,
-    i: usize,
-    slot: &mut Slot,
-    action: &[f32],
-    obs: &mut [f32],
-    reward: &mut f32,
-    terminated: &mut bool,
-    truncated: &mut bool,
-) -> Result<Option<EpisodeEnd>, EnvError> {
+/// What stepping one env gave.
+pub(super) struct Stepped {
+    /// The observation to act on next: the next episode's first one after a done step.
+    obs: Vec<f32>,
+    reward: f32,
+    terminated: bool,
+    truncated: bool,
+    end: Option<EpisodeEnd>,
+}
+
+/// Steps env `i` of a run seeded `run_seed` with its action, and resets it when its episode
+/// ends.
+pub(super) fn step_cell(run_seed: u64, i: usize, cell: &mut Cell) -> Result<Stepped, EnvError> {
+    let Cell { slot, action, .. } = cell;
     let step = slot.env.step(action)?;
     slot.actions.extend_from_slice(action);
     slot.episode_return += step.reward;
     slot.length += 1;
-    *reward = step.reward as f32;
-    *terminated = step.terminated;
-    *truncated = step.truncated;
+    let (reward, terminated, truncated) = (step.reward as f32, step.terminated, step.truncated);
     if !step.done() {
-        obs.copy_from_slice(&step.obs);
-        return Ok(None);
+        return Ok(Stepped {
+            obs: step.obs,
+            reward,
+            terminated,
+            truncated,
+            end: None,
+        });
     }
     let end = EpisodeEnd {
         env: i,
         episode_return: slot.episode_return,
         length: slot.length,
-        terminated: step.terminated,
-        truncated: step.truncated,
+        terminated,
+        truncated,
         final_obs: step.obs,
         info: step.info,
     };
     slot.episode += 1;
     slot.actions.clear();
-    let next = slot.env.reset(
+    let obs = slot.env.reset(
         Some(episode_seed(run_seed, i, slot.episode)),
         &ResetOptions::default(),
     )?;
-    obs.copy_from_slice(&next);
     slot.episode_return = 0.0;
     slot.length = 0;
-    Ok(Some(end))
+    Ok(Stepped {
+        obs,
+        reward,
+        terminated,
+        truncated,
+        end: Some(end),
+    })
 }
 
 #[cfg(test)]
@@ -315,16 +318,16 @@ mod tests {
         VecEnv::new(envs, 42, threads).unwrap()
     }
 
-    fn rollout(threads: usize) -> (Vec<f32>, Vec<EpisodeEnd>) {
-        let mut v = lunar_vec(4, threads);
-        let mut obs = vec![0.0; 4 * 8];
+    fn rollout(n: usize, threads: usize) -> (Vec<f32>, Vec<EpisodeEnd>) {
+        let mut v = lunar_vec(n, threads);
+        let mut obs = vec![0.0; n * 8];
         v.reset(&mut obs).unwrap();
-        let (mut r, mut te, mut tr) = (vec![0.0; 4], vec![false; 4], vec![false; 4]);
+        let (mut r, mut te, mut tr) = (vec![0.0; n], vec![false; n], vec![false; n]);
         let mut ends = Vec::new();
         let mut rng = Rng::seed_from(1);
         let mut trace = Vec::new();
         for _ in 0..600 {
-            let a: Vec<f32> = (0..8)
+            let a: Vec<f32> = (0..2 * n)
                 .map(|_| rng.uniform_range(-1.0, 1.0) as f32)
                 .collect();
             v.step(&a, &mut obs, &mut r, &mut te, &mut tr, &mut ends)
@@ -337,10 +340,15 @@ mod tests {
 
     #[test]
     fn lunar_vec_env_resets_on_done_and_threads_do_not_change_results() {
-        let (inline, ends) = rollout(1);
-        let (threaded, ends2) = rollout(2);
+        let (inline, ends) = rollout(4, 1);
+        let (threaded, ends2) = rollout(4, 2);
         assert_eq!(inline, threaded);
         assert_eq!(ends, ends2);
+        // Three threads on five envs, and more threads than envs.
+        for threads in [3, 8] {
+            let (inline, ends) = rollout(5, 1);
+            assert_eq!((inline, ends), rollout(5, threads), "{threads} threads");
+        }
         // Random actions end lunar episodes in a few hundred steps: 600 steps × 4 envs end
         // several.
         assert!(ends.len() >= 5, "{} episodes ended", ends.len());
@@ -401,6 +409,85 @@ mod tests {
             ends_a, ends_b,
             "episode returns and lengths carry over the restore"
         );
+    }
+
+    /// Fails (or panics) on its second step when told to, and counts its steps.
+    struct Faulty {
+        space: super::super::BoxSpace,
+        fault: Option<bool>,
+        t: u32,
+    }
+
+    impl Env for Faulty {
+        fn id(&self) -> &'static str {
+            "faulty"
+        }
+        fn observation_space(&self) -> &super::super::BoxSpace {
+            &self.space
+        }
+        fn action_space(&self) -> &super::super::BoxSpace {
+            &self.space
+        }
+        fn reset(&mut self, _: Option<u64>, _: &ResetOptions) -> Result<Vec<f32>, EnvError> {
+            self.t = 0;
+            Ok(vec![0.0])
+        }
+        fn step(&mut self, _: &[f32]) -> Result<super::super::Step, EnvError> {
+            self.t += 1;
+            match self.fault {
+                Some(false) if self.t == 2 => Err(EnvError::Config("env broke".into())),
+                Some(true) if self.t == 2 => panic!("env panicked"),
+                _ => Ok(super::super::Step {
+                    obs: vec![self.t as f32],
+                    reward: 1.0,
+                    terminated: false,
+                    truncated: false,
+                    info: Info::default(),
+                }),
+            }
+        }
+    }
+
+    /// Four envs, the third of which fails as `fault` says, on `threads` threads.
+    fn faulty_vec(fault: bool, threads: usize) -> VecEnv {
+        let envs = (0..4)
+            .map(|i| {
+                Box::new(Faulty {
+                    space: super::super::BoxSpace::uniform(1, -1.0, 1.0),
+                    fault: (i == 2).then_some(fault),
+                    t: 0,
+                }) as Box<dyn Env>
+            })
+            .collect();
+        VecEnv::new(envs, 0, threads).unwrap()
+    }
+
+    #[test]
+    fn a_failing_env_is_reported_whichever_thread_steps_it() {
+        for threads in [1, 2, 4] {
+            let step = |v: &mut VecEnv| {
+                let (mut r, mut te, mut tr) = (vec![0.0; 4], vec![false; 4], vec![false; 4]);
+                let (mut obs, mut ends) = (vec![0.0; 4], Vec::new());
+                v.step(&[0.0; 4], &mut obs, &mut r, &mut te, &mut tr, &mut ends)
+            };
+            let mut v = faulty_vec(false, threads);
+            v.reset(&mut [0.0; 4]).unwrap();
+            step(&mut v).unwrap();
+            let e = step(&mut v).unwrap_err();
+            assert_eq!(e, EnvError::Config("env broke".into()), "{threads} threads");
+            // Every env is still there, the others stepped twice.
+            let episodes: Vec<usize> = v.snapshot().iter().map(|c| c.actions.len()).collect();
+            assert_eq!(episodes, [2, 2, 1, 2], "{threads} threads");
+
+            let mut v = faulty_vec(true, threads);
+            v.reset(&mut [0.0; 4]).unwrap();
+            step(&mut v).unwrap();
+            let panicked = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| step(&mut v)));
+            assert!(
+                panicked.is_err(),
+                "{threads} threads: the panic reached the caller"
+            );
+        }
     }
 
     #[test]
