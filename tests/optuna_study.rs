@@ -3,8 +3,12 @@
 //! wrote. Needs CRANE_RL_OPTUNA_PYTHON, an interpreter with optuna installed; skipped with a
 //! notice otherwise.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
+
+use common::tmp;
 
 use crane_rl::tune::db::Location;
 use crane_rl::tune::space::{Direction, Distribution};
@@ -25,13 +29,6 @@ fn python() -> Option<String> {
 
 fn script() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/optuna/check_study.py")
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("crane-rl-optuna-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn space() -> Vec<(&'static str, Distribution)> {
@@ -78,7 +75,7 @@ type Planned = (Vec<f64>, TrialState, Option<f64>, Vec<(u64, f64)>);
 #[test]
 fn optuna_loads_a_study_crane_rl_wrote() {
     let Some(py) = python() else { return };
-    let dir = tmp("read");
+    let dir = tmp("optuna-read");
     let db = dir.join("study.db");
     let mut s = Storage::open(&Location::Sqlite(db.clone())).unwrap();
     let id = s.study("interop", Direction::Maximize).unwrap();
@@ -202,7 +199,7 @@ fn optuna_loads_a_study_crane_rl_wrote() {
 #[test]
 fn crane_rl_reads_a_study_optuna_wrote() {
     let Some(py) = python() else { return };
-    let dir = tmp("write");
+    let dir = tmp("optuna-write");
     let db = dir.join("study.db");
     let out = Command::new(&py)
         .arg(script())

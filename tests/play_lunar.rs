@@ -1,5 +1,7 @@
 //! `crane-rl play --env lunar` end to end.
 
+mod common;
+
 use std::process::Command;
 
 fn play(args: &[&str]) -> (i32, String, String) {
@@ -58,8 +60,7 @@ fn lunar_play_refuses_bad_input_with_exit_2() {
     let (code, _, err) = play(&["--goal", "1,2,3"]);
     assert_eq!(code, 2);
     assert!(err.contains("--goal"), "{err}");
-    let dir = std::env::temp_dir().join(format!("lunar-actions-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::tmp("lunar-actions");
     for (text, needle) in [
         (
             "0.1,0.2\n0.3\n",

@@ -9,12 +9,44 @@ pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_crane-rl"))
 }
 
-/// An empty folder `crane-rl-<name>-<pid>` under the system's temporary directory.
-pub fn tmp(name: &str) -> PathBuf {
+/// An empty folder `crane-rl-<name>-<pid>` under the system's temporary directory, removed
+/// with what it holds when the value is dropped (a failed test's folder goes too: rerun it
+/// with `CRANE_RL_KEEP_TMP=1` to keep it).
+pub fn tmp(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("crane-rl-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
+}
+
+/// A temporary folder that removes itself; see [`tmp`].
+pub struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = PathBuf;
+    fn deref(&self) -> &PathBuf {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for Scratch {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if std::env::var_os("CRANE_RL_KEEP_TMP").is_none() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
 }
 
 /// stdout then stderr, for assertion messages.
