@@ -9,6 +9,7 @@ use candle_core::{DType, Device, Tensor, Var};
 
 use super::adam::Adam;
 use super::buffer::RolloutBuffer;
+use super::surrogate::{surrogate, Surrogate};
 use crate::config::PpoConfig;
 use crate::nn::network::{ActorCritic, NetSpec};
 use crate::nn::wide::wide;
@@ -167,7 +168,7 @@ impl Ppo {
                     Minibatch::gather(buf, rows, h.normalize_advantage, h.clip_range_vf.is_some())?;
                 let l = self.losses(&mb)?;
                 // Diagnostics before the step (SB3 checks target_kl here).
-                let (kl, clipped) = kl_and_clip_fraction(&l.log_ratio, h.clip_range)?;
+                let (kl, clipped) = kl_and_clip_fraction(&l.log_ratio, h.clip_range);
                 tally.kls.push(kl);
                 tally.clip_fractions.push(clipped);
                 if h.target_kl.is_some_and(|t| kl > 1.5 * t) {
@@ -207,11 +208,19 @@ impl Ppo {
         let h = &self.hyper;
         let (p0, p1) = self.heads_f64(&mb.obs)?;
         let (logp, entropy) = self.dist.log_prob_and_entropy(&p0, &p1, &mb.latent)?;
-        let log_ratio = (&logp - &mb.old_log_prob)?;
-        let ratio = log_ratio.exp()?;
-        let surr1 = (&ratio * &mb.advantage)?;
-        let surr2 = (ratio.clamp(1.0 - h.clip_range, 1.0 + h.clip_range)? * &mb.advantage)?;
-        let policy = surr1.minimum(&surr2)?.mean_all()?.neg()?;
+        let log_ratio = (logp.to_vec1::<f64>()?.iter())
+            .zip(&mb.old_log_prob)
+            .map(|(l, o)| l - o)
+            .collect();
+        let policy = surrogate(
+            &logp,
+            Surrogate {
+                old_log_prob: mb.old_log_prob.clone(),
+                advantage: mb.advantage.clone(),
+                lo: 1.0 - h.clip_range,
+                hi: 1.0 + h.clip_range,
+            },
+        )?;
         // Value: optionally clipped around the rollout's values (SB3's clip_range_vf).
         let v = self.net.value(&mb.obs)?;
         let v_pred = match (h.clip_range_vf, &mb.old_value) {
@@ -243,11 +252,11 @@ impl Ppo {
 struct Minibatch {
     obs: Tensor,
     latent: Tensor,
-    old_log_prob: Tensor,
+    old_log_prob: Vec<f64>,
     /// The rollout's values, gathered only when the value loss is clipped around them.
     old_value: Option<Tensor>,
     returns: Tensor,
-    advantage: Tensor,
+    advantage: Vec<f64>,
 }
 
 impl Minibatch {
@@ -274,11 +283,7 @@ impl Minibatch {
         Ok(Minibatch {
             obs: Tensor::from_vec(obs, (b, od), dev)?,
             latent: Tensor::from_vec(lat, (b, ad), dev)?,
-            old_log_prob: Tensor::from_vec(
-                rows.iter().map(|&k| buf.log_probs[k]).collect(),
-                b,
-                dev,
-            )?,
+            old_log_prob: rows.iter().map(|&k| buf.log_probs[k]).collect(),
             old_value: with_old_values
                 .then(|| Tensor::from_vec(rows.iter().map(|&k| buf.values[k]).collect(), b, dev))
                 .transpose()?,
@@ -287,7 +292,7 @@ impl Minibatch {
                 b,
                 dev,
             )?,
-            advantage: Tensor::from_vec(adv, b, dev)?,
+            advantage: adv,
         })
     }
 }
@@ -305,19 +310,18 @@ struct Losses {
     policy: Tensor,
     value: Tensor,
     entropy: Tensor,
-    log_ratio: Tensor,
+    log_ratio: Vec<f64>,
 }
 
 /// SB3's approx KL, mean of (r - 1) - log r, and the share of ratios outside the clip range.
-fn kl_and_clip_fraction(log_ratio: &Tensor, clip_range: f64) -> candle_core::Result<(f64, f64)> {
-    let lr = log_ratio.to_vec1::<f64>()?;
+fn kl_and_clip_fraction(lr: &[f64], clip_range: f64) -> (f64, f64) {
     let b = lr.len() as f64;
     let kl = lr.iter().map(|l| (l.exp() - 1.0) - l).sum::<f64>() / b;
     let clipped = lr
         .iter()
         .filter(|l| (l.exp() - 1.0).abs() > clip_range)
         .count();
-    Ok((kl, clipped as f64 / b))
+    (kl, clipped as f64 / b)
 }
 
 /// The global L2 norm over every variable's gradient, actor and critic together.

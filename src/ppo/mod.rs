@@ -17,6 +17,7 @@ pub mod buffer;
 pub mod learner;
 pub mod normalize;
 pub mod rollout;
+mod surrogate;
 #[cfg(test)]
 mod tests;
 
