@@ -2,15 +2,16 @@
 //! caller.
 //!
 //! A rollout steps every env once per control step, a few hundred microseconds of physics,
-//! with the policy's forward pass in between. Two things kept a rayon pool from using the
-//! second core well:
-//! - a pool woken for each step loses part of it to wake-up latency, and the caller sits idle
-//!   while the pool works. A helper here keeps its core: after a step it spins for
-//!   [`SPIN_BEFORE_PARK`] waiting for the next one (longer than a forward pass between steps),
-//!   and parks only when none comes, as during an update. The caller steps envs too;
-//! - envs split in fixed shares wait for the slower share: a lander's step costs more in
-//!   contact than in flight. Here the caller and the helpers each take the next env not yet
-//!   stepped ([`Board::work`]) until none is left.
+//! with the policy's forward pass in between. Two things decide how much a second core gives:
+//! - a pool woken for each step (the rayon pool this replaces) loses part of it to wake-up
+//!   latency, and the caller sits idle while the pool works. A helper here keeps its core:
+//!   after a step it spins for [`SPIN_BEFORE_PARK`] waiting for the next one (longer than a
+//!   forward pass between steps), and parks only when none comes, as during an update. The
+//!   caller steps envs too;
+//! - envs split in fixed shares wait for the slower share (perf showed each thread idle about
+//!   15% of the time): a lander's step costs more in contact than in flight. Here the caller
+//!   and the helpers each take the next env not yet stepped ([`Board::work`]) until none is
+//!   left.
 //!
 //! Measured against the rayon pool (two threads, lone runs alternated, models byte-identical):
 //! the RL-zoo LunarLander setting spent 1.60 against 1.26 s stepping its envs (medians of 8
