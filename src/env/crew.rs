@@ -77,6 +77,11 @@ impl Board {
         self.cells.len()
     }
 
+    /// The seed the episodes' seeds derive from.
+    pub fn run_seed(&self) -> u64 {
+        self.run_seed
+    }
+
     /// Env `i`, to read or change while no step is under way.
     pub fn cell(&self, i: usize) -> MutexGuard<'_, Cell> {
         lock(&self.cells[i])

@@ -60,7 +60,6 @@ pub struct VecEnv {
     board: Arc<Board>,
     obs_dim: usize,
     act_dim: usize,
-    run_seed: u64,
     /// One per thread but the caller's.
     helpers: Vec<Helper>,
 }
@@ -104,7 +103,6 @@ impl VecEnv {
             board,
             obs_dim,
             act_dim,
-            run_seed,
             helpers,
         })
     }
@@ -175,9 +173,10 @@ impl VecEnv {
                     cur.actions.len()
                 )));
             }
-            let mut o = slot
-                .env
-                .reset(Some(episode_seed(self.run_seed, i, cur.episode)), &options)?;
+            let mut o = slot.env.reset(
+                Some(episode_seed(self.board.run_seed(), i, cur.episode)),
+                &options,
+            )?;
             slot.episode_return = 0.0;
             slot.length = 0;
             for a in cur.actions.chunks(ad) {
@@ -488,6 +487,83 @@ mod tests {
                 "{threads} threads: the panic reached the caller"
             );
         }
+    }
+
+    /// Fails, or panics, when a thread other than the one that made it steps it.
+    struct OffCaller {
+        space: super::super::BoxSpace,
+        caller: std::thread::ThreadId,
+        panics: bool,
+    }
+
+    impl Env for OffCaller {
+        fn id(&self) -> &'static str {
+            "off-caller"
+        }
+        fn observation_space(&self) -> &super::super::BoxSpace {
+            &self.space
+        }
+        fn action_space(&self) -> &super::super::BoxSpace {
+            &self.space
+        }
+        fn reset(&mut self, _: Option<u64>, _: &ResetOptions) -> Result<Vec<f32>, EnvError> {
+            Ok(vec![0.0])
+        }
+        fn step(&mut self, _: &[f32]) -> Result<super::super::Step, EnvError> {
+            // Slow enough that the caller cannot step every env before the helper takes one.
+            std::thread::sleep(std::time::Duration::from_micros(50));
+            if std::thread::current().id() != self.caller {
+                assert!(!self.panics, "env panicked on a helper");
+                return Err(EnvError::Config("stepped on a helper".into()));
+            }
+            Ok(super::super::Step {
+                obs: vec![0.0],
+                reward: 0.0,
+                terminated: false,
+                truncated: false,
+                info: Info::default(),
+            })
+        }
+    }
+
+    /// The first step of four `OffCaller` envs on two threads that does not return `Ok`.
+    fn until_a_helper_fails(panics: bool) -> std::thread::Result<Result<(), EnvError>> {
+        let envs = (0..4)
+            .map(|_| {
+                Box::new(OffCaller {
+                    space: super::super::BoxSpace::uniform(1, -1.0, 1.0),
+                    caller: std::thread::current().id(),
+                    panics,
+                }) as Box<dyn Env>
+            })
+            .collect();
+        let mut v = VecEnv::new(envs, 0, 2).unwrap();
+        v.reset(&mut [0.0; 4]).unwrap();
+        let (mut r, mut te, mut tr) = (vec![0.0; 4], vec![false; 4], vec![false; 4]);
+        let (mut obs, mut ends) = (vec![0.0; 4], Vec::new());
+        for _ in 0..1000 {
+            let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                v.step(&[0.0; 4], &mut obs, &mut r, &mut te, &mut tr, &mut ends)
+            }));
+            if !matches!(stepped, Ok(Ok(()))) {
+                return stepped;
+            }
+        }
+        Ok(Ok(()))
+    }
+
+    #[test]
+    fn a_helper_threads_error_and_panic_reach_the_caller() {
+        let failed = until_a_helper_fails(false).expect("no panic");
+        assert_eq!(failed, Err(EnvError::Config("stepped on a helper".into())));
+        let panic = until_a_helper_fails(true).expect_err("the helper's panic reached the caller");
+        let text = (panic.downcast_ref::<&str>().copied())
+            .or_else(|| panic.downcast_ref::<String>().map(String::as_str));
+        assert_eq!(
+            text,
+            Some("env panicked on a helper"),
+            "the env's own panic"
+        );
     }
 
     #[test]

@@ -142,6 +142,18 @@ pub(super) fn f32s<'a>(s: &'a CpuStorage, l: &Layout) -> Result<View<'a>> {
     }
 }
 
+/// A contiguous tensor's values of type `T`, borrowed, for op `op`'s error message.
+pub(crate) fn contiguous<'a, T: candle_core::WithDType>(
+    s: &'a CpuStorage,
+    l: &Layout,
+    op: &'static str,
+) -> Result<&'a [T]> {
+    let (start, end) = l
+        .contiguous_offsets()
+        .ok_or(candle_core::Error::RequiresContiguous { op })?;
+    Ok(&s.as_slice::<T>()?[start..end])
+}
+
 /// A tensor's f32 values as a strided view, borrowed.
 pub(super) fn host<'a>(s: &'a Storage, l: &Layout) -> Result<View<'a>> {
     match s {
@@ -165,18 +177,7 @@ impl CustomOp3 for Dense {
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (x, w) = (f32s(s1, l1)?, f32s(s2, l2)?);
-        let b = match s3 {
-            CpuStorage::F32(v) => match l3.contiguous_offsets() {
-                Some((s, e)) => &v[s..e],
-                None => return Err(candle_core::Error::RequiresContiguous { op: "dense" }),
-            },
-            _ => {
-                return Err(candle_core::Error::UnsupportedDTypeForOp(
-                    DType::F64,
-                    "dense",
-                ))
-            }
-        };
+        let b = contiguous::<f32>(s3, l3, "dense")?;
         let (m, k, n) = (x.rows, x.cols, w.cols);
         if w.rows != k || b.len() != n {
             return Err(candle_core::Error::Msg(format!(

@@ -78,8 +78,8 @@ impl Drop for Stack {
 
 /// A contiguous f32 tensor's values (a bias), borrowed.
 fn contiguous<'a>(s: &'a Storage, l: &Layout) -> Result<&'a [f32]> {
-    match (s, l.contiguous_offsets()) {
-        (Storage::Cpu(CpuStorage::F32(v)), Some((start, end))) => Ok(&v[start..end]),
+    match s {
+        Storage::Cpu(c) => dense::contiguous::<f32>(c, l, "stack"),
         _ => Err(candle_core::Error::RequiresContiguous { op: "stack" }),
     }
 }

@@ -18,6 +18,7 @@
 use std::cell::Cell;
 use std::sync::Mutex;
 
+use crate::nn::dense::contiguous;
 use crate::nn::gemm::Isa;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, D};
 
@@ -338,17 +339,6 @@ fn columns(d: &mut [f64]) -> [&mut [f64]; 4] {
     [a, b, c, e]
 }
 
-fn f64_slice<'a>(s: &'a CpuStorage, l: &Layout, name: &'static str) -> Result<&'a [f64]> {
-    match (s, l.contiguous_offsets()) {
-        (CpuStorage::F64(v), Some((start, end))) => Ok(&v[start..end]),
-        (CpuStorage::F64(_), None) => Err(candle_core::Error::RequiresContiguous { op: name }),
-        (other, _) => Err(candle_core::Error::UnsupportedDTypeForOp(
-            candle_core::backend::BackendStorage::dtype(other),
-            name,
-        )),
-    }
-}
-
 impl<K: Kernel> CustomOp3 for Fused<K> {
     fn name(&self) -> &'static str {
         K::NAME
@@ -364,9 +354,9 @@ impl<K: Kernel> CustomOp3 for Fused<K> {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (p0, p1, lat) = (
-            f64_slice(s0, l0, K::NAME)?,
-            f64_slice(s1, l1, K::NAME)?,
-            f64_slice(s2, l2, K::NAME)?,
+            contiguous::<f64>(s0, l0, K::NAME)?,
+            contiguous::<f64>(s1, l1, K::NAME)?,
+            contiguous::<f64>(s2, l2, K::NAME)?,
         );
         if p0.len() != p1.len() || p0.len() != lat.len() {
             return Err(candle_core::Error::ShapeMismatchBinaryOp {

@@ -166,7 +166,7 @@ impl Ppo {
                 };
                 let mb =
                     Minibatch::gather(buf, rows, h.normalize_advantage, h.clip_range_vf.is_some())?;
-                let l = self.losses(&mb)?;
+                let l = self.losses(mb)?;
                 // Diagnostics before the step (SB3 checks target_kl here).
                 let (kl, clipped) = kl_and_clip_fraction(&l.log_ratio, h.clip_range);
                 tally.kls.push(kl);
@@ -204,7 +204,7 @@ impl Ppo {
     }
 
     /// The minibatch's losses: clipped surrogate, (optionally clipped) value loss, entropy.
-    fn losses(&self, mb: &Minibatch) -> Result<Losses, UpdateError> {
+    fn losses(&self, mb: Minibatch) -> Result<Losses, UpdateError> {
         let h = &self.hyper;
         let (p0, p1) = self.heads_f64(&mb.obs)?;
         let (logp, entropy) = self.dist.log_prob_and_entropy(&p0, &p1, &mb.latent)?;
@@ -215,8 +215,8 @@ impl Ppo {
         let policy = surrogate(
             &logp,
             Surrogate {
-                old_log_prob: mb.old_log_prob.clone(),
-                advantage: mb.advantage.clone(),
+                old_log_prob: mb.old_log_prob,
+                advantage: mb.advantage,
                 lo: 1.0 - h.clip_range,
                 hi: 1.0 + h.clip_range,
             },

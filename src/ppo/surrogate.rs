@@ -11,6 +11,8 @@
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 
+use crate::nn::dense::contiguous;
+
 /// The surrogate of one minibatch, given its rollout log-probabilities and advantages.
 pub struct Surrogate {
     pub old_log_prob: Vec<f64>,
@@ -90,23 +92,13 @@ impl Surrogate {
     }
 }
 
-/// The f64 values of a contiguous tensor's storage.
-fn f64s<'a>(storage: &'a CpuStorage, layout: &Layout) -> Result<&'a [f64]> {
-    match (storage, layout.contiguous_offsets()) {
-        (CpuStorage::F64(v), Some((a, b))) => Ok(&v[a..b]),
-        _ => Err(candle_core::Error::Msg(
-            "surrogate: log-probabilities must be a contiguous f64 tensor".into(),
-        )),
-    }
-}
-
 impl CustomOp1 for Surrogate {
     fn name(&self) -> &'static str {
         "ppo_surrogate"
     }
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let logp = f64s(storage, layout)?;
+        let logp = contiguous::<f64>(storage, layout, self.name())?;
         self.check(logp.len())?;
         // sum_all adds in order from zero; mean_all is x · (1/n) + 0; then neg.
         let mut sum = 0.0;
