@@ -6,15 +6,18 @@
 //! the clock the core really runs them at). The nominal clock (`cpu MHz` of /proc/cpuinfo) is
 //! printed beside it: FMAs per nominal cycle above 2 mean the core runs faster than nominal.
 //! Then, at the shapes the shipped configs use, each path of `crane_rl::nn::gemm`, the `gemm`
-//! crate (what candle's matmul calls) and `matrixmultiply`, and the dense layer's forward and
-//! backward as training runs them (the candle op, packing and activation included).
+//! crate (what candle's matmul calls) and `matrixmultiply`; one dense layer's forward and
+//! backward as `nn::stack` runs each layer in training (packing, bias, tanh, db and the
+//! recycled buffers included); and each shipped config's actor and critic at its minibatch
+//! size as the learner runs them, through candle's graph and backward pass.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use candle_core::{Device, Tensor, Var};
-use crane_rl::nn::dense::{dense, Act};
+use candle_core::{Device, Tensor};
+use crane_rl::nn::dense::{self, Act};
 use crane_rl::nn::gemm::{gemm_on, Isa, View};
+use crane_rl::nn::network::ActorCritic;
 use crane_rl::rng::Rng;
 
 /// Seconds per call: the fastest of 15 samples of about 30 ms each. This machine's cores are
@@ -218,31 +221,111 @@ fn main() {
             paths.join(", ")
         );
     }
-    println!(
-        "\ndense layer tanh(x·W + b) as training runs it (candle op), GFLOP/s (fraction of peak)"
-    );
-    println!("| batch×in×out | forward | forward + backward |");
+    layers(&SHAPES, peak, &mut rng);
+    networks(peak, &mut rng);
+}
+
+/// One trunk layer `tanh(x·W + b)` as `nn::stack` runs it inside training: the forward pass,
+/// then the backward pass with dx, dW and db, the activations' buffers recycled as the stack
+/// recycles them. Flops: 2·m·k·n per product, three products.
+fn layers(shapes: &[(usize, usize, usize)], peak: f64, rng: &mut Rng) {
+    println!("\none dense layer tanh(x·W + b) as nn::stack runs it, GFLOP/s (fraction of peak)");
+    println!("| batch×in×out | forward | forward + backward (dx, dW, db) |");
     println!("|---|---|---|");
-    for (m, k, n) in SHAPES {
-        let dev = Device::Cpu;
-        let x = Tensor::from_vec(random(m * k, &mut rng), (m, k), &dev).unwrap();
-        let w = Var::from_vec(random(k * n, &mut rng), (k, n), &dev).unwrap();
-        let bias = Var::from_vec(random(n, &mut rng), n, &dev).unwrap();
-        let x = Var::from_tensor(&x).unwrap();
-        let fwd = time(|| {
-            black_box(dense(x.as_tensor(), w.as_tensor(), bias.as_tensor(), Act::Tanh).unwrap());
-        });
+    for &(m, k, n) in shapes {
+        let (x, w, b) = (random(m * k, rng), random(k * n, rng), random(n, rng));
+        let g = random(m * n, rng);
+        let (xv, wv) = (View::rows(&x, m, k), View::rows(&w, k, n));
+        let (mut dz, mut dw) = (vec![0f32; m * n], vec![0f32; k * n]);
+        let fwd = time(|| dense::give_back(black_box(dense::forward(xv, wv, &b, Act::Tanh))));
         let both = time(|| {
-            let y = dense(x.as_tensor(), w.as_tensor(), bias.as_tensor(), Act::Tanh).unwrap();
-            black_box(y.sum_all().unwrap().backward().unwrap());
+            let y = dense::forward(xv, wv, &b, Act::Tanh);
+            dz.copy_from_slice(&g);
+            let (dx, db) = dense::backward(xv, wv, &y, Act::Tanh, &mut dz, true, &mut dw);
+            dense::give_back(y);
+            dx.into_iter().for_each(dense::give_back);
+            black_box(db);
         });
         let flops = 2.0 * (m * k * n) as f64;
+        let pct = |gf: f64| 100.0 * gf / peak;
+        let (f, fb) = (flops / fwd / 1e9, 3.0 * flops / both / 1e9);
         println!(
-            "| {m}×{k}×{n} | {:.1} ({:.0}%) | {:.1} ({:.0}%) |",
-            flops / fwd / 1e9,
-            100.0 * flops / fwd / 1e9 / peak,
-            3.0 * flops / both / 1e9,
-            100.0 * 3.0 * flops / both / 1e9 / peak
+            "| {m}×{k}×{n} | {f:.1} ({:.0}%) | {fb:.1} ({:.0}%) |",
+            pct(f),
+            pct(fb)
         );
     }
+}
+
+/// Each shipped config's actor and critic at its minibatch size, forward and backward as the
+/// learner runs them: one `nn::stack` op per network, candle's backward pass from a scalar,
+/// the weights' gradients taken from their sinks and handed back. Flops count the products
+/// only (the first layer has no dx), so candle's and the heads' costs show as a lower rate.
+fn networks(peak: f64, rng: &mut Rng) {
+    println!("\nthe shipped configs' networks, forward + backward as training runs them (candle graph included), GFLOP/s (fraction of peak)");
+    println!("| config | batch | actor | critic | both |");
+    println!("|---|---|---|---|---|");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let mut files: Vec<_> = ["", "bench"]
+        .iter()
+        .filter_map(|sub| std::fs::read_dir(dir.join(sub)).ok())
+        .flatten()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    for path in files {
+        let Ok(cfg) = crane_rl::config::load(&path, &[]) else {
+            continue;
+        };
+        let spec = crane_rl::run::network_of(&cfg).expect("the config's environment");
+        let m = cfg.ppo.batch_size;
+        let net = ActorCritic::new(spec.clone(), rng).unwrap();
+        let obs = random(m * spec.obs_dim, rng);
+        let x = Tensor::from_vec(obs, (m, spec.obs_dim), &Device::Cpu).unwrap();
+        let step = |loss: Tensor| {
+            let g = net.params.gradients(&loss).unwrap();
+            net.params.recycle(g);
+        };
+        let actor = time(|| {
+            let h = net.actor(&x).unwrap();
+            step((h.p0.sum_all().unwrap() + h.p1.sum_all().unwrap()).unwrap());
+        });
+        let critic = time(|| step(net.value(&x).unwrap().sum_all().unwrap()));
+        let heads = if spec.log_std.is_some() { 1 } else { 2 } * spec.act_dim;
+        let fa = flops(spec.obs_dim, &spec.actor_hidden, heads, m);
+        let fc = flops(spec.obs_dim, &spec.critic_hidden, 1, m);
+        let gf = |f: f64, s: f64| f / s / 1e9;
+        let cell = |g: f64| format!("{g:.1} ({:.0}%)", 100.0 * g / peak);
+        println!(
+            "| {} | {m} | {} {} | {} {} | {} |",
+            path.strip_prefix(&dir).unwrap_or(&path).display(),
+            fmt_widths(spec.obs_dim, &spec.actor_hidden, heads),
+            cell(gf(fa, actor)),
+            fmt_widths(spec.obs_dim, &spec.critic_hidden, 1),
+            cell(gf(fc, critic)),
+            cell(gf(fa + fc, actor + critic)),
+        );
+    }
+}
+
+/// The products' flops of one forward and backward pass of an MLP `inputs → hidden → out`
+/// over `m` rows: forward and dW for every layer, dx for all but the first.
+fn flops(inputs: usize, hidden: &[usize], out: usize, m: usize) -> f64 {
+    let widths: Vec<usize> = std::iter::once(inputs)
+        .chain(hidden.iter().copied())
+        .chain([out])
+        .collect();
+    widths
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| (if i == 0 { 2.0 } else { 3.0 }) * 2.0 * (m * w[0] * w[1]) as f64)
+        .sum()
+}
+
+fn fmt_widths(inputs: usize, hidden: &[usize], out: usize) -> String {
+    let mut w = vec![inputs.to_string()];
+    w.extend(hidden.iter().map(usize::to_string));
+    w.push(out.to_string());
+    w.join("-")
 }

@@ -31,6 +31,9 @@ use super::EnvError;
 
 /// How long an idle helper spins for the next step before it parks.
 const SPIN_BEFORE_PARK: Duration = Duration::from_millis(2);
+/// A waiting helper reads the clock once per this many spins (a spin is one `pause`, some
+/// 140 cycles on Skylake: the park comes at most a few µs late).
+const CLOCK_EVERY: u32 = 32;
 /// How long the caller spins for a helper's result before it also yields its core.
 const SPIN_BEFORE_YIELD: Duration = Duration::from_micros(200);
 
@@ -172,11 +175,17 @@ impl Drop for Helper {
 fn serve(signal: &AtomicU8, board: &Board) {
     loop {
         let start = Instant::now();
+        let mut spins = 0u32;
         loop {
+            spins = spins.wrapping_add(1);
             match signal.load(Ordering::Acquire) {
                 WORK => break,
                 QUIT => return,
-                IDLE if start.elapsed() >= SPIN_BEFORE_PARK => {
+                // The clock is read every `CLOCK_EVERY` spins: read every time, it was most of
+                // what the waiting helper did (perf: 7% of its samples in `clock_gettime`).
+                IDLE if spins.is_multiple_of(CLOCK_EVERY)
+                    && start.elapsed() >= SPIN_BEFORE_PARK =>
+                {
                     if signal
                         .compare_exchange(IDLE, PARKED, Ordering::AcqRel, Ordering::Acquire)
                         .is_ok()

@@ -112,7 +112,7 @@ pub(super) fn overwritable(len: usize) -> Vec<f32> {
 
 /// Keeps a buffer nobody reads any more for [`overwritable`], in place of the longest-kept one
 /// when the list is full (so lengths nobody asks for again do not crowd out the rest).
-pub(super) fn give_back(v: Vec<f32>) {
+pub fn give_back(v: Vec<f32>) {
     if v.is_empty() {
         return;
     }
@@ -239,8 +239,8 @@ impl CustomOp3 for Dense {
 }
 
 /// One layer's forward pass, `act(x·W + b)` into a new `[x.rows, W.cols]` buffer (shapes
-/// checked by the caller).
-pub(super) fn forward(x: View, w: View, b: &[f32], act: Act) -> Vec<f32> {
+/// checked by the caller), as [`super::stack`] runs each layer (public for `benches/gemm.rs`).
+pub fn forward(x: View, w: View, b: &[f32], act: Act) -> Vec<f32> {
     // The product writes every element (zeros when x has no columns).
     let mut y = overwritable(x.rows * w.cols);
     gemm(x, w, &mut y);
@@ -254,7 +254,7 @@ pub(super) fn forward(x: View, w: View, b: &[f32], act: Act) -> Vec<f32> {
 /// One layer's backward pass from `dz`, the gradient at its output `y` (turned into the
 /// gradient before the activation in place), its input `x` and weights `w`: writes dW = xᵀ·dz
 /// into `dw` (overwritten) and returns dx = dz·Wᵀ when `want_dx`, and db = Σ dz.
-pub(super) fn backward(
+pub fn backward(
     x: View,
     w: View,
     y: &[f32],
@@ -281,13 +281,20 @@ pub(super) fn input_gradient(dz: &[f32], w: View, m: usize) -> Vec<f32> {
     dx
 }
 
-/// The sums of `n`-wide rows' columns, row after row (a layer's db = Σ dz).
+/// The sums of `n`-wide rows' columns, row after row (a layer's db = Σ dz), at the widest
+/// vector width: each sum adds the same values in the same order on every path (at SSE width
+/// it was 2% of a `--big` run).
 pub(super) fn column_sums(rows: &[f32], n: usize) -> Vec<f32> {
-    let mut sums = vec![0f32; n];
-    for row in rows.chunks(n) {
-        sums.iter_mut().zip(row).for_each(|(s, d)| *s += d);
-    }
-    sums
+    wide(
+        #[inline(always)]
+        || {
+            let mut sums = vec![0f32; n];
+            for row in rows.chunks(n) {
+                sums.iter_mut().zip(row).for_each(|(s, d)| *s += d);
+            }
+            sums
+        },
+    )
 }
 
 /// dz ← dz ⊙ act'(y), from the activation's output `y`. Always inlined, as below.

@@ -15,6 +15,7 @@ use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor,
 
 use super::dense::{self, f32s, host, Act, Sinks};
 use super::gemm::{gemm, View};
+use super::wide::wide;
 
 /// One dense layer of a [`stack`]: `act(x·W + b)`, its gradients left in `sinks`.
 #[derive(Clone)]
@@ -133,9 +134,13 @@ impl Layer {
     }
 }
 
-/// A gradient as candle hands it to the op below: summed into +0, which turns a −0 into +0.
+/// A gradient as candle hands it to the op below: summed into +0, which turns a −0 into +0
+/// (at the widest vector width; the same bits on every path).
 fn as_candle_hands_on(dx: &mut [f32]) {
-    dx.iter_mut().for_each(|v| *v += 0.0);
+    wide(
+        #[inline(always)]
+        || dx.iter_mut().for_each(|v| *v += 0.0),
+    )
 }
 
 impl Stack {

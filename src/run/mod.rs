@@ -142,6 +142,17 @@ fn check_memory(cfg: &Config, obs_dim: usize, act_dim: usize) -> Result<()> {
     }
 }
 
+/// The networks a training of `cfg` builds, their sizes read off one of its environments
+/// (for `benches/gemm.rs`, which times the shipped configs' networks).
+pub fn network_of(cfg: &Config) -> Result<NetSpec> {
+    let env = cfg.env.make()?;
+    Ok(net_spec(
+        cfg,
+        env.observation_space().dim(),
+        env.action_space().dim(),
+    ))
+}
+
 fn net_spec(cfg: &Config, obs_dim: usize, act_dim: usize) -> NetSpec {
     let p = &cfg.policy;
     NetSpec {
