@@ -180,6 +180,18 @@ impl ActionDistribution for SquashedGaussian {
         sum_dims((clamp_log_std_tensor(log_std)? + (0.5 + HALF_LN_2PI))?)
     }
 
+    /// The fused kernel ([`GaussianKernel`]) in one op: the composed formulas above are some
+    /// twenty candle ops forward and as many backward, each allocating and walking the batch,
+    /// which at PPO's 64-row minibatches cost more than their arithmetic.
+    fn log_prob_and_entropy(
+        &self,
+        mu: &Tensor,
+        log_std: &Tensor,
+        u: &Tensor,
+    ) -> Result<(Tensor, Tensor)> {
+        super::fused::log_prob_and_entropy(GaussianKernel, mu, log_std, u)
+    }
+
     fn deterministic(
         &self,
         mu: &[f64],
@@ -193,9 +205,9 @@ impl ActionDistribution for SquashedGaussian {
     }
 }
 
-/// The squashed Gaussian with heads (μ, ln σ) and latent u; entropy of u. Training does not run
-/// it: [`SquashedGaussian`] keeps the trait's default, the composed formulas (whose entropy is
-/// one add); the `kernel` group of `benches/distributions.rs` measures it beside the others.
+/// The squashed Gaussian with heads (μ, ln σ) and latent u; entropy of u: what training runs
+/// ([`SquashedGaussian`]'s `log_prob_and_entropy`). The composed formulas stay the reference it
+/// is tested against, to 1e-12, at the extreme heads too.
 #[derive(Clone, Copy, Debug)]
 pub struct GaussianKernel;
 
