@@ -42,6 +42,21 @@ fn bench(c: &mut Criterion) {
             group.bench_function(BenchmarkId::new("forward_backward", name), |b| {
                 b.iter(|| loss().backward().unwrap())
             });
+            // The squashed Gaussian's composed formulas, which training ran before its fused
+            // kernel: the reference the kernel is tested against, timed beside it.
+            if name == "gaussian" {
+                let composed = || {
+                    let (x0, x1) = (v0.as_tensor(), v1.as_tensor());
+                    let lp = d.log_prob(x0, x1, &latent).unwrap();
+                    let h = d.entropy(x0, x1).unwrap();
+                    (lp.sum_all().unwrap() + h.sum_all().unwrap()).unwrap()
+                };
+                let id = "gaussian-composed";
+                group.bench_function(BenchmarkId::new("forward", id), |b| b.iter(composed));
+                group.bench_function(BenchmarkId::new("forward_backward", id), |b| {
+                    b.iter(|| composed().backward().unwrap())
+                });
+            }
         }
         group.finish();
     }

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use candle_core::{Device, Tensor};
 use crane_rl::nn::dense::{self, Act};
 use crane_rl::nn::gemm::{gemm_on, Isa, View};
-use crane_rl::nn::network::ActorCritic;
+use crane_rl::nn::network::{ActorCritic, LogStd};
 use crane_rl::rng::Rng;
 
 /// Seconds per call: the fastest of 15 samples of about 30 ms each. This machine's cores are
@@ -225,32 +225,43 @@ fn main() {
     networks(peak, &mut rng);
 }
 
-/// One trunk layer `tanh(x·W + b)` as `nn::stack` runs it inside training: the forward pass,
-/// then the backward pass with dx, dW and db, the activations' buffers recycled as the stack
-/// recycles them. Flops: 2·m·k·n per product, three products.
+/// One dense layer as `nn::stack` runs it inside training: the forward pass, then the backward
+/// pass (dW and db, and dx except for a first layer), the activations' buffers recycled as the
+/// stack recycles them. A shape with at most 16 inputs is a first layer (no dx: the
+/// observations are not tracked) and one with at most 8 outputs a head (affine); the rest are
+/// tanh layers. Flops: 2·m·k·n per product. (The stack's +0 pass over a handed-on dx, one
+/// vector-wide pass, is left out.)
 fn layers(shapes: &[(usize, usize, usize)], peak: f64, rng: &mut Rng) {
-    println!("\none dense layer tanh(x·W + b) as nn::stack runs it, GFLOP/s (fraction of peak)");
-    println!("| batch×in×out | forward | forward + backward (dx, dW, db) |");
-    println!("|---|---|---|");
+    println!("\none dense layer as nn::stack runs it, GFLOP/s (fraction of peak)");
+    println!("| batch×in×out | layer | forward | forward + backward |");
+    println!("|---|---|---|---|");
     for &(m, k, n) in shapes {
+        let (first, head) = (k <= 16, n <= 8);
+        let act = if head { Act::Identity } else { Act::Tanh };
         let (x, w, b) = (random(m * k, rng), random(k * n, rng), random(n, rng));
         let g = random(m * n, rng);
         let (xv, wv) = (View::rows(&x, m, k), View::rows(&w, k, n));
         let (mut dz, mut dw) = (vec![0f32; m * n], vec![0f32; k * n]);
-        let fwd = time(|| dense::give_back(black_box(dense::forward(xv, wv, &b, Act::Tanh))));
+        let fwd = time(|| dense::give_back(black_box(dense::forward(xv, wv, &b, act))));
         let both = time(|| {
-            let y = dense::forward(xv, wv, &b, Act::Tanh);
+            let y = dense::forward(xv, wv, &b, act);
             dz.copy_from_slice(&g);
-            let (dx, db) = dense::backward(xv, wv, &y, Act::Tanh, &mut dz, true, &mut dw);
+            let (dx, db) = dense::backward(xv, wv, &y, act, &mut dz, !first, &mut dw);
             dense::give_back(y);
             dx.into_iter().for_each(dense::give_back);
             black_box(db);
         });
         let flops = 2.0 * (m * k * n) as f64;
+        let products = if first { 2.0 } else { 3.0 };
         let pct = |gf: f64| 100.0 * gf / peak;
-        let (f, fb) = (flops / fwd / 1e9, 3.0 * flops / both / 1e9);
+        let (f, fb) = (flops / fwd / 1e9, products * flops / both / 1e9);
+        let what = match (first, head) {
+            (true, _) => "first, tanh, no dx",
+            (_, true) => "head, affine",
+            _ => "tanh",
+        };
         println!(
-            "| {m}×{k}×{n} | {f:.1} ({:.0}%) | {fb:.1} ({:.0}%) |",
+            "| {m}×{k}×{n} | {what} | {f:.1} ({:.0}%) | {fb:.1} ({:.0}%) |",
             pct(f),
             pct(fb)
         );
@@ -260,10 +271,11 @@ fn layers(shapes: &[(usize, usize, usize)], peak: f64, rng: &mut Rng) {
 /// Each shipped config's actor and critic at its minibatch size, forward and backward as the
 /// learner runs them: one `nn::stack` op per network, candle's backward pass from a scalar,
 /// the weights' gradients taken from their sinks and handed back. Flops count the products
-/// only (the first layer has no dx), so candle's and the heads' costs show as a lower rate.
+/// only (the first layer has no dx), so everything else (tanh, candle's graph and backward
+/// pass, the narrow heads' poor use of the vector width) shows as a lower rate.
 fn networks(peak: f64, rng: &mut Rng) {
     println!("\nthe shipped configs' networks, forward + backward as training runs them (candle graph included), GFLOP/s (fraction of peak)");
-    println!("| config | batch | actor | critic | both |");
+    println!("| config | batch | actor | critic | both (one loss) |");
     println!("|---|---|---|---|---|");
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
     let mut files: Vec<_> = ["", "bench"]
@@ -275,8 +287,12 @@ fn networks(peak: f64, rng: &mut Rng) {
         .collect();
     files.sort();
     for path in files {
-        let Ok(cfg) = crane_rl::config::load(&path, &[]) else {
-            continue;
+        let cfg = match crane_rl::config::load(&path, &[]) {
+            Ok(cfg) => cfg,
+            Err(e) => {
+                eprintln!("skipped {}: {e}", path.display());
+                continue;
+            }
         };
         let spec = crane_rl::run::network_of(&cfg).expect("the config's environment");
         let m = cfg.ppo.batch_size;
@@ -287,12 +303,21 @@ fn networks(peak: f64, rng: &mut Rng) {
             let g = net.params.gradients(&loss).unwrap();
             net.params.recycle(g);
         };
-        let actor = time(|| {
+        let actor_loss = || {
             let h = net.actor(&x).unwrap();
-            step((h.p0.sum_all().unwrap() + h.p1.sum_all().unwrap()).unwrap());
-        });
-        let critic = time(|| step(net.value(&x).unwrap().sum_all().unwrap()));
-        let heads = if spec.log_std.is_some() { 1 } else { 2 } * spec.act_dim;
+            (h.p0.sum_all().unwrap() + h.p1.sum_all().unwrap()).unwrap()
+        };
+        let critic_loss = || net.value(&x).unwrap().sum_all().unwrap();
+        // Alone, each also fills zeros for the other network's gradients (1–3% here); the
+        // learner's one loss over both does not, and neither does the "both" column.
+        let actor = time(|| step(actor_loss()));
+        let critic = time(|| step(critic_loss()));
+        let both = time(|| step((actor_loss() + critic_loss()).unwrap()));
+        // Two heads unless ln σ is a state-independent parameter.
+        let heads = match spec.log_std {
+            Some((LogStd::StateIndependent, _)) => 1,
+            _ => 2,
+        } * spec.act_dim;
         let fa = flops(spec.obs_dim, &spec.actor_hidden, heads, m);
         let fc = flops(spec.obs_dim, &spec.critic_hidden, 1, m);
         let gf = |f: f64, s: f64| f / s / 1e9;
@@ -304,7 +329,7 @@ fn networks(peak: f64, rng: &mut Rng) {
             cell(gf(fa, actor)),
             fmt_widths(spec.obs_dim, &spec.critic_hidden, 1),
             cell(gf(fc, critic)),
-            cell(gf(fa + fc, actor + critic)),
+            cell(gf(fa + fc, both)),
         );
     }
 }

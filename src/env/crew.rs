@@ -181,8 +181,10 @@ fn serve(signal: &AtomicU8, board: &Board) {
             match signal.load(Ordering::Acquire) {
                 WORK => break,
                 QUIT => return,
-                // The clock is read every `CLOCK_EVERY` spins: read every time, it was most of
-                // what the waiting helper did (perf: 7% of its samples in `clock_gettime`).
+                // The clock is read every `CLOCK_EVERY` spins. Read on every spin, it was most
+                // of the waiting loop's time (perf: clock reads about 5% of a `--big` run's
+                // samples, all on the helper's otherwise idle core); the gain is a loop that
+                // checks the signal more often, not speed elsewhere.
                 IDLE if spins.is_multiple_of(CLOCK_EVERY)
                     && start.elapsed() >= SPIN_BEFORE_PARK =>
                 {

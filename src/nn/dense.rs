@@ -238,9 +238,11 @@ impl CustomOp3 for Dense {
     }
 }
 
-/// One layer's forward pass, `act(x·W + b)` into a new `[x.rows, W.cols]` buffer (shapes
-/// checked by the caller), as [`super::stack`] runs each layer (public for `benches/gemm.rs`).
+/// One layer's forward pass, `act(x·W + b)` into a new `[x.rows, W.cols]` buffer, as
+/// [`super::stack`] runs each layer (public for `benches/gemm.rs`). Panics if the shapes
+/// disagree (callers check them first).
 pub fn forward(x: View, w: View, b: &[f32], act: Act) -> Vec<f32> {
+    assert_eq!(b.len(), w.cols, "dense: bias length");
     // The product writes every element (zeros when x has no columns).
     let mut y = overwritable(x.rows * w.cols);
     gemm(x, w, &mut y);
@@ -253,7 +255,8 @@ pub fn forward(x: View, w: View, b: &[f32], act: Act) -> Vec<f32> {
 
 /// One layer's backward pass from `dz`, the gradient at its output `y` (turned into the
 /// gradient before the activation in place), its input `x` and weights `w`: writes dW = xᵀ·dz
-/// into `dw` (overwritten) and returns dx = dz·Wᵀ when `want_dx`, and db = Σ dz.
+/// into `dw` (overwritten) and returns dx = dz·Wᵀ when `want_dx`, and db = Σ dz. Panics if
+/// the shapes disagree.
 pub fn backward(
     x: View,
     w: View,
@@ -264,6 +267,12 @@ pub fn backward(
     dw: &mut [f32],
 ) -> (Option<Vec<f32>>, Vec<f32>) {
     let (m, n) = (x.rows, w.cols);
+    assert_eq!(dz.len(), m * n, "dense: dz is [x.rows, W.cols]");
+    // An affine layer's backward pass does not read y (the heads pass none).
+    assert!(
+        act == Act::Identity || y.len() == m * n,
+        "dense: y is [x.rows, W.cols]"
+    );
     wide(
         #[inline(always)]
         || through_activation(dz, y, act),

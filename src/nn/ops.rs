@@ -359,7 +359,8 @@ impl CustomOp1 for Unary {
 /// `x` clamped to [lo, hi] element-wise, the gradient passed where lo ≤ x ≤ hi and 0 beyond;
 /// with `mask`, the 1-or-0 gradient mask itself. One op where candle's clamp, eq and
 /// where_cond took four: that cost the squashed Gaussian's minibatch 3.7× in its log-prob and
-/// entropy (`cargo bench --bench ppo_update`, dist_fused).
+/// entropy when training ran its composed formulas (`cargo bench --bench ppo_update`,
+/// dist_fused); they now serve as the reference its fused kernel is tested against.
 #[derive(Clone, Copy)]
 struct Clamp {
     lo: f64,

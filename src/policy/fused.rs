@@ -1,7 +1,7 @@
 //! Fused log-prob + entropy kernels: one pass over the elements computes both values, and the
 //! backward pass applies their closed-form partial derivatives with respect to the raw heads.
 //!
-//! The families' tensor formulas (`log_prob`, `entropy`) compose a dozen candle ops each, and
+//! The families' tensor formulas (`log_prob`, `entropy`) compose a dozen to twenty candle ops each, and
 //! every op walks the whole batch and allocates; PPO evaluates log-prob and entropy together on
 //! every minibatch, so a family's [`ActionDistribution::log_prob_and_entropy`] may run a
 //! [`Kernel`] instead. A family's kernel lives in the family's own file (`KumaraswamyKernel` in

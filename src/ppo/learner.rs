@@ -108,7 +108,11 @@ impl Ppo {
         let (mut act, mut lat) = (vec![0.0; n], vec![0.0; n]);
         self.dist.sample(&v0, &v1, rng, &mut act, &mut lat);
         let latent = Tensor::from_slice(&lat, p0.shape(), &Device::Cpu)?;
-        let (logp, _) = self.dist.log_prob_and_entropy(&p0, &p1, &latent)?;
+        // Detached: nothing back-propagates from acting, so a fused kernel skips its partials
+        // (the values are the same bits either way: one formula computes both).
+        let (logp, _) = self
+            .dist
+            .log_prob_and_entropy(&p0.detach(), &p1.detach(), &latent)?;
         Ok(Acted {
             actions: act.iter().map(|&a| a as f32).collect(),
             latents: lat,

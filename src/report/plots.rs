@@ -715,8 +715,8 @@ const PARAM_COLOURS: [RGBColor; 4] = [
 /// Highest density drawn; the squashed Gaussian with a wide σ goes to infinity at ±1.
 const DENSITY_CAP: f64 = 4.0;
 
-/// π(a) of `family` at `actions`, through the family's own log-prob (the trait method PPO
-/// uses), with raw heads that give (p, q).
+/// π(a) of `family` at `actions`, through the family's composed log-prob formulas (the
+/// reference PPO's fused kernels are tested against), with raw heads that give (p, q).
 pub fn action_density(family: &str, p: f64, q: f64, actions: &[f64]) -> Result<Vec<f64>> {
     let dist = policy::by_name(family).map_err(|e| Error::Runtime(e.to_string()))?;
     let [h0, h1] = dist.heads_of(p, q);
