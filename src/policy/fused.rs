@@ -1,13 +1,13 @@
 //! Fused log-prob + entropy kernels: one pass over the elements computes both values, and the
 //! backward pass applies their closed-form partial derivatives with respect to the raw heads.
 //!
-//! The families' tensor formulas (`log_prob`, `entropy`) compose a dozen to twenty candle ops each, and
-//! every op walks the whole batch and allocates; PPO evaluates log-prob and entropy together on
-//! every minibatch, so a family's [`ActionDistribution::log_prob_and_entropy`] may run a
-//! [`Kernel`] instead. A family's kernel lives in the family's own file (`KumaraswamyKernel` in
-//! `kumaraswamy.rs`); this file holds only the op that runs any kernel. A family without one
-//! keeps the trait's default, its composed formulas, which stay the readable reference the
-//! kernels are tested against.
+//! The families' tensor formulas (`log_prob`, `entropy`) compose a dozen to twenty candle ops
+//! each, and every op walks the whole batch and allocates; PPO evaluates log-prob and entropy
+//! together on every minibatch, so a family's [`ActionDistribution::log_prob_and_entropy`] may
+//! run a [`Kernel`] instead. A family's kernel lives in the family's own file
+//! (`KumaraswamyKernel` in `kumaraswamy.rs`); this file holds only the op that runs any kernel.
+//! A family without one keeps the trait's default, its composed formulas, which stay the
+//! readable reference the kernels are tested against.
 //!
 //! A kernel may also give a branch-free `lane` version of its `eval`; the batch loops here then
 //! run it compiled for the widest SIMD the CPU has ([`Path`]), and redo with `eval` the
