@@ -110,8 +110,9 @@ pub(super) fn overwritable(len: usize) -> Vec<f32> {
         .unwrap_or_else(|| vec![0.0; len])
 }
 
-/// Keeps a buffer nobody reads any more for [`overwritable`], in place of the longest-kept one
-/// when the list is full (so lengths nobody asks for again do not crowd out the rest).
+/// Keeps a buffer nobody reads any more for `overwritable` (the next products), in place of
+/// the longest-kept one when the list is full (so lengths nobody asks for again do not crowd
+/// out the rest).
 pub fn give_back(v: Vec<f32>) {
     if v.is_empty() {
         return;
