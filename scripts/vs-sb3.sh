@@ -1,30 +1,94 @@
 #!/bin/sh
 # Whole-process PPO throughput of crane-rl and Stable-Baselines3 (one torch thread) on the same
-# LunarLanderContinuous settings, each pair run one right after the other; run on an idle machine.
-#   scripts/vs-sb3.sh PYTHON [STEPS] [CRANE_RL_BINARY]
+# LunarLanderContinuous settings; run on an idle machine.
+#   scripts/vs-sb3.sh [--paired] PYTHON [STEPS] [CRANE_RL_BINARY]
 # STEPS (default 65536) should be a multiple of 16384, one rollout of either setting, so that
 # both tools train exactly STEPS steps.
 # PYTHON is a virtual environment's python with stable-baselines3 and gymnasium[box2d]
 # (README, "Benchmarks"). Settings: RL-zoo's (configs/bench/lunar-zoo.toml, the script's default)
 # and the paper's larger crane learner (configs/bench/lunar-big.toml, the script's --big).
+#
+# Default (a lone run, as a user runs crane-rl): crane-rl, then SB3, then crane-rl again, one
+# after the other; crane-rl's figure is the mean of its two runs, which bracket SB3's, so a
+# drift of the host's speed during SB3's minute shifts both sides alike. "crane-rl" is the
+# whole process (start-up, final evaluation and files included); "loop" is its training loop
+# alone (progress.csv's wall time), which is how SB3's figure is timed (model.learn() only).
+#
+# --paired: both at the same time, each pinned to its own core (taskset): SB3 trains once on
+# core 0 while crane-rl, with one environment thread, trains again and again on core 1 until
+# SB3 is done; crane-rl's figure is its steps over the time of its completed runs. Both see the
+# same host over the same minute, so the ratio is the steadiest this machine gives, but for
+# crane-rl on one core: a lone run also steps its envs on the second core.
 set -eu
-py=${1:?usage: scripts/vs-sb3.sh PYTHON [STEPS] [CRANE_RL_BINARY]}
+paired=0
+if [ "${1:-}" = --paired ]; then paired=1; shift; fi
+py=${1:?usage: scripts/vs-sb3.sh [--paired] PYTHON [STEPS] [CRANE_RL_BINARY]}
 steps=${2:-65536}
 bin=${3:-target/release/crane-rl}
 here=$(cd "$(dirname "$0")/.." && pwd)
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 now() { python3 -c 'import time; print(time.time())'; }
-echo "| setting | SB3 steps/s | crane-rl steps/s | ratio |"
-echo "|---|---|---|---|"
-for setting in zoo big; do
+sb3() { # setting [taskset prefix...]: prints SB3's steps/s
+  setting=$1; shift
   flag=""; [ "$setting" = big ] && flag="--big"
-  sb3=$(OMP_NUM_THREADS=1 "$py" "$here/bench/sb3_ppo_lunar.py" "$steps" $flag | sed -n 's/^sb3_ppo_steps_per_s=//p')
+  OMP_NUM_THREADS=1 "$@" "$py" "$here/bench/sb3_ppo_lunar.py" "$steps" $flag \
+    | sed -n 's/^sb3_ppo_steps_per_s=//p'
+}
+ours() { # setting out [extra train flags...]: prints "whole-process loop" steps/s
+  setting=$1; out=$2; shift 2
   t0=$(now)
-  RAYON_NUM_THREADS=1 "$bin" train --config "$here/configs/bench/lunar-$setting.toml" --no-progress \
-    --set train.total_timesteps="$steps" --out "$tmp/$setting" > /dev/null 2>&1
+  RAYON_NUM_THREADS=1 "$bin" train --config "$here/configs/bench/lunar-$setting.toml" \
+    --no-progress --set train.total_timesteps="$steps" --out "$out" "$@" > /dev/null 2>&1
   t1=$(now)
-  done_steps=$(tail -n 1 "$tmp/$setting/progress.csv" | cut -d, -f2)
-  ours=$(python3 -c "print(round($done_steps / ($t1 - $t0)))")
-  echo "| $setting | $sb3 | $ours | $(python3 -c "print(f'{$ours / $sb3:.1f}x')") |"
+  last=$(tail -n 1 "$out/progress.csv")
+  done_steps=$(echo "$last" | cut -d, -f2)
+  loop_s=$(echo "$last" | awk -F, '{print $NF}')
+  python3 -c "print(round($done_steps / ($t1 - $t0)), round($done_steps / $loop_s))"
+}
+ratio() { python3 -c "print(f'{$1 / $2:.1f}x')"; }
+
+if [ "$paired" = 0 ]; then
+  echo "| setting | SB3 steps/s | crane-rl before / after SB3 | crane-rl (mean) | ratio | loop (mean) | loop ratio |"
+  echo "|---|---|---|---|---|---|---|"
+  for setting in zoo big; do
+    set -- $(ours "$setting" "$tmp/$setting-1")
+    w1=$1; l1=$2
+    s=$(sb3 "$setting")
+    set -- $(ours "$setting" "$tmp/$setting-2")
+    w2=$1; l2=$2
+    w=$(( (w1 + w2) / 2 )); l=$(( (l1 + l2) / 2 ))
+    echo "| $setting | $s | $w1 / $w2 | $w | $(ratio "$w" "$s") | $l | $(ratio "$l" "$s") |"
+  done
+  exit 0
+fi
+
+echo "| setting | SB3 steps/s (core 0) | crane-rl steps/s (core 1, one env thread) | runs | ratio |"
+echo "|---|---|---|---|---|"
+for setting in zoo big; do
+  sb3 "$setting" taskset -c 0 > "$tmp/sb3" &
+  pid=$!
+  runs=0; total_steps=0; total_s=0
+  while kill -0 "$pid" 2> /dev/null; do
+    t0=$(now)
+    taskset -c 1 "$bin" train --config "$here/configs/bench/lunar-$setting.toml" --no-progress \
+      --set train.total_timesteps="$steps" --set train.env_threads=1 \
+      --out "$tmp/$setting-p" > /dev/null 2>&1
+    t1=$(now)
+    # Only a run that ended inside SB3's run counts: both then ran over the same interval.
+    if kill -0 "$pid" 2> /dev/null; then
+      runs=$((runs + 1))
+      total_steps=$((total_steps + $(tail -n 1 "$tmp/$setting-p/progress.csv" | cut -d, -f2)))
+      total_s=$(python3 -c "print($total_s + $t1 - $t0)")
+    fi
+    rm -rf "$tmp/$setting-p"
+  done
+  wait "$pid"
+  s=$(cat "$tmp/sb3")
+  if [ "$runs" = 0 ]; then
+    echo "| $setting | $s | no crane-rl run ended within SB3's: use more STEPS | 0 | |"
+    continue
+  fi
+  o=$(python3 -c "print(round($total_steps / $total_s))")
+  echo "| $setting | $s | $o | $runs | $(ratio "$o" "$s") |"
 done
