@@ -28,7 +28,8 @@ bin=${3:-target/release/crane-rl}
 here=$(cd "$(dirname "$0")/.." && pwd)
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-now() { python3 -c 'import time; print(time.time())'; }
+# GNU date: a python3 -c here would add its start-up (about 0.3 s on this machine) to crane-rl's time.
+now() { date +%s.%N; }
 sb3() { # setting [taskset prefix...]: prints SB3's steps/s
   setting=$1; shift
   flag=""; [ "$setting" = big ] && flag="--big"
@@ -38,8 +39,11 @@ sb3() { # setting [taskset prefix...]: prints SB3's steps/s
 ours() { # setting out [extra train flags...]: prints "whole-process loop" steps/s
   setting=$1; out=$2; shift 2
   t0=$(now)
-  RAYON_NUM_THREADS=1 "$bin" train --config "$here/configs/bench/lunar-$setting.toml" \
-    --no-progress --set train.total_timesteps="$steps" --out "$out" "$@" > /dev/null 2>&1
+  if ! RAYON_NUM_THREADS=1 "$bin" train --config "$here/configs/bench/lunar-$setting.toml" \
+    --no-progress --set train.total_timesteps="$steps" --out "$out" "$@" > "$out.log" 2>&1; then
+    cat "$out.log" >&2
+    return 1
+  fi
   t1=$(now)
   last=$(tail -n 1 "$out/progress.csv")
   done_steps=$(echo "$last" | cut -d, -f2)
@@ -52,11 +56,11 @@ if [ "$paired" = 0 ]; then
   echo "| setting | SB3 steps/s | crane-rl before / after SB3 | crane-rl (mean) | ratio | loop (mean) | loop ratio |"
   echo "|---|---|---|---|---|---|---|"
   for setting in zoo big; do
-    set -- $(ours "$setting" "$tmp/$setting-1")
-    w1=$1; l1=$2
+    first=$(ours "$setting" "$tmp/$setting-1")
     s=$(sb3 "$setting")
-    set -- $(ours "$setting" "$tmp/$setting-2")
-    w2=$1; l2=$2
+    second=$(ours "$setting" "$tmp/$setting-2")
+    set -- $first $second
+    w1=$1; l1=$2; w2=$3; l2=$4
     w=$(( (w1 + w2) / 2 )); l=$(( (l1 + l2) / 2 ))
     echo "| $setting | $s | $w1 / $w2 | $w | $(ratio "$w" "$s") | $l | $(ratio "$l" "$s") |"
   done
@@ -71,9 +75,13 @@ for setting in zoo big; do
   runs=0; total_steps=0; total_s=0
   while kill -0 "$pid" 2> /dev/null; do
     t0=$(now)
-    taskset -c 1 "$bin" train --config "$here/configs/bench/lunar-$setting.toml" --no-progress \
-      --set train.total_timesteps="$steps" --set train.env_threads=1 \
-      --out "$tmp/$setting-p" > /dev/null 2>&1
+    if ! taskset -c 1 "$bin" train --config "$here/configs/bench/lunar-$setting.toml" \
+      --no-progress --set train.total_timesteps="$steps" --set train.env_threads=1 \
+      --out "$tmp/$setting-p" > "$tmp/$setting-p.log" 2>&1; then
+      cat "$tmp/$setting-p.log" >&2
+      kill "$pid" 2> /dev/null || true
+      exit 1
+    fi
     t1=$(now)
     # Only a run that ended inside SB3's run counts: both then ran over the same interval.
     if kill -0 "$pid" 2> /dev/null; then
@@ -81,7 +89,7 @@ for setting in zoo big; do
       total_steps=$((total_steps + $(tail -n 1 "$tmp/$setting-p/progress.csv" | cut -d, -f2)))
       total_s=$(python3 -c "print($total_s + $t1 - $t0)")
     fi
-    rm -rf "$tmp/$setting-p"
+    rm -rf "$tmp/$setting-p" "$tmp/$setting-p.log"
   done
   wait "$pid"
   s=$(cat "$tmp/sb3")
