@@ -84,10 +84,11 @@ for setting in zoo big; do
     fi
     t1=$(now)
     # Only a run that ended inside SB3's run counts: both then ran over the same interval.
+    # (awk, not python3, between runs: python's 0.3 s start-up would compete with SB3.)
     if kill -0 "$pid" 2> /dev/null; then
       runs=$((runs + 1))
       total_steps=$((total_steps + $(tail -n 1 "$tmp/$setting-p/progress.csv" | cut -d, -f2)))
-      total_s=$(python3 -c "print($total_s + $t1 - $t0)")
+      total_s=$(awk "BEGIN { print $total_s + $t1 - $t0 }")
     fi
     rm -rf "$tmp/$setting-p" "$tmp/$setting-p.log"
   done
