@@ -256,9 +256,10 @@ fn layers(shapes: &[(usize, usize, usize)], peak: f64, rng: &mut Rng) {
         let pct = |gf: f64| 100.0 * gf / peak;
         let (f, fb) = (flops / fwd / 1e9, products * flops / both / 1e9);
         let what = match (first, head) {
-            (true, _) => "first, tanh, no dx",
-            (_, true) => "head, affine",
-            _ => "tanh",
+            (true, true) => "first, affine, no dx",
+            (true, false) => "first, tanh, no dx",
+            (false, true) => "head, affine",
+            (false, false) => "tanh",
         };
         println!(
             "| {m}×{k}×{n} | {what} | {f:.1} ({:.0}%) | {fb:.1} ({:.0}%) |",

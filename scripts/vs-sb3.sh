@@ -27,6 +27,7 @@ steps=${2:-65536}
 bin=${3:-target/release/crane-rl}
 here=$(cd "$(dirname "$0")/.." && pwd)
 tmp=$(mktemp -d)
+pin=""
 trap 'rm -rf "$tmp"' EXIT
 # GNU date: a python3 -c here would add its start-up (about 0.3 s on this machine) to crane-rl's time.
 now() { date +%s.%N; }
@@ -36,19 +37,22 @@ sb3() { # setting [taskset prefix...]: prints SB3's steps/s
   OMP_NUM_THREADS=1 "$@" "$py" "$here/bench/sb3_ppo_lunar.py" "$steps" $flag \
     | sed -n 's/^sb3_ppo_steps_per_s=//p'
 }
-ours() { # setting out [extra train flags...]: prints "whole-process loop" steps/s
+train() { # setting out [train flags...]: one crane-rl training, pinned as $pin says; prints
+  # "steps whole-process-seconds training-loop-seconds"
   setting=$1; out=$2; shift 2
   t0=$(now)
-  if ! RAYON_NUM_THREADS=1 "$bin" train --config "$here/configs/bench/lunar-$setting.toml" \
+  if ! RAYON_NUM_THREADS=1 $pin "$bin" train --config "$here/configs/bench/lunar-$setting.toml" \
     --no-progress --set train.total_timesteps="$steps" --out "$out" "$@" > "$out.log" 2>&1; then
     cat "$out.log" >&2
     return 1
   fi
   t1=$(now)
-  last=$(tail -n 1 "$out/progress.csv")
-  done_steps=$(echo "$last" | cut -d, -f2)
-  loop_s=$(echo "$last" | awk -F, '{print $NF}')
-  python3 -c "print(round($done_steps / ($t1 - $t0)), round($done_steps / $loop_s))"
+  tail -n 1 "$out/progress.csv" | awk -F, -v s="$(awk "BEGIN { print $t1 - $t0 }")" '{ print $2, s, $NF }'
+}
+ours() { # setting out: prints "whole-process loop" steps/s of one lone training
+  r=$(train "$@") || return 1
+  set -- $r
+  python3 -c "print(round($1 / $2), round($1 / $3))"
 }
 ratio() { python3 -c "print(f'{$1 / $2:.1f}x')"; }
 
@@ -67,6 +71,7 @@ if [ "$paired" = 0 ]; then
   exit 0
 fi
 
+pin="taskset -c 1"
 echo "| setting | SB3 steps/s (core 0) | crane-rl steps/s (core 1, one env thread) | runs | ratio |"
 echo "|---|---|---|---|---|"
 for setting in zoo big; do
@@ -74,21 +79,19 @@ for setting in zoo big; do
   pid=$!
   runs=0; total_steps=0; total_s=0
   while kill -0 "$pid" 2> /dev/null; do
-    t0=$(now)
-    if ! taskset -c 1 "$bin" train --config "$here/configs/bench/lunar-$setting.toml" \
-      --no-progress --set train.total_timesteps="$steps" --set train.env_threads=1 \
-      --out "$tmp/$setting-p" > "$tmp/$setting-p.log" 2>&1; then
-      cat "$tmp/$setting-p.log" >&2
+    if ! run=$(train "$setting" "$tmp/$setting-p" --set train.env_threads=1); then
+      # SB3 and its pipeline run in a subshell: stop its children, then the subshell.
+      pkill -P "$pid" 2> /dev/null || true
       kill "$pid" 2> /dev/null || true
       exit 1
     fi
-    t1=$(now)
     # Only a run that ended inside SB3's run counts: both then ran over the same interval.
     # (awk, not python3, between runs: python's 0.3 s start-up would compete with SB3.)
     if kill -0 "$pid" 2> /dev/null; then
+      set -- $run
       runs=$((runs + 1))
-      total_steps=$((total_steps + $(tail -n 1 "$tmp/$setting-p/progress.csv" | cut -d, -f2)))
-      total_s=$(awk "BEGIN { print $total_s + $t1 - $t0 }")
+      total_steps=$((total_steps + $1))
+      total_s=$(awk "BEGIN { print $total_s + $2 }")
     fi
     rm -rf "$tmp/$setting-p" "$tmp/$setting-p.log"
   done
