@@ -224,10 +224,10 @@ impl LunarWorld {
         let mut w = PhysicsWorld::new();
         // The scene has 14 colliders, 3 of them moving: rapier's default broad phase rebuilt
         // its tree's subtrees on every step the lander moved (parry's `rebuild_range_binned`
-        // and refits: 4.4% of a one-thread RL-zoo run in perf, 8-12% of its environment time
-        // in paired runs). Tree quality cannot matter at this size; the pairs found are the
-        // same, only the order of simultaneous new contacts can differ (one random-action
-        // episode in 100 ends with a return 6.4 apart, at the same step).
+        // and refits: 4.4% of a one-thread RL-zoo run in perf; without them the environment
+        // ran 1.12-1.15x faster in paired runs). Tree quality cannot matter at this size: the
+        // pairs found are the same, only the order of simultaneous new contacts can differ
+        // (one random-action episode in 100 ends with a return 6.4 apart, at the same step).
         w.broad_phase = BroadPhaseBvh::with_optimization_strategy(BvhOptimizationStrategy::None);
         w.gravity = Vec2::new(0.0, gravity_m_s2);
         let p = &mut w.integration_parameters;
