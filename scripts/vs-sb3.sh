@@ -31,6 +31,8 @@ pin=""
 trap 'rm -rf "$tmp"' EXIT
 # GNU date: a python3 -c here would add its start-up (about 0.3 s on this machine) to crane-rl's time.
 now() { date +%s.%N; }
+# All arithmetic in awk (no python3 between timed runs, where its start-up would compete).
+calc() { awk "BEGIN { printf \"${2:-%.9g}\\n\", $1 }"; }
 sb3() { # setting [taskset prefix...]: prints SB3's steps/s
   setting=$1; shift
   flag=""; [ "$setting" = big ] && flag="--big"
@@ -47,14 +49,14 @@ train() { # setting out [train flags...]: one crane-rl training, pinned as $pin 
     return 1
   fi
   t1=$(now)
-  tail -n 1 "$out/progress.csv" | awk -F, -v s="$(awk "BEGIN { print $t1 - $t0 }")" '{ print $2, s, $NF }'
+  tail -n 1 "$out/progress.csv" | awk -F, -v s="$(calc "$t1 - $t0")" '{ print $2, s, $NF }'
 }
 ours() { # setting out: prints "whole-process loop" steps/s of one lone training
   r=$(train "$@") || return 1
   set -- $r
-  python3 -c "print(round($1 / $2), round($1 / $3))"
+  echo "$(calc "$1 / $2" %.0f) $(calc "$1 / $3" %.0f)"
 }
-ratio() { python3 -c "print(f'{$1 / $2:.1f}x')"; }
+ratio() { echo "$(calc "$1 / $2" %.1f)x"; }
 
 if [ "$paired" = 0 ]; then
   echo "| setting | SB3 steps/s | crane-rl before / after SB3 | crane-rl (mean) | ratio | loop (mean) | loop ratio |"
@@ -86,12 +88,11 @@ for setting in zoo big; do
       exit 1
     fi
     # Only a run that ended inside SB3's run counts: both then ran over the same interval.
-    # (awk, not python3, between runs: python's 0.3 s start-up would compete with SB3.)
     if kill -0 "$pid" 2> /dev/null; then
       set -- $run
       runs=$((runs + 1))
       total_steps=$((total_steps + $1))
-      total_s=$(awk "BEGIN { print $total_s + $2 }")
+      total_s=$(calc "$total_s + $2")
     fi
     rm -rf "$tmp/$setting-p" "$tmp/$setting-p.log"
   done
@@ -101,6 +102,6 @@ for setting in zoo big; do
     echo "| $setting | $s | no crane-rl run ended within SB3's: use more STEPS | 0 | |"
     continue
   fi
-  o=$(python3 -c "print(round($total_steps / $total_s))")
+  o=$(calc "$total_steps / $total_s" %.0f)
   echo "| $setting | $s | $o | $runs | $(ratio "$o" "$s") |"
 done
