@@ -948,3 +948,62 @@ fn resume_refuses_a_checkpoint_of_another_replay_fingerprint() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A killed run whose folder was damaged is refused on `--resume` with one line, exit code 2,
+/// and every file as it was: a config.toml edited after the checkpoint (the checks used to run
+/// after the logs were cut back), a progress log cut short (it used to continue with a gap),
+/// and a lost checkpoint whose log shows one was written (it used to start again from update 0
+/// over the logs).
+#[test]
+fn a_damaged_run_folder_is_refused_on_resume_and_left_as_it_was() {
+    let dir = tmp("test-damaged");
+    let cfg = small_config(&dir, "");
+    let killed = dir.join("killed");
+    train_and_kill(&cfg, &killed, |r| progress_rows(r) > 6);
+    assert!(!killed.join("model.safetensors").exists());
+    let edit = |name: &str, f: &dyn Fn(&str) -> String| {
+        let run = dir.join(name);
+        copy_run(&killed, &run);
+        let p = run.join(if name == "config" {
+            "config.toml"
+        } else {
+            "progress.csv"
+        });
+        std::fs::write(&p, f(&std::fs::read_to_string(&p).unwrap())).unwrap();
+        run
+    };
+    let config = edit("config", &|t| t.replace("seed = 0", "seed = 7"));
+    // Rows 2 to 4 gone: the checkpoint is past them.
+    let progress = edit("progress", &|t| {
+        let lines: Vec<&str> = t.lines().collect();
+        let kept: Vec<&str> = [&lines[..2], &lines[5..]].concat();
+        format!("{}\n", kept.join("\n"))
+    });
+    let lost = dir.join("lost");
+    copy_run(&killed, &lost);
+    std::fs::remove_file(lost.join("checkpoint.safetensors")).unwrap();
+    for (run, needle) in [
+        (&config, "another config.toml"),
+        (&progress, "cannot be continued without a gap"),
+        (&lost, "checkpoint.safetensors is missing"),
+    ] {
+        let before = folder_bytes(run);
+        let out = bin()
+            .args(["train", "--no-progress", "--resume"])
+            .arg(run)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(needle), "{err} lacks {needle}");
+        assert!(
+            folder_bytes(run) == before,
+            "the refused resume wrote in {run:?}"
+        );
+    }
+    // The undamaged folder still resumes.
+    resume(&killed);
+    assert!(killed.join("model.safetensors").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -64,57 +64,43 @@ impl CsvLog {
             .and_then(|()| self.file.flush())
             .map_err(|e| Error::io(&self.path, e))
     }
-
-    /// Keeps the header and the rows whose integer column `col` is at most `limit`, dropping
-    /// what a killed run wrote after its last checkpoint (and any half-written last line).
-    pub fn truncate_after(path: &Path, col: &str, limit: u64) -> Result<()> {
-        let text = fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let mut lines = text.split_inclusive('\n');
-        let header = lines.next().unwrap_or("");
-        let idx = header
-            .trim_end()
-            .split(',')
-            .position(|c| c == col)
-            .ok_or_else(|| Error::BadFile {
-                path: path.into(),
-                message: format!("no `{col}` column in the header"),
-            })?;
-        let mut out = String::from(header);
-        for l in lines {
-            if !l.ends_with('\n') {
-                break;
-            }
-            let v = l
-                .split(',')
-                .nth(idx)
-                .and_then(|v| v.trim().parse::<u64>().ok());
-            match v {
-                Some(v) if v <= limit => out.push_str(l),
-                _ => {}
-            }
-        }
-        write_atomic(path, out.as_bytes())
-    }
 }
 
-/// Drops the rows whose columns read the given values, all of them (a resumed run redoes the
-/// final evaluation of its end, so the row a killed run left for it must go).
-pub fn drop_rows_where(path: &Path, cells: &[(&str, &str)]) -> Result<()> {
+/// A log's text with the header and the rows whose integer column `col` is at most `limit`,
+/// without what a killed run wrote after its last checkpoint (and any half-written last line).
+/// Only reads: the caller writes it back once nothing can refuse the resume any more.
+pub fn rows_up_to(path: &Path, col: &str, limit: u64) -> Result<String> {
     let text = crate::error::read_text(path)?;
     let mut lines = text.split_inclusive('\n');
     let header = lines.next().unwrap_or("");
-    let names: Vec<&str> = header.trim_end().split(',').collect();
-    let mut wanted = Vec::new();
-    for (col, value) in cells {
-        let idx = names
-            .iter()
-            .position(|c| c == col)
-            .ok_or_else(|| Error::BadFile {
-                path: path.into(),
-                message: format!("no `{col}` column in the header"),
-            })?;
-        wanted.push((idx, *value));
+    let idx = column(path, header, col)?;
+    let mut out = String::from(header);
+    for l in lines {
+        if !l.ends_with('\n') {
+            break;
+        }
+        let v = l
+            .split(',')
+            .nth(idx)
+            .and_then(|v| v.trim().parse::<u64>().ok());
+        match v {
+            Some(v) if v <= limit => out.push_str(l),
+            _ => {}
+        }
     }
+    Ok(out)
+}
+
+/// `text` (the log at `path`) without the rows whose columns read the given values, all of
+/// them (a resumed run redoes the final evaluation of its end, so the row a killed run left
+/// for it must go).
+pub fn without_rows(path: &Path, text: &str, cells: &[(&str, &str)]) -> Result<String> {
+    let mut lines = text.split_inclusive('\n');
+    let header = lines.next().unwrap_or("");
+    let wanted = cells
+        .iter()
+        .map(|(col, value)| Ok((column(path, header, col)?, *value)))
+        .collect::<Result<Vec<_>>>()?;
     let mut out = String::from(header);
     for l in lines {
         let fields: Vec<&str> = l.trim_end().split(',').collect();
@@ -122,7 +108,19 @@ pub fn drop_rows_where(path: &Path, cells: &[(&str, &str)]) -> Result<()> {
             out.push_str(l);
         }
     }
-    write_atomic(path, out.as_bytes())
+    Ok(out)
+}
+
+/// The index of column `col` in a log's header line.
+pub fn column(path: &Path, header: &str, col: &str) -> Result<usize> {
+    header
+        .trim_end()
+        .split(',')
+        .position(|c| c == col)
+        .ok_or_else(|| Error::BadFile {
+            path: path.into(),
+            message: format!("no `{col}` column in the header"),
+        })
 }
 
 /// A number for a CSV cell: empty for NaN (a metric the environment does not report).
@@ -155,14 +153,14 @@ mod tests {
             .unwrap()
             .write_all(b"6,0.")
             .unwrap();
-        CsvLog::truncate_after(&p, "update", 3).unwrap();
-        assert_eq!(
-            fs::read_to_string(&p).unwrap(),
-            "update,x\n1,0.5\n2,0.5\n3,0.5\n"
-        );
-        drop_rows_where(&p, &[("x", "0.5"), ("update", "2")]).unwrap();
-        assert_eq!(fs::read_to_string(&p).unwrap(), "update,x\n1,0.5\n3,0.5\n");
-        assert!(drop_rows_where(&p, &[("y", "1")]).is_err());
+        let before = fs::read(&p).unwrap();
+        let kept = rows_up_to(&p, "update", 3).unwrap();
+        assert_eq!(kept, "update,x\n1,0.5\n2,0.5\n3,0.5\n");
+        assert_eq!(fs::read(&p).unwrap(), before, "rows_up_to only reads");
+        let fewer = without_rows(&p, &kept, &[("x", "0.5"), ("update", "2")]).unwrap();
+        assert_eq!(fewer, "update,x\n1,0.5\n3,0.5\n");
+        assert!(without_rows(&p, &kept, &[("y", "1")]).is_err());
+        assert!(rows_up_to(&p, "y", 3).is_err());
         fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -127,6 +127,7 @@ impl Trainer {
             retire_end(dir, reached)?;
         }
         let Some(ck) = ck else {
+            check_no_lost_checkpoint(dir, &cfg)?;
             if !overrides.is_empty() {
                 write_atomic(&cfg_path, cfg.to_toml()?.as_bytes())?;
             }
@@ -147,23 +148,28 @@ impl Trainer {
         Ok(t)
     }
 
-    /// The run at its checkpoint `ck`, its logs cut back to it.
+    /// The run at its checkpoint `ck`, its logs cut back to it. The logs are rewritten only
+    /// after every check has passed, so a refused resume leaves the folder as it was.
     fn continued(cfg: Config, dir: &Path, ck: &Checkpoint, ckpt_path: &Path) -> Result<Self> {
         let updates = ck.u64_meta(ckpt_path, "updates")?;
         let timesteps = ck.u64_meta(ckpt_path, "timesteps")?;
-        let eval_path = dir.join("eval.csv");
-        CsvLog::truncate_after(&dir.join("progress.csv"), "update", updates)?;
-        CsvLog::truncate_after(&eval_path, "timesteps", timesteps)?;
+        let (progress_path, eval_path) = (dir.join("progress.csv"), dir.join("eval.csv"));
+        let progress = files::rows_up_to(&progress_path, "update", updates)?;
+        check_one_row_per_update(&progress_path, &progress, updates)?;
+        let mut evals = files::rows_up_to(&eval_path, "timesteps", timesteps)?;
         if timesteps >= cfg.train.total_timesteps {
             // Killed during the final evaluation, which is redone: its row must go. An earlier
             // end's row (an extended run) lies before the checkpoint and stays.
             let at = timesteps.to_string();
-            files::drop_rows_where(&eval_path, &[("final", "1"), ("timesteps", &at)])?;
+            evals = files::without_rows(&eval_path, &evals, &[("final", "1"), ("timesteps", &at)])?;
         }
-        let progress = CsvLog::open(&dir.join("progress.csv"))?;
-        let evals = CsvLog::open(&eval_path)?;
-        let mut t = Self::build(cfg, dir.to_path_buf(), progress, evals)?;
+        let (p, e) = (CsvLog::open(&progress_path)?, CsvLog::open(&eval_path)?);
+        let mut t = Self::build(cfg, dir.to_path_buf(), p, e)?;
         t.restore(ck, ckpt_path)?;
+        write_atomic(&progress_path, progress.as_bytes())?;
+        write_atomic(&eval_path, evals.as_bytes())?;
+        // The logs were replaced: append to the new files, not to the ones opened above.
+        (t.progress, t.evals) = (CsvLog::open(&progress_path)?, CsvLog::open(&eval_path)?);
         Ok(t)
     }
 
@@ -458,6 +464,52 @@ fn end_score(path: &Path) -> Result<f64> {
 
 /// Renames the earlier end's final model and episodes after its timesteps, out of the new
 /// end's way (the final episodes first: model.safetensors says the end is still there).
+/// Refuses a progress log that does not hold exactly the updates 1 to `updates` (the
+/// checkpoint's) once cut back to them: rows cut off or edited away would leave a gap that the
+/// resumed run continues past.
+fn check_one_row_per_update(path: &Path, kept: &str, updates: u64) -> Result<()> {
+    let idx = files::column(path, kept.lines().next().unwrap_or(""), "update")?;
+    let logged: Vec<Option<u64>> = kept
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(idx).and_then(|v| v.trim().parse().ok()))
+        .collect();
+    let whole =
+        logged.len() as u64 == updates && logged.iter().zip(1..).all(|(u, k)| *u == Some(k));
+    match whole {
+        true => Ok(()),
+        false => Err(Error::BadFile {
+            path: path.into(),
+            message: format!(
+                "the checkpoint is at update {updates}, but this log holds {} rows up to it, not one for each update 1 to {updates}; it was cut or edited, and the run cannot be continued without a gap",
+                logged.len()
+            ),
+        }),
+    }
+}
+
+/// Refuses a folder without a checkpoint whose progress log shows one was written (after
+/// update `checkpoint_every`, whose row comes first): starting it again from update 0 would
+/// overwrite its logs. A run killed before its first checkpoint has no row past that update
+/// and starts again.
+fn check_no_lost_checkpoint(dir: &Path, cfg: &Config) -> Result<()> {
+    let path = dir.join("progress.csv");
+    if !path.exists() {
+        return Ok(());
+    }
+    let kept = files::rows_up_to(&path, "update", u64::MAX)?;
+    let rows = kept.lines().skip(1).count() as u64;
+    match rows <= cfg.train.checkpoint_every {
+        true => Ok(()),
+        false => Err(Error::usage(format!(
+            "{} is missing, but {} logs {rows} updates (a checkpoint is written every {} updates); the run cannot be continued: start it again with another --out",
+            dir.join("checkpoint.safetensors").display(),
+            path.display(),
+            cfg.train.checkpoint_every
+        ))),
+    }
+}
+
 fn retire_end(dir: &Path, timesteps: u64) -> Result<()> {
     for (name, ext) in [("final_episodes", "csv"), ("model", "safetensors")] {
         let from = dir.join(format!("{name}.{ext}"));
