@@ -239,6 +239,8 @@ fn a_killed_sweep_resumes_without_retraining_finished_seeds() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A damaged run folder is bad input: the others are still trained and scored, but the summary
+/// files are left as they were (exit code 2) until it is fixed.
 #[test]
 fn a_corrupt_run_is_named_while_the_others_are_scored() {
     let dir = tmp("eval-corrupt");
@@ -254,18 +256,32 @@ fn a_corrupt_run_is_named_while_the_others_are_scored() {
         .replace("seed = 0", "seed = 1");
     std::fs::write(bad.join("config.toml"), text1).unwrap();
     std::fs::write(bad.join("checkpoint.safetensors"), b"not a checkpoint").unwrap();
+    let summary = |name: &str| std::fs::read(out.join(name)).unwrap();
+    let before: Vec<Vec<u8>> = ["runs.csv", "summary.csv", "summary.md", "episodes.csv"]
+        .map(summary)
+        .into();
     let o = eval(&cfg, &out, &["--seeds", "3"]);
-    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     let err = String::from_utf8_lossy(&o.stderr);
+    let last = err.lines().last().unwrap_or("");
     assert!(
-        err.contains("1 of 3 runs failed") && err.contains("seed1"),
+        last.contains("1 of 3 runs were refused")
+            && last.contains("seed1")
+            && last.contains("not rewritten"),
         "{err}"
     );
     assert!(out.join("base/seed2/test_episodes.csv").exists());
-    // The summary holds the two good seeds.
+    let after: Vec<Vec<u8>> = ["runs.csv", "summary.csv", "summary.md", "episodes.csv"]
+        .map(summary)
+        .into();
+    assert!(before == after, "the summary files were rewritten");
+    // Fixed (the damaged folder removed), the sweep trains seed 1 and sums up all three.
+    std::fs::remove_dir_all(&bad).unwrap();
+    let o = eval(&cfg, &out, &["--seeds", "3"]);
+    assert!(o.status.success(), "{}", text(&o));
     let runs = csv_rows(&out.join("runs.csv"));
     let seeds: std::collections::BTreeSet<&str> = runs[1..].iter().map(|r| r[3].as_str()).collect();
-    assert_eq!(seeds.into_iter().collect::<Vec<_>>(), ["0", "2"]);
+    assert_eq!(seeds.into_iter().collect::<Vec<_>>(), ["0", "1", "2"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

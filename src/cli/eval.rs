@@ -134,6 +134,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
         }
         _ => train(&runs, jobs, scoring, args)?,
     };
+    refuse_bad_input(&failures, runs.len())?;
     let written = summary::write_sweep(&dir, &runs)?;
     emit(out, &written.markdown)?;
     emit(
@@ -158,6 +159,25 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
         failures.len(),
         runs.len(),
         names.join("; ")
+    )))
+}
+
+/// A run refused for bad input (a damaged model, checkpoint or log in its folder) stops the
+/// sweep before its summary files are rewritten, so those stay as they were until the input is
+/// fixed (exit code 2); runs that failed at run time are left out of the summary instead.
+fn refuse_bad_input(failures: &[sweep::Failure], runs: usize) -> Result<()> {
+    let bad: Vec<String> = failures
+        .iter()
+        .filter(|f| f.exit_code == 2)
+        .map(|f| format!("{} ({})", f.dir.display(), f.error))
+        .collect();
+    if bad.is_empty() {
+        return Ok(());
+    }
+    Err(Error::usage(format!(
+        "{} of {runs} runs were refused, so the summary files were not rewritten: {}",
+        bad.len(),
+        bad.join("; ")
     )))
 }
 
@@ -357,6 +377,8 @@ fn queue_failures(q: &SweepQueue, dir: &Path, runs: &[RunJob]) -> Result<Vec<swe
             variant: r.variant,
             seed: r.seed,
             error,
+            // A worker's error reaches the study as text; it counts as a failed run.
+            exit_code: 1,
         })
         .collect())
 }

@@ -299,6 +299,8 @@ pub struct Failure {
     pub seed: u64,
     pub dir: PathBuf,
     pub error: String,
+    /// The error's exit code: 2 when the run's input (a model, checkpoint or log file) was bad.
+    pub exit_code: u8,
 }
 
 /// Runs `jobs` on `threads` worker threads, one training per thread (each keeps its network
@@ -334,6 +336,7 @@ pub fn run_jobs(
                                 seed: job.seed,
                                 dir: job.dir.clone(),
                                 error: e.to_string(),
+                                exit_code: e.exit_code(),
                             });
                         }
                     }
