@@ -254,3 +254,80 @@ fn a_missing_required_flag_is_named_on_the_one_line() {
         assert!(err.contains("not provided") && err.contains(want), "{err}");
     }
 }
+
+/// A study stays with the space it was sampled from: run again with other bounds it is refused
+/// before any trial, the file untouched (it used to run trials, then fail writing the best
+/// configs). A bad `--enqueue` file makes no study file, and a worker neither makes a study
+/// file nor adds a mistyped study to one.
+#[test]
+fn a_study_keeps_its_space_and_refused_input_writes_no_study() {
+    let dir = tmp("tune-space");
+    let out = dir.join("study");
+    let run = |cfg: &Path, trials: &str| {
+        bin()
+            .args(["tune", "--trials", trials, "--config"])
+            .arg(cfg)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let o = run(&tiny(&dir, SPACE), "1");
+    assert!(o.status.success(), "{}", text(&o));
+    let db = out.join("study.db");
+    let before = std::fs::read(&db).unwrap();
+    let narrower = SPACE.replace("low = 1e-5", "low = 1e-4");
+    let wider = format!("{SPACE}\"ppo.n_epochs\" = {{ type = \"int\", low = 1, high = 2 }}\n");
+    for (space, needle) in [
+        (narrower.as_str(), "has `ppo.actor_lr` as"),
+        (wider.as_str(), "has no `ppo.n_epochs`"),
+    ] {
+        let o = run(&tiny(&dir, space), "2");
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(
+            err.contains("another search space") && err.contains(needle),
+            "{err}"
+        );
+        assert!(
+            std::fs::read(&db).unwrap() == before,
+            "the refused tune wrote"
+        );
+    }
+    // An enqueued value outside the space: refused before the study file is made.
+    let enq = dir.join("enqueue.toml");
+    std::fs::write(&enq, "\"ppo.actor_lr\" = 5.0\n").unwrap();
+    let fresh = dir.join("fresh");
+    let o = bin()
+        .args(["tune", "--trials", "1", "--config"])
+        .arg(tiny(&dir, SPACE))
+        .arg("--enqueue")
+        .arg(&enq)
+        .arg("--out")
+        .arg(&fresh)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("outside the search space"));
+    assert!(!fresh.exists(), "a refused --enqueue made {fresh:?}");
+    // A worker: a mistyped study, then a study file that does not exist.
+    let missing = dir.join("missing.db");
+    for (storage, study, needle) in [
+        (&db, "no-such-study", "no study `no-such-study`"),
+        (&missing, "tiny", "no such study file"),
+    ] {
+        let o = bin()
+            .args(["worker", "--storage"])
+            .arg(storage)
+            .args(["--study", study])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        assert!(err.contains(needle), "{err}");
+    }
+    assert!(std::fs::read(&db).unwrap() == before, "the worker wrote");
+    assert!(!missing.exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -104,10 +104,18 @@ fn line(ev: &Event) -> String {
 
 pub fn run(args: &TuneArgs, out: &mut dyn Write) -> Result<()> {
     let opts = options(args)?;
-    // Everything that can refuse the config, the space or the file does so before a trial.
+    // Everything that can refuse the config, the space, the enqueued trials or the file does
+    // so before a trial; a bad --enqueue file before the study file is even made.
+    let enqueued = match &args.enqueue {
+        Some(q) => {
+            let (file, _) = crate::tune::space::load(&opts.config, &opts.sets)?;
+            Some(crate::tune::study::enqueued_trials(&file.tune, q)?)
+        }
+        None => None,
+    };
     let mut study = Study::open(opts.clone())?;
-    if let Some(q) = &args.enqueue {
-        let n = study.enqueue_file(q)?;
+    if let Some(trials) = &enqueued {
+        let n = study.enqueue(trials)?;
         emit(out, &format!("enqueued trials {n:?}\n"))?;
     }
     if args.worker || args.jobs == 1 {

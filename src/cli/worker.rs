@@ -5,8 +5,9 @@
 use std::io::Write;
 
 use super::emit;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::tune::db::Location;
+use crate::tune::storage::Storage;
 
 #[derive(clap::Args, Debug)]
 pub struct WorkerArgs {
@@ -25,6 +26,25 @@ pub struct WorkerArgs {
 pub fn run(args: &WorkerArgs, out: &mut dyn Write) -> Result<()> {
     let at = Location::parse(&args.storage)?;
     let jobs = super::eval::trainings_at_once(args.jobs)?;
+    // A worker takes runs from a study `eval --storage` made; it never makes one (a mistyped
+    // name or file would otherwise become an empty study, and the worker would find no run).
+    if let Location::Sqlite(path) = &at {
+        if !path.exists() {
+            return Err(Error::usage(format!(
+                "{}: no such study file (`crane-rl eval --storage FILE --study NAME` makes one)",
+                path.display()
+            )));
+        }
+    }
+    if !Storage::open(&at)?.has_study(&args.study)? {
+        return Err(Error::Storage {
+            at: at.to_string(),
+            message: format!(
+                "no study `{}` here (`crane-rl eval --storage {at} --study {}` makes it)",
+                args.study, args.study
+            ),
+        });
+    }
     crate::run::set_trainings_at_once(jobs);
     super::eval::work_queue(&at, &args.study, jobs)?;
     emit(

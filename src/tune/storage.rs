@@ -687,6 +687,19 @@ impl Storage {
     }
 
     /// Every trial of a study, in number order.
+    /// Whether the file holds a study of this name (nothing is created).
+    pub fn has_study(&self, name: &str) -> Result<bool> {
+        let found = self
+            .db
+            .borrow_mut()
+            .query_one(
+                "SELECT study_id FROM studies WHERE study_name = ?1",
+                &[name.into()],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(found.is_some())
+    }
+
     pub fn trials(&self, study: i64) -> Result<Vec<TrialRecord>> {
         load_trials(&mut self.db.borrow_mut(), study).map_err(|e| self.err(e))
     }

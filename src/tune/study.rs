@@ -97,6 +97,7 @@ impl Study {
         let mut storage = Storage::open(&opts.storage)?;
         let study_id = storage.study(&opts.name, t.direction)?;
         let runs = storage.trials(study_id)?;
+        check_same_space(&opts, &t.params, &runs)?;
         if runs
             .iter()
             .any(|r| r.system_attrs.contains_key(crate::eval::queue::RUN_ATTR))
@@ -147,45 +148,104 @@ impl Study {
 
     /// Enqueues one trial per `[[trial]]` table (or the file's top-level keys as one trial):
     /// `"ppo.actor_lr" = 3e-4`, values as in the config.
-    pub fn enqueue_file(&mut self, path: &Path) -> Result<Vec<u64>> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let bad = |m: String| Error::BadFile {
-            path: path.to_path_buf(),
-            message: m,
-        };
-        let t: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| bad(e.message().trim().to_string()))?;
-        let sets: Vec<toml::Table> = match t.get("trial") {
-            Some(toml::Value::Array(a)) => a
-                .iter()
-                .map(|v| {
-                    v.as_table()
-                        .cloned()
-                        .ok_or_else(|| bad("[[trial]] must be tables".into()))
-                })
-                .collect::<Result<_>>()?,
-            _ => vec![t.clone()],
-        };
-        let mut numbers = Vec::new();
-        for set in sets {
-            let mut fixed = serde_json::Map::new();
-            for (k, v) in flatten(&set) {
-                let p = self
-                    .tune()
-                    .params
-                    .iter()
-                    .find(|p| p.key == k)
-                    .ok_or_else(|| bad(format!("`{k}` is not a parameter of the search space")))?;
-                let x = internal_of(&p.dist, &v)
-                    .ok_or_else(|| bad(format!("`{k}` = {v} is outside the search space")))?;
-                fixed.insert(k, p.dist.json_value(x));
-            }
-            numbers.push(self.storage.enqueue(self.study_id, &fixed)?);
-        }
-        Ok(numbers)
+    /// Enqueues trials that [`enqueued_trials`] read.
+    pub fn enqueue(&mut self, trials: &[serde_json::Map<String, Value>]) -> Result<Vec<u64>> {
+        trials
+            .iter()
+            .map(|fixed| self.storage.enqueue(self.study_id, fixed))
+            .collect()
     }
+}
 
+/// The trials of an `--enqueue` TOML file (`"ppo.actor_lr" = 3e-4`, or `[[trial]]` tables) as
+/// fixed parameters, each checked against the space; reads nothing else, so that a bad file is
+/// refused before the study is opened.
+pub fn enqueued_trials(
+    tune: &TuneConfig,
+    path: &Path,
+) -> Result<Vec<serde_json::Map<String, Value>>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let bad = |m: String| Error::BadFile {
+        path: path.to_path_buf(),
+        message: m,
+    };
+    let t: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| bad(e.message().trim().to_string()))?;
+    let sets: Vec<toml::Table> = match t.get("trial") {
+        Some(toml::Value::Array(a)) => a
+            .iter()
+            .map(|v| {
+                v.as_table()
+                    .cloned()
+                    .ok_or_else(|| bad("[[trial]] must be tables".into()))
+            })
+            .collect::<Result<_>>()?,
+        _ => vec![t.clone()],
+    };
+    let mut trials = Vec::new();
+    for set in sets {
+        let mut fixed = serde_json::Map::new();
+        for (k, v) in flatten(&set) {
+            let p = tune
+                .params
+                .iter()
+                .find(|p| p.key == k)
+                .ok_or_else(|| bad(format!("`{k}` is not a parameter of the search space")))?;
+            let x = internal_of(&p.dist, &v)
+                .ok_or_else(|| bad(format!("`{k}` = {v} is outside the search space")))?;
+            fixed.insert(k, p.dist.json_value(x));
+        }
+        trials.push(fixed);
+    }
+    Ok(trials)
+}
+
+/// Refuses a study whose trials were sampled from another search space (a parameter with
+/// other bounds or choices, one the space lacks, or one missing): their values cannot be
+/// compared with new ones, and the best trials' configs could not be written.
+fn check_same_space(opts: &StudyOptions, space: &[Param], trials: &[TrialRecord]) -> Result<()> {
+    let refuse = |number: u64, what: String| {
+        Error::Storage {
+        at: opts.storage.to_string(),
+        message: format!(
+            "study `{}` was sampled from another search space: trial {number} {what}; give this space its own --study",
+            opts.name
+        ),
+    }
+    };
+    for tr in trials.iter().filter(|t| !t.params.is_empty()) {
+        for p in space {
+            let ours = distribution_json(&p.dist);
+            match tr.params.get(&p.key) {
+                None => return Err(refuse(tr.number, format!("has no `{}`", p.key))),
+                Some(st) if !same_distribution(&st.distribution_json, &ours) => {
+                    return Err(refuse(
+                        tr.number,
+                        format!(
+                            "has `{}` as {}, the config as {ours}",
+                            p.key, st.distribution_json
+                        ),
+                    ))
+                }
+                Some(_) => {}
+            }
+        }
+        if let Some(k) = tr
+            .params
+            .keys()
+            .find(|k| space.iter().all(|p| &p.key != *k))
+        {
+            return Err(refuse(
+                tr.number,
+                format!("has `{k}`, which the config's space lacks"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+impl Study {
     /// Runs trials until the study holds `n_trials` finished ones.
     pub fn run_worker(&mut self, on_event: &mut dyn FnMut(&Event)) -> Result<()> {
         let t = self.file.tune.clone();
