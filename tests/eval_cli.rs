@@ -334,6 +334,43 @@ fn existing_runs_are_scored_with_run() {
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    // Refused with one line, nothing rewritten: a folder given twice (it would count as two
+    // seeds), a --config sweep's folder as --out (its summary would be replaced), and flags
+    // that only a --config sweep reads.
+    let seed0 = out.join("base/seed0");
+    let again = out.join("base/../base/seed0");
+    let before = std::fs::read(out.join("runs.csv")).unwrap();
+    let cases: [(Vec<&std::ffi::OsStr>, &str); 4] = [
+        (vec![seed0.as_os_str(), again.as_os_str()], "given twice"),
+        (
+            vec![seed0.as_os_str(), "--out".as_ref(), out.as_os_str()],
+            "sweep.toml",
+        ),
+        (
+            vec![seed0.as_os_str(), "--swap".as_ref(), "beta".as_ref()],
+            "--swap",
+        ),
+        (
+            vec![
+                seed0.as_os_str(),
+                "--set".as_ref(),
+                "ppo.gamma=0.9".as_ref(),
+            ],
+            "--set",
+        ),
+    ];
+    for (args, needle) in cases {
+        let o = bin()
+            .args(["eval", "--no-progress", "--run"])
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    assert!(std::fs::read(out.join("runs.csv")).unwrap() == before);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

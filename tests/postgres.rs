@@ -252,14 +252,20 @@ fn refused_connections_name_the_server_never_the_password() {
     let (user, password) = cred.split_once(':').unwrap();
     let wrong = format!("postgresql://{user}:wr0ngpass@{host}");
     check(&wrong, "wr0ngpass", "password authentication failed");
-    // The right password from PGPASSWORD, and from a password file, with none in the URL.
+    // The right password from PGPASSWORD, and from a password file, with none in the URL:
+    // the worker gets in and finds no study `w` (it makes none).
     let bare = format!("postgresql://{user}@{host}");
+    let logged_in = |o: &std::process::Output| {
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{}", text(o));
+        assert!(err.contains("no study `w` here"), "{err}");
+    };
     let o = bin()
         .args(["worker", "--storage", &bare, "--study", "w"])
         .env("PGPASSWORD", password)
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", text(&o));
+    logged_in(&o);
     let pgpass = dir.join("pgpass");
     std::fs::write(&pgpass, format!("*:*:*:{user}:{password}\n")).unwrap();
     #[cfg(unix)]
@@ -273,7 +279,7 @@ fn refused_connections_name_the_server_never_the_password() {
         .env("PGPASSFILE", &pgpass)
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", text(&o));
+    logged_in(&o);
 }
 
 #[test]

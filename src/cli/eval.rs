@@ -22,13 +22,13 @@ pub struct EvalArgs {
     #[arg(long, required_unless_present = "run", conflicts_with = "run")]
     pub config: Option<PathBuf>,
     /// Seeds: a count N (seeds 0..N-1) or a comma-separated list (3,5,7).
-    #[arg(long, default_value = "10")]
+    #[arg(long, default_value = "10", conflicts_with = "run")]
     pub seeds: String,
     /// Test episodes per model and mode.
     #[arg(long, default_value_t = 25)]
     pub episodes: u64,
     /// Also retrain the same hyperparameters with this family (the swap test).
-    #[arg(long, value_name = "DIST")]
+    #[arg(long, value_name = "DIST", conflicts_with = "run")]
     pub swap: Option<String>,
     /// Trainings at once (default: the number of cores).
     #[arg(long)]
@@ -37,7 +37,7 @@ pub struct EvalArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Override a config value as in `train` (repeatable).
-    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE", conflicts_with = "run")]
     pub set: Vec<String>,
     /// Score run folders that exist already instead of training.
     #[arg(long, num_args = 1.., value_name = "RUN_DIR")]
@@ -228,7 +228,12 @@ fn plan_sweep(args: &EvalArgs, config: &Path) -> Result<(PathBuf, Vec<RunJob>)> 
 /// Existing run folders for `--run`: scored, never trained.
 fn plan_runs(args: &EvalArgs) -> Result<(PathBuf, Vec<RunJob>)> {
     let mut jobs = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
     for d in &args.run {
+        // The same folder twice would count as two seeds in the summary.
+        if !seen.insert(std::fs::canonicalize(d).unwrap_or_else(|_| d.clone())) {
+            return Err(Error::usage(format!("--run {}: given twice", d.display())));
+        }
         if job_state(d) != JobState::Finished {
             return Err(Error::usage(format!(
                 "{}: not a finished run folder (no model.safetensors)",
@@ -247,6 +252,12 @@ fn plan_runs(args: &EvalArgs) -> Result<(PathBuf, Vec<RunJob>)> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("eval-runs"));
+    if dir.join("sweep.toml").exists() {
+        return Err(Error::usage(format!(
+            "--out {}: holds the sweep of a config (sweep.toml), whose summary --run would replace; score the runs into another --out",
+            dir.display()
+        )));
+    }
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     Ok((dir, jobs))
 }
