@@ -102,6 +102,14 @@ fn bad_arguments_get_one_line_and_exit_2() {
             "--alpha 0.5 is below 1",
         ),
         (
+            &["--family", "kumaraswamy", "--alpha", "2", "--beta", "1e15"],
+            "--beta 1000000000000000 is above 1e6",
+        ),
+        (
+            &["--family", "beta", "--alpha", "1e308", "--beta", "2"],
+            "is above 1e6",
+        ),
+        (
             &[
                 "--family", "beta", "--alpha", "2", "--beta", "5", "--at", "1.5",
             ],

@@ -80,6 +80,13 @@ fn crane_table_has_summary_and_pinned_start_and_goal() {
     assert!(stderr(&o).contains("start"), "{}", stderr(&o));
     let o = crane_rl(&["play", "--env", "crane", "--policy", "heuristic"]);
     assert_eq!(o.status.code(), Some(2));
+    // Seeds past u64::MAX used to wrap to 0, 1, ...
+    let max = u64::MAX.to_string();
+    let o = crane_rl(&["play", "--env", "crane", "--seed", &max, "--episodes", "3"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--seed"), "{}", stderr(&o));
+    let o = crane_rl(&["play", "--env", "crane", "--seed", &max, "--episodes", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
 }
 
 #[test]

@@ -23,10 +23,10 @@ pub struct DistArgs {
     /// Family: gaussian, kumaraswamy or beta.
     #[arg(long)]
     pub family: String,
-    /// α ≥ 1 (kumaraswamy, beta).
+    /// 1 ≤ α ≤ 1e6 (kumaraswamy, beta).
     #[arg(long, allow_hyphen_values = true)]
     pub alpha: Option<f64>,
-    /// β ≥ 1 (kumaraswamy, beta).
+    /// 1 ≤ β ≤ 1e6 (kumaraswamy, beta).
     #[arg(long, allow_hyphen_values = true)]
     pub beta: Option<f64>,
     /// μ of u before the tanh (gaussian).
@@ -74,6 +74,9 @@ fn refuse(v: Option<f64>, flag: &str, family: &str) -> Result<()> {
     }
 }
 
+/// The largest α or β `dist` evaluates.
+const MAX_SHAPE: f64 = 1e6;
+
 fn parse_family(args: &DistArgs) -> Result<Family> {
     let name = args.family.as_str();
     match name {
@@ -86,6 +89,13 @@ fn parse_family(args: &DistArgs) -> Result<Family> {
                 if v < 1.0 {
                     return Err(Error::usage(format!(
                         "{flag} {v} is below 1: the policies use α, β = 1 + softplus(head) ≥ 1"
+                    )));
+                }
+                // Beyond it the moments lose their digits (a Kumaraswamy mean above 1 at
+                // α = β = 1e10); the kernels are tested for heads up to 1e6.
+                if !(v <= MAX_SHAPE) {
+                    return Err(Error::usage(format!(
+                        "{flag} {v} is above {MAX_SHAPE:e}, where the moments are no longer accurate"
                     )));
                 }
             }

@@ -175,6 +175,12 @@ impl Table {
         }
     }
 
+    /// Refuses a table that lacks any of these columns, even with no rows to read them from (a
+    /// damaged file must not pass as an empty one, its run silently left out of the figures).
+    fn require(&self, names: &[&str]) -> Result<()> {
+        names.iter().try_for_each(|n| self.col(n).map(|_| ()))
+    }
+
     /// Column index, or an error naming the missing column.
     fn col(&self, name: &str) -> Result<usize> {
         self.cols.get(name).copied().ok_or_else(|| Error::BadFile {
@@ -291,6 +297,7 @@ fn read_summary(path: &Path) -> Result<Vec<SummaryRow>> {
 
 fn read_curves(run_dir: &Path) -> Result<RunCurves> {
     let ev = Table::read(&run_dir.join("eval.csv"))?;
+    ev.require(&["final", "timesteps", "return_mean", "success_rate"])?;
     let mut eval = Vec::new();
     for (line, row) in &ev.rows {
         if ev.num(*line, row, "final")? == 1.0 {
@@ -303,6 +310,7 @@ fn read_curves(run_dir: &Path) -> Result<RunCurves> {
         ));
     }
     let pr = Table::read(&run_dir.join("progress.csv"))?;
+    pr.require(&["update", "timesteps", "approx_kl", "grad_var"])?;
     let mut progress = Vec::new();
     for (line, row) in &pr.rows {
         progress.push((
@@ -317,6 +325,9 @@ fn read_curves(run_dir: &Path) -> Result<RunCurves> {
 
 fn read_actions(path: &Path) -> Result<Vec<ActionBin>> {
     let t = Table::read(path)?;
+    t.require(&[
+        "model", "mode", "action", "dim", "bin", "low", "high", "count",
+    ])?;
     let mut out = Vec::new();
     for (line, row) in &t.rows {
         let dim = t.num(*line, row, "dim")?;

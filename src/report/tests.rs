@@ -392,6 +392,18 @@ fn bad_input_names_the_path_and_writes_nothing() {
     lunar(&bad_toml);
     std::fs::write(bad_toml.join("sweep.toml"), "seeds = [").unwrap();
     refused(&[bad_toml], &out, "sweep.toml");
+    // A run's log or histogram that is text, not the CSV it should be: no rows to read, but
+    // refused, not taken as an empty log (the run used to drop out of the figures unseen).
+    for (name, file) in [
+        ("junk-eval", "eval.csv"),
+        ("junk-progress", "progress.csv"),
+        ("junk-actions", "test_actions.csv"),
+    ] {
+        let sweep = root.join(name);
+        lunar(&sweep);
+        std::fs::write(sweep.join("base/seed1").join(file), "not a log at all\n").unwrap();
+        refused(&[sweep], &out, &format!("seed1/{file}: no `"));
+    }
     let _ = std::fs::remove_dir_all(&root);
 }
 

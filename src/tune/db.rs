@@ -57,6 +57,14 @@ impl Location {
             return Ok(Location::Sqlite(PathBuf::from(p)));
         }
         if !(s.starts_with("postgresql://") || s.starts_with("postgres://")) {
+            // Another database's URL (mysql://, sqlite:// with a relative path) is not a file
+            // name: it would become folders named after the URL.
+            if let Some((scheme, _)) = s.split_once("://") {
+                return Err(Error::usage(format!(
+                    "--storage {}: {scheme}:// is not a storage crane-rl reads (an SQLite file, sqlite:///PATH, or postgresql://user@host:port/db)",
+                    redact_url(s)
+                )));
+            }
             return Ok(Location::Sqlite(PathBuf::from(s)));
         }
         let config: postgres::Config = s.parse().map_err(|e: postgres::Error| {
@@ -674,6 +682,13 @@ mod tests {
             Location::parse("sqlite:///runs/study.db").unwrap(),
             Location::Sqlite(p) if p == Path::new("runs/study.db")
         ));
+        let e = Location::parse("mysql://crane:s3cret@db/x").err().unwrap();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("mysql:// is not a storage") && !msg.contains("s3cret"),
+            "{msg}"
+        );
+        assert_eq!(e.exit_code(), 2);
     }
 
     #[test]

@@ -169,6 +169,14 @@ fn plan(args: &PlayArgs) -> Result<Plan> {
     if args.episodes == 0 {
         return Err(Error::usage("--episodes must be at least 1"));
     }
+    if args.seed.checked_add(args.episodes - 1).is_none() {
+        return Err(Error::usage(format!(
+            "--seed {} with --episodes {}: the last episode's seed would pass {} (episode i uses seed --seed + i)",
+            args.seed,
+            args.episodes,
+            u64::MAX
+        )));
+    }
     if args.render_every == 0 {
         return Err(Error::usage("--render-every must be at least 1"));
     }
@@ -268,7 +276,7 @@ fn episodes<E: crate::env::Env, R: Recorder<E>>(
     let dim = env.action_space().dim();
     let mut played = Vec::new();
     for i in 0..args.episodes {
-        let seed = args.seed.wrapping_add(i);
+        let seed = args.seed + i;
         let mut controller = plan.choice.controller(seed, crane_cfg);
         let act = |obs: &[f32], step: usize| controller.act(obs, step, dim);
         let shown = record && i == plan.shown;
