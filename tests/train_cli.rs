@@ -1007,3 +1007,25 @@ fn a_damaged_run_folder_is_refused_on_resume_and_left_as_it_was() {
     assert!(killed.join("model.safetensors").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--set nope.x=1` and an unknown key inside a table are blamed on the `--set` that wrote
+/// them, not on the config file.
+#[test]
+fn an_unknown_key_from_a_set_is_blamed_on_the_set() {
+    let dir = tmp("test-unknown-set");
+    let cfg = small_config(&dir, "");
+    for set in ["nope.x=1", "env.reward.c3=1"] {
+        let o = train_cmd(&cfg, &dir.join("run"))
+            .args(["--set", set])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        assert!(
+            err.contains(&format!("--set {set}:")) && err.contains("unknown field"),
+            "{err}"
+        );
+        assert!(!dir.join("run").exists());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -183,6 +183,21 @@ fn serde_error(origin: &Origin, prefix: &str, e: &toml::de::Error) -> Error {
     }
     let key = parts.join(".");
     let msg = format!("{at}: {msg}");
+    // An unknown key that an override wrote, or wrote inside (`--set nope.x=1` makes the
+    // unknown table `nope`): the override is to blame, not the file.
+    let inside = format!("{key}.");
+    if let Some(o) = (unknown.is_some())
+        .then(|| {
+            origin
+                .overrides
+                .iter()
+                .rev()
+                .find(|o| override_key(o).starts_with(&inside))
+        })
+        .flatten()
+    {
+        return Error::Usage(format!("--set {o}: {msg}"));
+    }
     origin.error(Some(&key), msg)
 }
 

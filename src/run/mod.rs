@@ -393,9 +393,13 @@ impl Trainer {
         let batch = (self.cfg.ppo.n_steps * self.cfg.ppo.n_envs) as u64;
         let next_update = self.updates + 1;
         let stopped = |what: String| {
+            let ckpt = self.dir.join("checkpoint.safetensors");
+            let last = match ckpt.exists() {
+                true => format!("The last good checkpoint is {}", ckpt.display()),
+                false => "No checkpoint was written before it".to_string(),
+            };
             Error::Runtime(format!(
-                "update {next_update}: {what}; training stopped. The last good checkpoint is {}",
-                self.dir.join("checkpoint.safetensors").display()
+                "update {next_update}: {what}; training stopped. {last}"
             ))
         };
         let rs = collect_rollout(

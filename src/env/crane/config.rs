@@ -138,6 +138,9 @@ impl Default for GoalBox {
     }
 }
 
+/// The largest reward coefficient a config may set, in magnitude.
+const MAX_REWARD_COEFFICIENT: f64 = 1e6;
+
 /// Table 4 of the paper: `r = c3 (d_{t-1} - d_t) + r_b + r_p + r_l`.
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
@@ -367,6 +370,13 @@ impl CraneConfig {
             ("reward.c6", self.reward.c6),
         ] {
             finite(name, c)?;
+            // Rewards are stored and scaled as f32: a coefficient near f32's range overflows
+            // the returns into infinities that stop training at its first update.
+            if c.abs() > MAX_REWARD_COEFFICIENT {
+                return Err(bad(format!(
+                    "{name} = {c} is beyond ±{MAX_REWARD_COEFFICIENT:e} (rewards are f32; the paper's are 10 to 100)"
+                )));
+            }
         }
         for (i, o) in self.obstacles.iter().enumerate() {
             for k in 0..3 {
@@ -425,5 +435,12 @@ mod tests {
         bad_cfg = CraneConfig::default();
         bad_cfg.hoist.max_speed = 0.0;
         assert!(bad_cfg.validate().is_err());
+        // Reward coefficients: up to ±1e6, not near f32's range.
+        bad_cfg = CraneConfig::default();
+        bad_cfg.reward.c5 = -1e6;
+        bad_cfg.validate().unwrap();
+        bad_cfg.reward.c3 = 1e308;
+        let e = bad_cfg.validate().unwrap_err().to_string();
+        assert!(e.contains("reward.c3") && e.contains("1e6"), "{e}");
     }
 }
