@@ -412,3 +412,29 @@ fn bad_sweep_input_is_refused_with_one_line_and_nothing_written() {
     assert_eq!(std::fs::read(out.join("sweep.toml")).unwrap(), before);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A seed's run folder trained under another config than the sweep's (edited after the
+/// sweep, or copied in) is refused on a re-run with one line naming it and the first line that
+/// differs, exit code 2, and the sweep's files as they were: its scores used to be reused.
+#[test]
+fn a_run_folder_of_another_config_is_refused_not_reused() {
+    let dir = tmp("eval-other-config");
+    let cfg = tiny_config(&dir);
+    let out = dir.join("sw");
+    assert!(eval(&cfg, &out, &["--seeds", "1"]).status.success());
+    let run_cfg = out.join("base/seed0/config.toml");
+    let text0 = std::fs::read_to_string(&run_cfg).unwrap();
+    assert!(text0.contains("n_epochs = 1"), "{text0}");
+    std::fs::write(&run_cfg, text0.replace("n_epochs = 1", "n_epochs = 3")).unwrap();
+    let before = std::fs::read(out.join("runs.csv")).unwrap();
+    let o = eval(&cfg, &out, &["--seeds", "1"]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("seed0/config.toml") && err.contains("`n_epochs = 3` there"),
+        "{err}"
+    );
+    assert!(std::fs::read(out.join("runs.csv")).unwrap() == before);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
