@@ -25,6 +25,42 @@ pub struct Checkpoint {
 /// The format tag every checkpoint carries.
 pub const FORMAT: &str = "crane-rl-checkpoint/1";
 
+/// The metadata key of [`digest`]: files written before it existed carry none and are read
+/// without the check.
+const DIGEST: &str = "arrays_fnv1a64";
+
+/// The arrays whose values must all be finite: the weights, Adam's moments and the normalisers'
+/// statistics (training stops before it would save a non-finite one). Others, such as the
+/// recent episodes' success flags, hold NaN where an environment reports no such thing.
+const FINITE: [&str; 4] = ["param.", "adam.", "obs_rms.", "ret_rms."];
+
+/// FNV-1a (64 bits) over every array's name, dtype, shape and little-endian values, in name
+/// order: a byte flipped in the file's data is refused on loading instead of read as a weight.
+/// Written here rather than taken from a crate: a dozen lines, and no speed to gain (a
+/// checkpoint of 100,000 weights hashes in well under a millisecond).
+fn digest(arrays: &BTreeMap<String, Array>) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    for (name, a) in arrays {
+        eat(name.as_bytes());
+        let (tag, shape) = match a {
+            Array::F32(s, _) => (b"f32", s),
+            Array::F64(s, _) => (b"f64", s),
+        };
+        eat(tag);
+        shape.iter().for_each(|d| eat(&(*d as u64).to_le_bytes()));
+        match a {
+            Array::F32(_, v) => v.iter().for_each(|x| eat(&x.to_le_bytes())),
+            Array::F64(_, v) => v.iter().for_each(|x| eat(&x.to_le_bytes())),
+        }
+    }
+    h
+}
+
 impl Checkpoint {
     pub fn save(&self, path: &Path) -> Result<()> {
         let bytes: Vec<(String, Vec<u8>, Dtype, Vec<usize>)> = self
@@ -55,6 +91,10 @@ impl Checkpoint {
         let mut meta = HashMap::new();
         let mut m = self.meta.clone();
         m.insert("format".into(), FORMAT.into());
+        m.insert(
+            DIGEST.into(),
+            format!("{:016x}", digest(&self.arrays)).into(),
+        );
         meta.insert(
             "crane_rl".to_string(),
             serde_json::Value::Object(m).to_string(),
@@ -109,6 +149,27 @@ impl Checkpoint {
             };
             arrays.insert(name, a);
         }
+        if let Some(want) = meta.get(DIGEST) {
+            let got = format!("{:016x}", digest(&arrays));
+            if want.as_str() != Some(got.as_str()) {
+                return Err(bad(format!(
+                    "damaged: its arrays do not match the digest it was written with ({want} recorded, {got} read)"
+                )));
+            }
+        }
+        for (name, a) in &arrays {
+            let finite = match a {
+                Array::F32(_, v) => v.iter().position(|x| !x.is_finite()),
+                Array::F64(_, v) => v.iter().position(|x| !x.is_finite()),
+            };
+            if let (true, Some(i)) = (FINITE.iter().any(|p| name.starts_with(p)), finite) {
+                return Err(bad(format!(
+                    "array `{name}` holds a non-finite value at index {i}"
+                )));
+            }
+        }
+        let mut meta = meta;
+        meta.remove(DIGEST);
         Ok(Checkpoint { arrays, meta })
     }
 
@@ -212,6 +273,27 @@ mod tests {
         assert!(d.f64_meta("nan").is_some_and(f64::is_nan));
         assert_eq!(d.f64_meta("third"), Some(1.0 / 3.0));
         assert_eq!(d.f64_meta("absent"), None);
+        // A flipped bit in an array's data (the file's last bytes) is refused, naming the
+        // file; so is a weight that is not finite, even in a file whose digest agrees.
+        let mut bytes = std::fs::read(&p).unwrap();
+        *bytes.last_mut().unwrap() ^= 0x10;
+        std::fs::write(&p, &bytes).unwrap();
+        let e = Checkpoint::load(&p).unwrap_err();
+        assert!(e.to_string().contains("damaged"), "{e}");
+        assert_eq!(e.exit_code(), 2);
+        c.arrays
+            .insert("param.w".into(), Array::F32(vec![2], vec![0.5, f32::NAN]));
+        c.save(&p).unwrap();
+        let e = Checkpoint::load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("`param.w` holds a non-finite value at index 1"),
+            "{e}"
+        );
+        c.arrays.remove("param.w");
+        c.arrays
+            .insert("window.success".into(), Array::F64(vec![1], vec![f64::NAN]));
+        c.save(&p).unwrap();
+        Checkpoint::load(&p).unwrap();
         std::fs::write(&p, b"garbage").unwrap();
         let e = Checkpoint::load(&p).unwrap_err().to_string();
         assert!(e.contains("not a safetensors checkpoint"), "{e}");
