@@ -80,6 +80,17 @@ fn crane_table_has_summary_and_pinned_start_and_goal() {
     assert!(stderr(&o).contains("start"), "{}", stderr(&o));
     let o = crane_rl(&["play", "--env", "crane", "--policy", "heuristic"]);
     assert_eq!(o.status.code(), Some(2));
+    // A tuner's config plays its environment (its [tune] table skipped).
+    let o = crane_rl(&[
+        "play",
+        "--config",
+        "configs/tune/crane-beta.toml",
+        "--policy",
+        "scripted",
+        "--episodes",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
     // Seeds past u64::MAX used to wrap to 0, 1, ...
     let max = u64::MAX.to_string();
     let o = crane_rl(&["play", "--env", "crane", "--seed", &max, "--episodes", "3"]);

@@ -503,11 +503,12 @@ fn a_diverging_run_stops_naming_the_update_and_keeps_its_checkpoint() {
     let run = dir.join("run");
     let ck = run.join("checkpoint.safetensors");
     train_and_kill(&cfg, &run, |r| r.join("checkpoint.safetensors").exists());
-    // Poison the critic: its output goes non-finite at the next rollout.
+    // Poison the critic with a finite weight at f32's edge (a NaN would be refused as a
+    // damaged file): its output overflows at the next rollout.
     use crane_rl::run::checkpoint::{Array, Checkpoint};
     let mut c = Checkpoint::load(&ck).unwrap();
     if let Some(Array::F32(_, w)) = c.arrays.get_mut("param.critic.value.weight") {
-        w[0] = f32::NAN;
+        w.iter_mut().for_each(|x| *x = f32::MAX);
     } else {
         panic!("no critic weight in the checkpoint");
     }
@@ -1002,9 +1003,20 @@ fn a_damaged_run_folder_is_refused_on_resume_and_left_as_it_was() {
             "the refused resume wrote in {run:?}"
         );
     }
-    // The undamaged folder still resumes.
+    // The undamaged folder still resumes, and clears what a killed writer left half-written
+    // (a temporary file of a process that has exited).
+    let dead = std::process::Command::new("true").spawn().unwrap();
+    let pid = dead.id();
+    let mut dead = dead;
+    dead.wait().unwrap();
+    let left = killed.join(format!(".checkpoint.safetensors.tmp-{pid}"));
+    std::fs::write(&left, b"half a checkpoint").unwrap();
     resume(&killed);
     assert!(killed.join("model.safetensors").exists());
+    assert!(
+        !left.exists(),
+        "the killed writer's temporary file is still there"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -93,7 +93,7 @@ fn parse_family(args: &DistArgs) -> Result<Family> {
                 }
                 // Beyond it the moments lose their digits (a Kumaraswamy mean above 1 at
                 // α = β = 1e10); the kernels are tested for heads up to 1e6.
-                if !(v <= MAX_SHAPE) {
+                if v.is_nan() || v > MAX_SHAPE {
                     return Err(Error::usage(format!(
                         "{flag} {v} is above {MAX_SHAPE:e}, where the moments are no longer accurate"
                     )));

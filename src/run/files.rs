@@ -32,6 +32,31 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
+/// Removes the temporary files [`write_atomic`] leaves in `dir` when a process is killed
+/// between creating and renaming one (`.NAME.tmp-PID`), for processes no longer running.
+/// Only where `/proc` tells which are (Linux); elsewhere they stay, as harmless as before.
+pub fn remove_stale_temporaries(dir: &Path) {
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let pid = name
+            .strip_prefix('.')
+            .and_then(|n| n.rsplit_once(".tmp-"))
+            .and_then(|(_, pid)| pid.parse::<u32>().ok());
+        if let Some(pid) = pid {
+            let gone = pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists();
+            if gone {
+                let _ = fs::remove_file(e.path());
+            }
+        }
+    }
+}
+
 /// A CSV log with a fixed header, appended one row at a time.
 pub struct CsvLog {
     path: PathBuf,

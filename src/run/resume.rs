@@ -145,6 +145,7 @@ impl Trainer {
         if end_score.is_some() {
             retire_end(dir, reached)?;
         }
+        files::remove_stale_temporaries(dir);
         Ok(t)
     }
 

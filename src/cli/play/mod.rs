@@ -43,7 +43,8 @@ pub struct PlayArgs {
     /// a trained model: the path of a run's `model.safetensors` or `best_model.safetensors`.
     #[arg(long, conflicts_with = "actions")]
     pub policy: Option<String>,
-    /// A TOML config whose [env] table sets the environment (e.g. a training config).
+    /// A TOML config whose [env] table sets the environment (a training config, or a tuner's,
+    /// whose [tune] table is skipped).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Override a config value, e.g. --set env.enable_wind=true (repeatable).
@@ -128,7 +129,15 @@ fn trained(args: &PlayArgs) -> Result<Option<crate::run::TrainedPolicy>> {
 /// defaults of --env, with --set applied by the config loader in every case.
 fn env_config(args: &PlayArgs, model: Option<&crate::run::TrainedPolicy>) -> Result<EnvConfig> {
     if let Some(path) = &args.config {
-        return Ok(crate::config::load(path, &args.set)?.env);
+        // A tuner's config holds a training config and its [tune] table, which play skips.
+        let tune = std::fs::read_to_string(path)
+            .ok()
+            .and_then(|t| t.parse::<toml::Table>().ok())
+            .is_some_and(|t| t.contains_key("tune"));
+        return Ok(match tune {
+            true => crate::tune::space::load(path, &args.set)?.1.env,
+            false => crate::config::load(path, &args.set)?.env,
+        });
     }
     if let Some(m) = model {
         if args.set.is_empty() {
