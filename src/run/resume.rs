@@ -463,8 +463,6 @@ fn end_score(path: &Path) -> Result<f64> {
         })
 }
 
-/// Renames the earlier end's final model and episodes after its timesteps, out of the new
-/// end's way (the final episodes first: model.safetensors says the end is still there).
 /// Refuses a progress log that does not hold exactly the updates 1 to `updates` (the
 /// checkpoint's) once cut back to them: rows cut off or edited away would leave a gap that the
 /// resumed run continues past.
@@ -511,6 +509,8 @@ fn check_no_lost_checkpoint(dir: &Path, cfg: &Config) -> Result<()> {
     }
 }
 
+/// Renames the earlier end's final model and episodes after its timesteps, out of the new
+/// end's way (the final episodes first: model.safetensors says the end is still there).
 fn retire_end(dir: &Path, timesteps: u64) -> Result<()> {
     for (name, ext) in [("final_episodes", "csv"), ("model", "safetensors")] {
         let from = dir.join(format!("{name}.{ext}"));

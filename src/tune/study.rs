@@ -146,8 +146,6 @@ impl Study {
         self.storage.trials(self.study_id)
     }
 
-    /// Enqueues one trial per `[[trial]]` table (or the file's top-level keys as one trial):
-    /// `"ppo.actor_lr" = 3e-4`, values as in the config.
     /// Enqueues trials that [`enqueued_trials`] read.
     pub fn enqueue(&mut self, trials: &[serde_json::Map<String, Value>]) -> Result<Vec<u64>> {
         trials
@@ -157,9 +155,10 @@ impl Study {
     }
 }
 
-/// The trials of an `--enqueue` TOML file (`"ppo.actor_lr" = 3e-4`, or `[[trial]]` tables) as
-/// fixed parameters, each checked against the space; reads nothing else, so that a bad file is
-/// refused before the study is opened.
+/// The trials of an `--enqueue` TOML file as fixed parameters, each checked against the space:
+/// one trial per `[[trial]]` table, or the file's top-level keys as one (`"ppo.actor_lr" =
+/// 3e-4`, values as in the config). Reads nothing else, so that a bad file is refused before
+/// the study is opened.
 pub fn enqueued_trials(
     tune: &TuneConfig,
     path: &Path,
@@ -205,14 +204,12 @@ pub fn enqueued_trials(
 /// other bounds or choices, one the space lacks, or one missing): their values cannot be
 /// compared with new ones, and the best trials' configs could not be written.
 fn check_same_space(opts: &StudyOptions, space: &[Param], trials: &[TrialRecord]) -> Result<()> {
-    let refuse = |number: u64, what: String| {
-        Error::Storage {
+    let refuse = |number: u64, what: String| Error::Storage {
         at: opts.storage.to_string(),
         message: format!(
-            "study `{}` was sampled from another search space: trial {number} {what}; give this space its own --study",
-            opts.name
+            "study `{}` was sampled from another search space: trial {number} {what}; {}",
+            opts.name, "give this space its own --study"
         ),
-    }
     };
     for tr in trials.iter().filter(|t| !t.params.is_empty()) {
         for p in space {
