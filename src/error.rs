@@ -43,6 +43,13 @@ pub enum Error {
 }
 
 impl Error {
+    /// Whether the error is about a file or folder the run was given (a damaged checkpoint,
+    /// model or log, a folder that cannot be continued), as opposed to one that arose while it
+    /// ran (divergence, an environment's error, a full disk).
+    pub fn is_damaged_input(&self) -> bool {
+        matches!(self, Error::BadFile { .. } | Error::Usage(_))
+    }
+
     /// 2 for anything the user's input caused, 1 for failures at run time, 130 for a run the
     /// user stopped (128 + SIGINT, as a shell reports it).
     pub fn exit_code(&self) -> u8 {

@@ -436,5 +436,36 @@ fn a_run_folder_of_another_config_is_refused_not_reused() {
         "{err}"
     );
     assert!(std::fs::read(out.join("runs.csv")).unwrap() == before);
+    // Refused with more seeds, it does not add them to sweep.toml either.
+    let spec = std::fs::read(out.join("sweep.toml")).unwrap();
+    assert_eq!(eval(&cfg, &out, &["--seeds", "3"]).status.code(), Some(2));
+    assert!(std::fs::read(out.join("sweep.toml")).unwrap() == spec);
+    assert!(!out.join("base/seed1").exists());
+    // The same damaged folder through a study (`--storage`): refused the same way, exit 2,
+    // the summary files as they were.
+    std::fs::write(&run_cfg, &text0).unwrap();
+    std::fs::write(out.join("base/seed0/model.safetensors"), b"junk").unwrap();
+    std::fs::write(out.join("base/seed0/checkpoint.safetensors"), b"junk").unwrap();
+    std::fs::remove_file(out.join("base/seed0/test_episodes.csv")).unwrap();
+    let db = dir.join("study.db");
+    let o = eval(
+        &cfg,
+        &out,
+        &[
+            "--seeds",
+            "1",
+            "--storage",
+            db.to_str().unwrap(),
+            "--study",
+            "s",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        err.contains("were refused") && err.contains("seed0"),
+        "{err}"
+    );
+    assert!(std::fs::read(out.join("runs.csv")).unwrap() == before);
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -986,7 +986,7 @@ fn a_damaged_run_folder_is_refused_on_resume_and_left_as_it_was() {
     for (run, needle) in [
         (&config, "another config.toml"),
         (&progress, "cannot be continued without a gap"),
-        (&lost, "checkpoint.safetensors is missing"),
+        (&lost, "checkpoint.safetensors: missing, but"),
     ] {
         let before = folder_bytes(run);
         let out = bin()

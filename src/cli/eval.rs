@@ -168,7 +168,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
 fn refuse_bad_input(failures: &[sweep::Failure], runs: usize) -> Result<()> {
     let bad: Vec<String> = failures
         .iter()
-        .filter(|f| f.exit_code == 2)
+        .filter(|f| f.damaged_input)
         .map(|f| format!("{} ({})", f.dir.display(), f.error))
         .collect();
     if bad.is_empty() {
@@ -220,11 +220,13 @@ fn plan_sweep(args: &EvalArgs, config: &Path) -> Result<(PathBuf, Vec<RunJob>)> 
         swap: args.swap.clone(),
         config: cfg.to_toml()?,
     };
-    let spec = spec.write_or_check(&dir)?;
+    // Every check before sweep.toml is written (a refused rerun must not add its seeds).
+    let spec = spec.merged(&dir)?;
     let jobs = spec.jobs(&cfg, &dir);
     for job in &jobs {
         check_run_config(job)?;
     }
+    spec.write(&dir)?;
     Ok((dir, jobs))
 }
 
@@ -411,7 +413,7 @@ fn queue_failures(q: &SweepQueue, dir: &Path, runs: &[RunJob]) -> Result<Vec<swe
     Ok(st
         .failed
         .into_iter()
-        .map(|(r, error)| sweep::Failure {
+        .map(|(r, error, damaged_input)| sweep::Failure {
             dir: runs
                 .iter()
                 .find(|j| j.variant == r.variant && j.seed == r.seed)
@@ -419,8 +421,7 @@ fn queue_failures(q: &SweepQueue, dir: &Path, runs: &[RunJob]) -> Result<Vec<swe
             variant: r.variant,
             seed: r.seed,
             error,
-            // A worker's error reaches the study as text; it counts as a failed run.
-            exit_code: 1,
+            damaged_input,
         })
         .collect())
 }

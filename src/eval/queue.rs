@@ -24,6 +24,9 @@ use crate::tune::storage::{Ask, Claimed, Heartbeat, Storage, TrialRecord, TrialS
 
 /// The trial system attribute that makes a trial a sweep run: `{"dir", "variant", "seed",
 /// "deterministic"}`.
+/// The user attribute of a failed run trial whose folder held damaged input.
+const DAMAGED_ATTR: &str = "damaged_input";
+
 pub const RUN_ATTR: &str = "crane_rl_sweep_run";
 
 /// Seconds between a running sweep trial's heartbeats, and the age after which a silent
@@ -73,8 +76,9 @@ pub struct Done {
 
 /// Where a sweep's trials stand.
 pub struct QueueStatus {
-    /// Runs that failed and were not redone, with the reason.
-    pub failed: Vec<(QueuedRun, String)>,
+    /// Runs that failed and were not redone, with the reason and whether it was damaged input
+    /// in the run's folder.
+    pub failed: Vec<(QueuedRun, String, bool)>,
     /// Runs still waiting or running.
     pub open: usize,
 }
@@ -185,6 +189,12 @@ impl SweepQueue {
         };
         let rel = Value::String(format!("{}/seed{}", run.variant, run.seed));
         self.storage.set_user_attr(c.trial_id, "run_dir", &rel)?;
+        if let Err(e) = &result {
+            if e.is_damaged_input() {
+                self.storage
+                    .set_user_attr(c.trial_id, DAMAGED_ATTR, &Value::Bool(true))?;
+            }
+        }
         self.storage
             .finish(c.trial_id, state, value, reason.as_deref())?;
         Ok(Done {
@@ -211,15 +221,16 @@ impl SweepQueue {
             .iter()
             .filter(|(t, _)| matches!(t.state, TrialState::Waiting | TrialState::Running))
             .count();
-        let mut failed: Vec<(QueuedRun, String)> = Vec::new();
+        let mut failed: Vec<(QueuedRun, String, bool)> = Vec::new();
         for (t, r) in &mine {
-            if t.state == TrialState::Fail && !ok(r) && !failed.iter().any(|(f, _)| f == r) {
+            if t.state == TrialState::Fail && !ok(r) && !failed.iter().any(|(f, ..)| f == r) {
                 let why = t
                     .user_attrs
                     .get("fail_reason")
                     .and_then(Value::as_str)
                     .unwrap_or("failed");
-                failed.push((r.clone(), why.to_owned()));
+                let damaged = t.user_attrs.get(DAMAGED_ATTR) == Some(&Value::Bool(true));
+                failed.push((r.clone(), why.to_owned(), damaged));
             }
         }
         Ok(QueueStatus { failed, open })

@@ -83,9 +83,10 @@ impl SweepSpec {
         jobs
     }
 
-    /// Writes `sweep.toml`, or checks that the folder's existing one trains the same config
-    /// (its seeds may differ: a rerun with more seeds extends the sweep).
-    pub fn write_or_check(&self, dir: &Path) -> Result<SweepSpec> {
+    /// This sweep checked against the folder's `sweep.toml`, if there is one: it must train the
+    /// same config (its seeds may differ: a rerun with more seeds extends the sweep, and the
+    /// result holds both). Nothing is written; [`SweepSpec::write`] does that.
+    pub fn merged(&self, dir: &Path) -> Result<SweepSpec> {
         let path = dir.join("sweep.toml");
         let mut spec = self.clone();
         if path.exists() {
@@ -103,11 +104,15 @@ impl SweepSpec {
                 }
             }
         }
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-        let text = toml::to_string(&spec)
-            .map_err(|e| Error::Runtime(format!("cannot write sweep.toml: {e}")))?;
-        write_atomic(&path, text.as_bytes())?;
         Ok(spec)
+    }
+
+    /// Writes the folder's `sweep.toml` (and the folder).
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let text = toml::to_string(self)
+            .map_err(|e| Error::Runtime(format!("cannot write sweep.toml: {e}")))?;
+        write_atomic(&dir.join("sweep.toml"), text.as_bytes())
     }
 }
 
@@ -299,8 +304,8 @@ pub struct Failure {
     pub seed: u64,
     pub dir: PathBuf,
     pub error: String,
-    /// The error's exit code: 2 when the run's input (a model, checkpoint or log file) was bad.
-    pub exit_code: u8,
+    /// Whether the run's folder held damaged input ([`Error::is_damaged_input`]).
+    pub damaged_input: bool,
 }
 
 /// Runs `jobs` on `threads` worker threads, one training per thread (each keeps its network
@@ -336,7 +341,7 @@ pub fn run_jobs(
                                 seed: job.seed,
                                 dir: job.dir.clone(),
                                 error: e.to_string(),
-                                exit_code: e.exit_code(),
+                                damaged_input: e.is_damaged_input(),
                             });
                         }
                     }

@@ -89,6 +89,12 @@ impl CsvLog {
             .and_then(|()| self.file.flush())
             .map_err(|e| Error::io(&self.path, e))
     }
+
+    /// Makes the rows written so far durable: called before each checkpoint, so a machine
+    /// that crashes after one cannot leave it without the rows that came before it.
+    pub fn sync(&self) -> Result<()> {
+        self.file.sync_data().map_err(|e| Error::io(&self.path, e))
+    }
 }
 
 /// A log's text with the header and the rows whose integer column `col` is at most `limit`,

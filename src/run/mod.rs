@@ -367,6 +367,8 @@ impl Trainer {
                 || control == Control::Stop
                 || interrupted
             {
+                self.progress.sync()?;
+                self.evals.sync()?;
                 self.checkpoint()?
                     .save(&self.dir.join("checkpoint.safetensors"))?;
             }

@@ -123,9 +123,6 @@ impl Trainer {
             true => (cfg, None),
             false => extension(dir, &cfg, overrides, &standing)?,
         };
-        if standing.earlier_end_left {
-            retire_end(dir, reached)?;
-        }
         let Some(ck) = ck else {
             check_no_lost_checkpoint(dir, &cfg)?;
             if !overrides.is_empty() {
@@ -136,6 +133,11 @@ impl Trainer {
             return Self::from_scratch(cfg, dir);
         };
         let mut t = Self::continued(cfg, dir, &ck, &ckpt_path)?;
+        // Only now that nothing can refuse the folder (an extension stopped before it moved the
+        // earlier end's files out of the way: they go now).
+        if standing.earlier_end_left {
+            retire_end(dir, reached)?;
+        }
         if let Some(score) = end_score {
             t.count_earlier_end(score)?;
         }
@@ -480,7 +482,7 @@ fn check_one_row_per_update(path: &Path, kept: &str, updates: u64) -> Result<()>
         false => Err(Error::BadFile {
             path: path.into(),
             message: format!(
-                "the checkpoint is at update {updates}, but this log holds {} rows up to it, not one for each update 1 to {updates}; it was cut or edited, and the run cannot be continued without a gap",
+                "the checkpoint is at update {updates}, but this log holds {} rows up to it, not one for each update 1 to {updates}; rows are missing, and the run cannot be continued without a gap",
                 logged.len()
             ),
         }),
@@ -500,12 +502,14 @@ fn check_no_lost_checkpoint(dir: &Path, cfg: &Config) -> Result<()> {
     let rows = kept.lines().skip(1).count() as u64;
     match rows <= cfg.train.checkpoint_every {
         true => Ok(()),
-        false => Err(Error::usage(format!(
-            "{} is missing, but {} logs {rows} updates (a checkpoint is written every {} updates); the run cannot be continued: start it again with another --out",
-            dir.join("checkpoint.safetensors").display(),
-            path.display(),
-            cfg.train.checkpoint_every
-        ))),
+        false => Err(Error::BadFile {
+            path: dir.join("checkpoint.safetensors"),
+            message: format!(
+                "missing, but {} logs {rows} updates (a checkpoint is written every {} updates); the run cannot be continued: remove its folder (or choose another --out) to train it again",
+                path.display(),
+                cfg.train.checkpoint_every
+            ),
+        }),
     }
 }
 

@@ -686,8 +686,8 @@ impl Storage {
         Ok(id)
     }
 
-    /// Every trial of a study, in number order.
-    /// Whether the file holds a study of this name (nothing is created).
+    /// Whether the storage holds a study of this name; unlike [`Storage::study`], this makes
+    /// none (an empty file or database was given Optuna's schema when it was opened).
     pub fn has_study(&self, name: &str) -> Result<bool> {
         let found = self
             .db
@@ -700,6 +700,7 @@ impl Storage {
         Ok(found.is_some())
     }
 
+    /// Every trial of a study, in number order.
     pub fn trials(&self, study: i64) -> Result<Vec<TrialRecord>> {
         load_trials(&mut self.db.borrow_mut(), study).map_err(|e| self.err(e))
     }
