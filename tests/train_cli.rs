@@ -989,15 +989,7 @@ fn a_damaged_run_folder_is_refused_on_resume_and_left_as_it_was() {
         (&lost, "checkpoint.safetensors: missing, but"),
     ] {
         let before = folder_bytes(run);
-        let out = bin()
-            .args(["train", "--no-progress", "--resume"])
-            .arg(run)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr).into_owned();
-        assert_eq!(out.status.code(), Some(2), "{}", text(&out));
-        assert_eq!(err.lines().count(), 1, "{err}");
-        assert!(err.contains(needle), "{err} lacks {needle}");
+        refused(&["--resume".as_ref(), run.as_os_str()], &[needle]);
         assert!(
             folder_bytes(run) == before,
             "the refused resume wrote in {run:?}"

@@ -185,18 +185,12 @@ fn serde_error(origin: &Origin, prefix: &str, e: &toml::de::Error) -> Error {
     let msg = format!("{at}: {msg}");
     // An unknown key that an override wrote, or wrote inside (`--set nope.x=1` makes the
     // unknown table `nope`): the override is to blame, not the file.
-    let inside = format!("{key}.");
-    if let Some(o) = (unknown.is_some())
-        .then(|| {
-            origin
-                .overrides
-                .iter()
-                .rev()
-                .find(|o| override_key(o).starts_with(&inside))
-        })
-        .flatten()
-    {
-        return Error::Usage(format!("--set {o}: {msg}"));
+    if unknown.is_some() {
+        let inside = format!("{key}.");
+        let wrote_inside = |o: &&String| override_key(o).starts_with(&inside);
+        if let Some(o) = origin.overrides.iter().rev().find(wrote_inside) {
+            return Error::Usage(format!("--set {o}: {msg}"));
+        }
     }
     origin.error(Some(&key), msg)
 }

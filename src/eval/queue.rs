@@ -24,10 +24,10 @@ use crate::tune::storage::{Ask, Claimed, Heartbeat, Storage, TrialRecord, TrialS
 
 /// The trial system attribute that makes a trial a sweep run: `{"dir", "variant", "seed",
 /// "deterministic"}`.
+pub const RUN_ATTR: &str = "crane_rl_sweep_run";
+
 /// The user attribute of a failed run trial whose folder held damaged input.
 const DAMAGED_ATTR: &str = "damaged_input";
-
-pub const RUN_ATTR: &str = "crane_rl_sweep_run";
 
 /// Seconds between a running sweep trial's heartbeats, and the age after which a silent
 /// one is failed and re-queued.
