@@ -97,7 +97,14 @@ fn bad_spaces_and_storage_files_are_refused_before_any_trial() {
 #[test]
 fn a_killed_study_run_again_reaches_exactly_the_requested_trials() {
     let dir = tmp("tune-kill");
+    // Trials four times the usual budget, so that one lasts long past the moment it is seen.
     let cfg = tiny(&dir, SPACE);
+    let base = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(
+        &cfg,
+        base.replace("total_timesteps = 4096", "total_timesteps = 16384"),
+    )
+    .unwrap();
     let out = dir.join("study");
     let cmd = |trials: &str| {
         let mut c = bin();
@@ -112,16 +119,16 @@ fn a_killed_study_run_again_reaches_exactly_the_requested_trials() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    // Kill it while trial 1 trains.
+    // Kill it while trial 1 trains: at once when its log appears (a wait after it let the
+    // trials finish first on a fast machine).
     let t0 = Instant::now();
     while !out.join("trials/0001/progress.csv").exists() {
         assert!(
             t0.elapsed() < Duration::from_secs(120),
             "trial 1 never started"
         );
-        std::thread::sleep(Duration::from_millis(50));
+        std::thread::sleep(Duration::from_millis(5));
     }
-    std::thread::sleep(Duration::from_millis(300));
     child.kill().unwrap();
     child.wait().unwrap();
     let (done, _, states) = study(&out.join("study.db"), "s");
