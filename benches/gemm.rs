@@ -53,13 +53,20 @@ fn clock_ghz() -> Option<f64> {
 /// Vector FMAs per second when nothing waits on anything: independent accumulators, enough to
 /// cover two FMA units' 4-cycle latency (8) twice, few enough to stay in registers (16 zmm of
 /// 32, 12 ymm of 16; 24 zmm spilled ten accumulators to the stack and measured 1–2 G/s).
+///
+/// Every accumulator reaches the result, and each starts from its own value hidden from the
+/// compiler. Until 2026-12-18 the AVX2 probe stored its twelve accumulators one over the other
+/// and kept only the last: LLVM dropped the other eleven chains, and the probe read 12 FMAs per
+/// FMA latency, 2.4 times an AMD EPYC's real rate (the AVX-512 probe reduced all sixteen and
+/// was right).
 #[cfg(target_arch = "x86_64")]
 fn fma_per_s(isa: Isa) -> f64 {
     use std::arch::x86_64::*;
     const ITERS: usize = 2_000_000;
+    let starts: [f32; 16] = black_box(std::array::from_fn(|i| 1.0 + i as f32 / 64.0));
     #[target_feature(enable = "avx512f")]
-    unsafe fn zmm(n: usize) -> f32 {
-        let mut acc = [_mm512_set1_ps(1.0); 16];
+    unsafe fn zmm(n: usize, starts: &[f32; 16]) -> f32 {
+        let mut acc: [__m512; 16] = std::array::from_fn(|i| _mm512_set1_ps(starts[i]));
         let (x, y) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
         for _ in 0..n {
             for a in acc.iter_mut() {
@@ -69,28 +76,29 @@ fn fma_per_s(isa: Isa) -> f64 {
         acc.iter().map(|&a| _mm512_reduce_add_ps(a)).sum()
     }
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn ymm(n: usize) -> f32 {
-        let mut acc = [_mm256_set1_ps(1.0); 12];
+    unsafe fn ymm(n: usize, starts: &[f32; 16]) -> f32 {
+        let mut acc: [__m256; 12] = std::array::from_fn(|i| _mm256_set1_ps(starts[i]));
         let (x, y) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));
         for _ in 0..n {
             for a in acc.iter_mut() {
                 *a = _mm256_fmadd_ps(*a, x, y);
             }
         }
-        let mut out = [0f32; 8];
+        let (mut out, mut sum) = ([0f32; 8], 0.0);
         for a in acc {
             _mm256_storeu_ps(out.as_mut_ptr(), a);
+            sum += out.iter().sum::<f32>();
         }
-        out.iter().sum()
+        sum
     }
-    let (per_iter, run): (f64, fn(usize) -> f32) = match isa {
+    let (per_iter, run): (f64, fn(usize, &[f32; 16]) -> f32) = match isa {
         // SAFETY: only called for paths `Isa::available` lists.
-        Isa::Avx512 => (16.0, |n| unsafe { zmm(n) }),
-        Isa::Avx2Fma => (12.0, |n| unsafe { ymm(n) }),
+        Isa::Avx512 => (16.0, |n, s| unsafe { zmm(n, s) }),
+        Isa::Avx2Fma => (12.0, |n, s| unsafe { ymm(n, s) }),
         Isa::Portable => return 0.0,
     };
     let s = time(|| {
-        black_box(run(black_box(ITERS / 20)));
+        black_box(run(black_box(ITERS / 20), &starts));
     });
     per_iter * (ITERS / 20) as f64 / s
 }
