@@ -91,7 +91,8 @@ fn fma_per_s(isa: Isa) -> f64 {
         }
         sum
     }
-    let (per_iter, run): (f64, fn(usize, &[f32; 16]) -> f32) = match isa {
+    type Probe = fn(usize, &[f32; 16]) -> f32;
+    let (per_iter, run): (f64, Probe) = match isa {
         // SAFETY: only called for paths `Isa::available` lists.
         Isa::Avx512 => (16.0, |n, s| unsafe { zmm(n, s) }),
         Isa::Avx2Fma => (12.0, |n, s| unsafe { ymm(n, s) }),

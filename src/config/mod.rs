@@ -325,6 +325,15 @@ mod tests {
             e.contains("line 5") && e.contains("gamma = 1.5") && e.contains("[0, 1]"),
             "{e}"
         );
+        // An integer TOML cannot hold: toml's message names no key, ours adds it.
+        let e = err(
+            "[env]\nid = \"lunar\"\n[train]\ntotal_timesteps = 18446744073709551615\n",
+            &[],
+        );
+        assert!(
+            e.contains("line 4") && e.contains("`total_timesteps`"),
+            "{e}"
+        );
         let e = err("[env]\nid = \"moon\"\n", &[]);
         assert!(
             e.contains("line 2") && e.contains("moon") && e.contains("lunar, crane"),

@@ -140,15 +140,27 @@ pub fn parse(path: &Path, text: &str, overrides: &[String]) -> Result<Config> {
     Ok(cfg)
 }
 
-/// A file that is not TOML: the parser's message at its line.
+/// A file that is not TOML: the parser's message at its line, with the key that line sets
+/// when it sets one (toml's messages for a bad value, such as an integer too large, name none).
 fn syntax_error(origin: &Origin, e: &toml::de::Error) -> Error {
-    let line = e.span().map(|s| {
-        origin.text[..s.start.min(origin.text.len())]
-            .matches('\n')
-            .count()
-            + 1
+    let at = e.span().map(|s| s.start.min(origin.text.len()));
+    let line = at.map(|a| origin.text[..a].matches('\n').count() + 1);
+    let key = at.and_then(|a| {
+        let start = origin.text[..a].rfind('\n').map_or(0, |i| i + 1);
+        let (key, _) = origin.text[start..].split_once('=')?;
+        let key = key.trim();
+        let plain = !key.is_empty()
+            && key
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "_-.\" ".contains(c));
+        plain.then(|| key.to_string())
     });
-    origin.file_error(line, e.message().trim().to_string())
+    let msg = e.message().trim();
+    let msg = match key {
+        Some(k) if !msg.contains(&k) => format!("`{k}`: {msg}"),
+        _ => msg.to_string(),
+    };
+    origin.file_error(line, msg)
 }
 
 /// A value of the wrong type or an unknown key, found while typing the merged table. `prefix`
