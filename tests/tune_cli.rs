@@ -26,6 +26,25 @@ fn study(db: &Path, name: &str) -> (usize, Vec<u64>, Vec<TrialState>) {
     )
 }
 
+/// `crane-rl tune --trials 2 ARGS --config CFG --out OUT` must exit 2 with one line that
+/// contains `want`, and write no study folder.
+fn refused(cfg: &Path, args: &[&str], out: &Path, want: &str) {
+    let o = bin()
+        .args(["tune", "--trials", "2"])
+        .args(args)
+        .arg("--config")
+        .arg(cfg)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert_eq!(o.status.code(), Some(2), "{want}: {}", text(&o));
+    assert!(err.contains(want), "{want}: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(!out.exists(), "{want}: something was written");
+}
+
 #[test]
 fn bad_spaces_and_storage_files_are_refused_before_any_trial() {
     let dir = tmp("tune-bad");
@@ -38,60 +57,32 @@ fn bad_spaces_and_storage_files_are_refused_before_any_trial() {
         ("\"policy.actor_hidden\" = { type = \"categorical\", choices = [] }\n", "choices is empty"),
     ];
     for (i, (params, want)) in cases.iter().enumerate() {
-        let out_dir = dir.join(format!("study{i}"));
-        let o = bin()
-            .args(["tune", "--trials", "2", "--config"])
-            .arg(tiny(&dir, params))
-            .arg("--out")
-            .arg(&out_dir)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr).to_string();
-        assert_eq!(o.status.code(), Some(2), "{params}: {}", text(&o));
-        assert!(err.contains(want), "{params}: {err}");
-        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-        assert!(!out_dir.exists(), "{params}: something was written");
+        let out = dir.join(format!("study{i}"));
+        refused(&tiny(&dir, params), &[], &out, want);
     }
+    // A misspelt [tune] beside its [tune.params] is named, not blamed on the [tune] it emptied.
+    let cfg = tiny(&dir, SPACE);
+    let body = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, body.replace("[tune]\n", "[tunez]\n")).unwrap();
+    refused(&cfg, &[], &dir.join("tunez-study"), "unknown field `tunez`");
     let junk = dir.join("junk.db");
     std::fs::write(
         &junk,
         "this is not an SQLite database, it is a text file of some length",
     )
     .unwrap();
-    let o = bin()
-        .args(["tune", "--trials", "2", "--config"])
-        .arg(tiny(&dir, SPACE))
-        .arg("--storage")
-        .arg(&junk)
-        .arg("--out")
-        .arg(dir.join("junk-study"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr).to_string();
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(err.contains("not an Optuna study"), "{err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-    assert!(!dir.join("junk-study").exists());
+    let cfg = tiny(&dir, SPACE);
+    let storage = ["--storage", junk.to_str().unwrap()];
+    refused(
+        &cfg,
+        &storage,
+        &dir.join("junk-study"),
+        "not an Optuna study",
+    );
     // --set reaches the training config only; a [tune] key says where the budget is set.
-    let o = bin()
-        .args([
-            "tune",
-            "--trials",
-            "2",
-            "--set",
-            "tune.total_timesteps=512",
-            "--config",
-        ])
-        .arg(tiny(&dir, SPACE))
-        .arg("--out")
-        .arg(dir.join("set-study"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr).to_string();
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(err.contains("--set train.total_timesteps=N"), "{err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-    assert!(!dir.join("set-study").exists());
+    let set = ["--set", "tune.total_timesteps=512"];
+    let want = "--set train.total_timesteps=N";
+    refused(&cfg, &set, &dir.join("set-study"), want);
 }
 
 #[test]

@@ -231,15 +231,24 @@ pub fn load(path: &Path, sets: &[String]) -> Result<(TuneFile, Config)> {
     let mut table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| bad(e.message().trim().to_string()))?;
-    let raw = table
-        .remove("tune")
-        .ok_or_else(|| bad("no [tune] table: add one with metric, direction and params".into()))?;
-    let raw = raw
-        .as_table()
-        .ok_or_else(|| bad("`tune` must be a table".into()))?;
-    let tune = parse_tune(raw).map_err(|m| bad(format!("[tune] {m}")))?;
+    let raw = table.remove("tune");
     let train_text =
         blank_tune(&text).unwrap_or_else(|| toml::to_string(&table).unwrap_or_default());
+    // When [tune] is wrong, a fault of the training config's comes first: a misspelt table
+    // (`[tunez]` beside a `[tune.params]`) is then named as such, rather than blamed on the
+    // [tune] it left without keys.
+    let tune = raw
+        .ok_or_else(|| bad("no [tune] table: add one with metric, direction and params".into()))
+        .and_then(|raw| {
+            let raw = raw
+                .as_table()
+                .ok_or_else(|| bad("`tune` must be a table".into()))?;
+            parse_tune(raw).map_err(|m| bad(format!("[tune] {m}")))
+        })
+        .map_err(|e| match crate::config::parse(path, &train_text, &[]) {
+            Err(train @ Error::BadFile { .. }) => train,
+            _ => e,
+        })?;
     if let Some(s) = sets.iter().find(|s| s.trim_start().starts_with("tune.")) {
         return Err(Error::usage(format!(
             "--set {s}: --set changes the training config, not the [tune] table; the trials' \
