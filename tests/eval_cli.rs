@@ -256,10 +256,11 @@ fn a_corrupt_run_is_named_while_the_others_are_scored() {
         .replace("seed = 0", "seed = 1");
     std::fs::write(bad.join("config.toml"), text1).unwrap();
     std::fs::write(bad.join("checkpoint.safetensors"), b"not a checkpoint").unwrap();
-    let summary = |name: &str| std::fs::read(out.join(name)).unwrap();
-    let before: Vec<Vec<u8>> = ["runs.csv", "summary.csv", "summary.md", "episodes.csv"]
-        .map(summary)
-        .into();
+    let summaries = || {
+        ["runs.csv", "summary.csv", "summary.md", "episodes.csv"]
+            .map(|name| std::fs::read(out.join(name)).unwrap())
+    };
+    let before = summaries();
     let o = eval(&cfg, &out, &["--seeds", "3"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     let err = String::from_utf8_lossy(&o.stderr);
@@ -271,9 +272,7 @@ fn a_corrupt_run_is_named_while_the_others_are_scored() {
         "{err}"
     );
     assert!(out.join("base/seed2/test_episodes.csv").exists());
-    let after: Vec<Vec<u8>> = ["runs.csv", "summary.csv", "summary.md", "episodes.csv"]
-        .map(summary)
-        .into();
+    let after = summaries();
     assert!(before == after, "the summary files were rewritten");
     // Fixed (the damaged folder removed), the sweep trains seed 1 and sums up all three.
     std::fs::remove_dir_all(&bad).unwrap();
@@ -282,6 +281,37 @@ fn a_corrupt_run_is_named_while_the_others_are_scored() {
     let runs = csv_rows(&out.join("runs.csv"));
     let seeds: std::collections::BTreeSet<&str> = runs[1..].iter().map(|r| r[3].as_str()).collect();
     assert_eq!(seeds.into_iter().collect::<Vec<_>>(), ["0", "1", "2"]);
+    // A log cell that is not a number is refused, not summed up as NaN.
+    let progress = out.join("base/seed0/progress.csv");
+    let log = std::fs::read_to_string(&progress).unwrap();
+    let kl = log
+        .lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|c| c == "approx_kl");
+    let damaged: Vec<String> = log
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            let mut cells: Vec<&str> = l.split(',').collect();
+            if i == 1 {
+                cells[kl.unwrap()] = "garbage";
+            }
+            cells.join(",")
+        })
+        .collect();
+    std::fs::write(&progress, damaged.join("\n") + "\n").unwrap();
+    let before = summaries();
+    let o = eval(&cfg, &out, &["--seeds", "3"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("progress.csv: line 2: `approx_kl` is not a number"),
+        "{err}"
+    );
+    let after = summaries();
+    assert!(before == after, "the summary files were rewritten");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

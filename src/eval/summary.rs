@@ -14,60 +14,9 @@ use std::path::Path;
 use super::stats;
 use super::sweep::RunJob;
 use crate::config::{Config, EnvConfig};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::run::files::write_atomic;
-
-/// One CSV file as rows of named columns.
-struct Table {
-    header: Vec<String>,
-    rows: Vec<Vec<String>>,
-}
-
-impl Table {
-    fn read(path: &Path) -> Result<Table> {
-        let bad = |message: String| Error::BadFile {
-            path: path.into(),
-            message,
-        };
-        let mut r = csv::Reader::from_path(path).map_err(|e| bad(e.to_string()))?;
-        let header = r
-            .headers()
-            .map_err(|e| bad(e.to_string()))?
-            .iter()
-            .map(String::from)
-            .collect();
-        let mut rows = Vec::new();
-        for rec in r.records() {
-            rows.push(
-                rec.map_err(|e| bad(e.to_string()))?
-                    .iter()
-                    .map(String::from)
-                    .collect(),
-            );
-        }
-        Ok(Table { header, rows })
-    }
-
-    fn col(&self, path: &Path, name: &str) -> Result<usize> {
-        self.header
-            .iter()
-            .position(|h| h == name)
-            .ok_or_else(|| Error::BadFile {
-                path: path.into(),
-                message: format!("no `{name}` column"),
-            })
-    }
-
-    /// Column `name` as numbers (an empty cell or `nan` is NaN).
-    fn nums(&self, path: &Path, name: &str) -> Result<Vec<f64>> {
-        let c = self.col(path, name)?;
-        Ok(self
-            .rows
-            .iter()
-            .map(|r| r.get(c).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN))
-            .collect())
-    }
-}
+use crate::run::table::Table;
 
 /// The control period of the environment (s), for completion times in seconds.
 fn dt_s(cfg: &Config) -> f64 {
@@ -119,18 +68,18 @@ fn training_facts(job: &RunJob) -> Result<TrainingFacts> {
     } else {
         "return_mean"
     };
-    let finals = ev.nums(&ev_path, "final")?;
-    let scores = ev.nums(&ev_path, metric)?;
+    let finals = ev.nums("final")?;
+    let scores = ev.nums(metric)?;
     let periodic: Vec<f64> = scores
         .iter()
         .zip(&finals)
         .filter(|(_, f)| **f == 0.0)
         .map(|(s, _)| *s)
         .collect();
-    let walls = ev.nums(&ev_path, "wall_s")?;
+    let walls = ev.nums("wall_s")?;
     let pr_path = job.dir.join("progress.csv");
     let pr = Table::read(&pr_path)?;
-    let kl = pr.nums(&pr_path, "approx_kl")?;
+    let kl = pr.nums("approx_kl")?;
     Ok(TrainingFacts {
         auc: mean_finite(&periodic),
         kl_mean: mean_finite(&kl),
@@ -139,7 +88,7 @@ fn training_facts(job: &RunJob) -> Result<TrainingFacts> {
             .copied()
             .filter(|v| !v.is_nan())
             .fold(f64::NAN, f64::max),
-        grad_var_mean: mean_finite(&pr.nums(&pr_path, "grad_var")?),
+        grad_var_mean: mean_finite(&pr.nums("grad_var")?),
         wall_s: walls.last().copied().unwrap_or(f64::NAN),
     })
 }
@@ -190,18 +139,14 @@ fn run_rows(job: &RunJob, episodes_out: &mut String) -> Result<Vec<RunRow>> {
     let facts = training_facts(job)?;
     let path = job.dir.join("test_episodes.csv");
     let t = Table::read(&path)?;
-    let (mc, oc, ac) = (
-        t.col(&path, "model")?,
-        t.col(&path, "mode")?,
-        t.col(&path, "action")?,
-    );
-    let ret = t.nums(&path, "return")?;
-    let len = t.nums(&path, "length")?;
-    let succ = t.nums(&path, "success")?;
-    let coll = t.nums(&path, "collision")?;
-    let wall = t.nums(&path, "wall_s")?;
+    let (mc, oc, ac) = (t.col("model")?, t.col("mode")?, t.col("action")?);
+    let ret = t.nums("return")?;
+    let len = t.nums("length")?;
+    let succ = t.nums("success")?;
+    let coll = t.nums("collision")?;
+    let wall = t.nums("wall_s")?;
     let mut groups: BTreeMap<(String, String, String), Vec<usize>> = BTreeMap::new();
-    for (i, r) in t.rows.iter().enumerate() {
+    for (i, (_, r)) in t.rows.iter().enumerate() {
         groups
             .entry((r[mc].clone(), r[oc].clone(), r[ac].clone()))
             .or_default()

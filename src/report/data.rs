@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::run::table::Table;
 
 /// The numeric columns of runs.csv, in its order.
 pub const RUN_METRICS: [&str; 14] = [
@@ -125,115 +126,23 @@ pub struct Sweep {
     pub actions: BTreeMap<(String, u64), Vec<ActionBin>>,
 }
 
-/// A CSV file read into rows of strings, with its header's column positions.
-struct Table {
-    path: PathBuf,
-    cols: BTreeMap<String, usize>,
-    /// (line number, fields)
-    rows: Vec<(usize, Vec<String>)>,
-}
-
-impl Table {
-    fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let bad = |message: String| Error::BadFile {
-            path: path.into(),
-            message,
-        };
-        let mut reader = csv::ReaderBuilder::new()
-            .has_headers(true)
-            .trim(csv::Trim::All)
-            .from_reader(text.as_bytes());
-        let header = reader
-            .headers()
-            .map_err(|e| bad(format!("header: {e}")))?
-            .clone();
-        if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
-            return Err(bad("empty file, expected a CSV header".into()));
-        }
-        let cols = header
-            .iter()
-            .enumerate()
-            .map(|(i, c)| (c.to_string(), i))
-            .collect();
-        let mut rows = Vec::new();
-        for (i, rec) in reader.records().enumerate() {
-            let rec = rec.map_err(|e| bad(format!("line {}: {e}", i + 2)))?;
-            rows.push((i + 2, rec.iter().map(str::to_string).collect()));
-        }
-        Ok(Table {
-            path: path.into(),
-            cols,
-            rows,
-        })
+/// A row's `model` and `mode`, each one of its two values.
+fn cond(t: &Table, line: usize, row: &[String]) -> Result<Cond> {
+    let model = t.word(line, row, "model")?;
+    let mode = t.word(line, row, "mode")?;
+    if !matches!(model.as_str(), "final" | "best") {
+        return Err(t.bad(
+            line,
+            format!("`model` must be final or best, not {model:?}"),
+        ));
     }
-
-    fn bad(&self, line: usize, message: String) -> Error {
-        Error::BadFile {
-            path: self.path.clone(),
-            message: format!("line {line}: {message}"),
-        }
+    if !matches!(mode.as_str(), "deterministic" | "stochastic") {
+        return Err(t.bad(
+            line,
+            format!("`mode` must be deterministic or stochastic, not {mode:?}"),
+        ));
     }
-
-    /// Refuses a table that lacks any of these columns, even with no rows to read them from (a
-    /// damaged file must not pass as an empty one, its run silently left out of the figures).
-    fn require(&self, names: &[&str]) -> Result<()> {
-        names.iter().try_for_each(|n| self.col(n).map(|_| ()))
-    }
-
-    /// Column index, or an error naming the missing column.
-    fn col(&self, name: &str) -> Result<usize> {
-        self.cols.get(name).copied().ok_or_else(|| Error::BadFile {
-            path: self.path.clone(),
-            message: format!("no `{name}` column in the header"),
-        })
-    }
-
-    fn text<'a>(&self, row: &'a [String], col: usize) -> &'a str {
-        row.get(col).map(String::as_str).unwrap_or("")
-    }
-
-    /// A number; an empty field is NaN, anything else unparsable is an error.
-    fn num(&self, line: usize, row: &[String], name: &str) -> Result<f64> {
-        let s = self.text(row, self.col(name)?);
-        if s.is_empty() {
-            return Ok(f64::NAN);
-        }
-        s.parse::<f64>()
-            .map_err(|_| self.bad(line, format!("`{name}` is not a number: {s:?}")))
-    }
-
-    fn word(&self, line: usize, row: &[String], name: &str) -> Result<String> {
-        let s = self.text(row, self.col(name)?);
-        if s.is_empty() {
-            return Err(self.bad(line, format!("`{name}` is empty")));
-        }
-        Ok(s.to_string())
-    }
-
-    fn seed(&self, line: usize, row: &[String]) -> Result<u64> {
-        let s = self.text(row, self.col("seed")?);
-        s.parse::<u64>()
-            .map_err(|_| self.bad(line, format!("`seed` is not a whole number: {s:?}")))
-    }
-
-    fn cond(&self, line: usize, row: &[String]) -> Result<Cond> {
-        let model = self.word(line, row, "model")?;
-        let mode = self.word(line, row, "mode")?;
-        if !matches!(model.as_str(), "final" | "best") {
-            return Err(self.bad(
-                line,
-                format!("`model` must be final or best, not {model:?}"),
-            ));
-        }
-        if !matches!(mode.as_str(), "deterministic" | "stochastic") {
-            return Err(self.bad(
-                line,
-                format!("`mode` must be deterministic or stochastic, not {mode:?}"),
-            ));
-        }
-        Ok(Cond { model, mode })
-    }
+    Ok(Cond { model, mode })
 }
 
 fn read_runs(path: &Path) -> Result<Vec<RunRow>> {
@@ -248,8 +157,8 @@ fn read_runs(path: &Path) -> Result<Vec<RunRow>> {
             variant: t.word(*line, row, "variant")?,
             distribution: t.word(*line, row, "distribution")?,
             env: t.word(*line, row, "env")?,
-            seed: t.seed(*line, row)?,
-            cond: t.cond(*line, row)?,
+            seed: t.whole(*line, row, "seed")?,
+            cond: cond(&t, *line, row)?,
             metrics,
         });
     }
@@ -269,8 +178,8 @@ fn read_episodes(path: &Path) -> Result<Vec<EpisodeRow>> {
     for (line, row) in &t.rows {
         out.push(EpisodeRow {
             variant: t.word(*line, row, "variant")?,
-            seed: t.seed(*line, row)?,
-            cond: t.cond(*line, row)?,
+            seed: t.whole(*line, row, "seed")?,
+            cond: cond(&t, *line, row)?,
             length: t.num(*line, row, "length")?,
         });
     }
@@ -287,7 +196,7 @@ fn read_summary(path: &Path) -> Result<Vec<SummaryRow>> {
         }
         out.push(SummaryRow {
             variant: t.word(*line, row, "variant")?,
-            cond: t.cond(*line, row)?,
+            cond: cond(&t, *line, row)?,
             metric: t.word(*line, row, "metric")?,
             values,
         });
@@ -344,7 +253,7 @@ fn read_actions(path: &Path) -> Result<Vec<ActionBin>> {
             ));
         }
         out.push(ActionBin {
-            cond: t.cond(*line, row)?,
+            cond: cond(&t, *line, row)?,
             dim: dim as usize,
             low,
             high,

@@ -13,13 +13,15 @@
 //! state, the counters and each environment's replay cursor, and the logs are cut back to the
 //! checkpoint, so a killed and resumed run ends with the same files as an uninterrupted one
 //! (see `resume.rs`, which also extends a finished run). `weights.rs` holds the model files'
-//! format: written at the end and for the best model, read back as a [`TrainedPolicy`]. [`Trainer::stop_on`] stops a run at
+//! format: written at the end and for the best model, read back as a [`TrainedPolicy`]. [`table`]
+//! reads a run's CSV files back, for the sweeper's summary and for `report`. [`Trainer::stop_on`] stops a run at
 //! the next update with a checkpoint (Ctrl-C).
 
 pub mod checkpoint;
 pub mod files;
 mod logs;
 mod resume;
+pub mod table;
 mod weights;
 
 use logs::Window;
