@@ -65,6 +65,13 @@ fn bad_spaces_and_storage_files_are_refused_before_any_trial() {
     let body = std::fs::read_to_string(&cfg).unwrap();
     std::fs::write(&cfg, body.replace("[tune]\n", "[tunez]\n")).unwrap();
     refused(&cfg, &[], &dir.join("tunez-study"), "unknown field `tunez`");
+    // A training fault that a --set mends does not hide the [tune] one.
+    let cfg = tiny(&dir, SPACE);
+    let body = std::fs::read_to_string(&cfg).unwrap();
+    let body = body.replace("[ppo]\n", "[ppo]\ngamma = 1.5\n");
+    std::fs::write(&cfg, body.replace("\"return_mean\"", "\"return_men\"")).unwrap();
+    let set = ["--set", "ppo.gamma=0.99"];
+    refused(&cfg, &set, &dir.join("metric-study"), "[tune] metric");
     let junk = dir.join("junk.db");
     std::fs::write(
         &junk,
@@ -91,6 +98,7 @@ fn a_killed_study_run_again_reaches_exactly_the_requested_trials() {
     // Trials four times the usual budget, so that one lasts long past the moment it is seen.
     let cfg = tiny(&dir, SPACE);
     let base = std::fs::read_to_string(&cfg).unwrap();
+    assert!(base.contains("total_timesteps = 4096"), "{base}");
     std::fs::write(
         &cfg,
         base.replace("total_timesteps = 4096", "total_timesteps = 16384"),

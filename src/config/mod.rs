@@ -334,6 +334,14 @@ mod tests {
             e.contains("line 4") && e.contains("`total_timesteps`"),
             "{e}"
         );
+        // Not a key: a line inside a multi-line string or array.
+        let e = err("[env]\nid = \"\"\"\ntotal_timesteps = \\q\"\"\"\n", &[]);
+        assert!(
+            e.contains("line 3") && !e.contains("`total_timesteps`"),
+            "{e}"
+        );
+        let e = err("[policy]\nactor_hidden = [\n 64,\n gamma = 3,\n]\n", &[]);
+        assert!(e.contains("line 4") && !e.contains("`gamma`"), "{e}");
         let e = err("[env]\nid = \"moon\"\n", &[]);
         assert!(
             e.contains("line 2") && e.contains("moon") && e.contains("lunar, crane"),

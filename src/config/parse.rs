@@ -145,22 +145,28 @@ pub fn parse(path: &Path, text: &str, overrides: &[String]) -> Result<Config> {
 fn syntax_error(origin: &Origin, e: &toml::de::Error) -> Error {
     let at = e.span().map(|s| s.start.min(origin.text.len()));
     let line = at.map(|a| origin.text[..a].matches('\n').count() + 1);
-    let key = at.and_then(|a| {
-        let start = origin.text[..a].rfind('\n').map_or(0, |i| i + 1);
-        let (key, _) = origin.text[start..].split_once('=')?;
-        let key = key.trim();
-        let plain = !key.is_empty()
-            && key
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || "_-.\" ".contains(c));
-        plain.then(|| key.to_string())
-    });
+    let key = at.and_then(|a| line_key(origin.text, a));
     let msg = e.message().trim();
     let msg = match key {
-        Some(k) if !msg.contains(&k) => format!("`{k}`: {msg}"),
+        Some(k) if !msg.contains(&format!("`{k}`")) => format!("`{k}`: {msg}"),
         _ => msg.to_string(),
     };
     origin.file_error(line, msg)
+}
+
+/// The bare key set on the line holding byte `at`, if that line starts a `key = value`: the
+/// text before it must read as TOML on its own (else the line lies inside a multi-line string
+/// or array, and what precedes its `=` is no key).
+fn line_key(text: &str, at: usize) -> Option<String> {
+    let start = text.get(..at)?.rfind('\n').map_or(0, |i| i + 1);
+    let (key, _) = text[start..].split_once('=')?;
+    let key = key.trim();
+    let bare = !key.is_empty()
+        && key
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "_-. ".contains(c));
+    let fresh = text[..start].parse::<toml::Table>().is_ok();
+    (bare && fresh).then(|| key.to_string())
 }
 
 /// A value of the wrong type or an unknown key, found while typing the merged table. `prefix`

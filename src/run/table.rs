@@ -89,8 +89,10 @@ impl Table {
             .map_err(|_| self.bad(line, format!("`{name}` is not a number: {s:?}")))
     }
 
-    /// Column `name` of every row as numbers, as [`Table::num`] reads each.
+    /// Column `name` of every row as numbers, as [`Table::num`] reads each; a missing column
+    /// is an error even when there are no rows.
     pub fn nums(&self, name: &str) -> Result<Vec<f64>> {
+        self.col(name)?;
         self.rows
             .iter()
             .map(|(line, row)| self.num(*line, row, name))
@@ -151,6 +153,15 @@ mod tests {
             .map(|e| e.to_string())
             .unwrap_or_default();
         assert!(e.contains("line 2"), "a short row is refused: {e}");
+        let e = table("junk\n")
+            .unwrap()
+            .nums("approx_kl")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("no `approx_kl` column"),
+            "a header alone is checked too: {e}"
+        );
         let e = table("").err().map(|e| e.to_string()).unwrap_or_default();
         assert!(e.contains("empty file"), "{e}");
     }
