@@ -228,15 +228,16 @@ pub fn load(path: &Path, sets: &[String]) -> Result<(TuneFile, Config)> {
         path: path.to_path_buf(),
         message: m,
     };
+    if let Some(s) = sets.iter().find(|s| s.trim_start().starts_with("tune.")) {
+        return Err(Error::usage(format!(
+            "--set {s}: --set changes the training config, not the [tune] table; the trials' \
+             budget is --set train.total_timesteps=N"
+        )));
+    }
     let mut table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| bad(e.message().trim().to_string()))?;
     let raw = table.remove("tune");
-    let training_sets: Vec<String> = sets
-        .iter()
-        .filter(|s| !s.trim_start().starts_with("tune."))
-        .cloned()
-        .collect();
     let train_text =
         blank_tune(&text).unwrap_or_else(|| toml::to_string(&table).unwrap_or_default());
     // When [tune] is wrong, a fault of the training config's comes first: a misspelt table
@@ -250,18 +251,10 @@ pub fn load(path: &Path, sets: &[String]) -> Result<(TuneFile, Config)> {
                 .ok_or_else(|| bad("`tune` must be a table".into()))?;
             parse_tune(raw).map_err(|m| bad(format!("[tune] {m}")))
         })
-        .map_err(
-            |e| match crate::config::parse(path, &train_text, &training_sets) {
-                Err(train @ Error::BadFile { .. }) => train,
-                _ => e,
-            },
-        )?;
-    if let Some(s) = sets.iter().find(|s| s.trim_start().starts_with("tune.")) {
-        return Err(Error::usage(format!(
-            "--set {s}: --set changes the training config, not the [tune] table; the trials' \
-             budget is --set train.total_timesteps=N"
-        )));
-    }
+        .map_err(|e| match crate::config::parse(path, &train_text, sets) {
+            Err(train @ Error::BadFile { .. }) => train,
+            _ => e,
+        })?;
     let mut all: Vec<String> = tune.budget_override().into_iter().collect();
     all.extend_from_slice(sets);
     let cfg = crate::config::parse(path, &train_text, &all)?;

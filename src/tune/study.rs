@@ -207,8 +207,9 @@ fn check_same_space(opts: &StudyOptions, space: &[Param], trials: &[TrialRecord]
     let refuse = |number: u64, what: String| Error::Storage {
         at: opts.storage.to_string(),
         message: format!(
-            "study `{}` was sampled from another search space: trial {number} {what}; {}",
-            opts.name, "give this space its own --study"
+            "study `{}` was sampled from another search space: trial {number} {what}; give \
+             this space its own --study",
+            opts.name
         ),
     };
     for tr in trials.iter().filter(|t| !t.params.is_empty()) {
