@@ -206,3 +206,110 @@ fn crane_bad_action_files_exit_2_naming_the_row() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("missing.csv"));
 }
+
+/// `--critic` adds the model's value of every traced state, whoever acts: the same state (the
+/// reset of one seed) gets the same value under two controllers; a critic without a trace, a
+/// crane model on the lander and a damaged model file are refused.
+#[test]
+fn crane_trace_with_a_critic_adds_its_values() {
+    let dir = tmp("critic");
+    let run = dir.join("run");
+    let o = common::bin()
+        .args([
+            "train",
+            "--config",
+            "configs/crane-gaussian.toml",
+            "--no-progress",
+        ])
+        .args(["--out", run.to_str().unwrap()])
+        .args(["--set", "ppo.n_envs=2", "--set", "ppo.n_steps=32"])
+        .args(["--set", "ppo.batch_size=64", "--set", "ppo.n_epochs=1"])
+        .args([
+            "--set",
+            "train.total_timesteps=64",
+            "--set",
+            "train.eval_freq=0",
+        ])
+        .args(["--set", "train.final_eval_episodes=1"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", common::text(&o));
+    let model = run.join("model.safetensors");
+    let traced = |policy: &str, name: &str| {
+        let trace = dir.join(name);
+        let o = crane_rl(&[
+            "play",
+            "--env",
+            "crane",
+            "--policy",
+            policy,
+            "--seed",
+            "7",
+            "--episodes",
+            "2",
+            "--set",
+            "env.max_steps=40",
+            "--trace",
+            trace.to_str().unwrap(),
+            "--critic",
+            model.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let t = std::fs::read_to_string(&trace).unwrap();
+        let lines: Vec<String> = t.lines().map(String::from).collect();
+        assert!(lines[0].ends_with(",events,value"), "{}", lines[0]);
+        let values: Vec<f64> = lines[1..]
+            .iter()
+            .map(|l| l.rsplit(',').next().unwrap().parse().unwrap())
+            .collect();
+        assert!(values.iter().all(|v| v.is_finite()));
+        values
+    };
+    let scripted = traced("scripted", "scripted.csv");
+    let zero = traced("zero", "zero.csv");
+    assert_eq!(zero.len(), 41, "the start and 40 steps, each with a value");
+    assert_eq!(scripted[0], zero[0], "one state, one value");
+    assert!(
+        zero.iter().all(|&v| v == zero[0]),
+        "a crane at rest: one state"
+    );
+    assert_ne!(
+        scripted[0],
+        scripted[scripted.len() - 1],
+        "the states change, so do the values"
+    );
+
+    let trace = dir.join("refused.csv");
+    let junk = dir.join("junk.safetensors");
+    std::fs::write(&junk, b"junk").unwrap();
+    let o = crane_rl(&[
+        "play",
+        "--env",
+        "crane",
+        "--critic",
+        model.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "--critic needs --trace");
+    let o = crane_rl(&[
+        "play",
+        "--env",
+        "lunar",
+        "--trace",
+        trace.to_str().unwrap(),
+        "--critic",
+        model.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--critic"), "{}", stderr(&o));
+    let o = crane_rl(&[
+        "play",
+        "--env",
+        "crane",
+        "--trace",
+        trace.to_str().unwrap(),
+        "--critic",
+        junk.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(!trace.exists(), "nothing written on a refusal");
+}

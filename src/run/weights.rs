@@ -19,6 +19,7 @@ pub struct TrainedPolicy {
     pub config: Config,
     ppo: Ppo,
     obs_norm: ObsNormalizer,
+    obs_dim: usize,
 }
 
 impl TrainedPolicy {
@@ -55,6 +56,7 @@ impl TrainedPolicy {
             config,
             ppo,
             obs_norm,
+            obs_dim: od,
         })
     }
 
@@ -68,6 +70,14 @@ impl TrainedPolicy {
         histogram: Option<&mut eval::ActionHistogram>,
     ) -> Result<Vec<eval::EpisodeResult>> {
         eval::run_episodes(&self.ppo, env, &self.obs_norm, mode, set, range, histogram)
+    }
+
+    /// The critic's state values of `obs` (rows of the observation width; normalised as in
+    /// training).
+    pub fn values(&self, obs: &[f32]) -> Result<Vec<f32>> {
+        let mut x = obs.to_vec();
+        self.obs_norm.normalize(&mut x);
+        Ok(self.ppo.values(&x, obs.len() / self.obs_dim)?)
     }
 
     /// The deterministic action for one observation.

@@ -70,6 +70,12 @@ pub struct PlayArgs {
     /// Write a per-step trace CSV of the shown episode (the first unless --render-episode).
     #[arg(long)]
     pub trace: Option<PathBuf>,
+    /// Add a `value` column to --trace: the critic of this trained model (a run's
+    /// model.safetensors) at each state of the shown episode, whoever acts. Its units are the
+    /// rewards it was trained on (divided by the running return std if its config set
+    /// `normalize_reward`).
+    #[arg(long, value_name = "MODEL", requires = "trace")]
+    pub critic: Option<PathBuf>,
     /// Draw the shown episode: `.gif` animates it, `.svg` or `.png` is a still of the whole
     /// trajectory.
     #[arg(long)]
@@ -116,6 +122,26 @@ fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// The trained model `--policy` names, if it names a file.
+/// Refuses a trained model whose environment is not the one played, or whose observations
+/// differ in number (`flag` and `shown` name it in the message).
+fn check_fits(
+    flag: &str,
+    shown: &str,
+    m: &crate::run::TrainedPolicy,
+    env: &EnvConfig,
+) -> Result<()> {
+    let id = env.id();
+    let trained_on = m.config.env.make()?.observation_space().dim();
+    let here = env.make()?.observation_space().dim();
+    if m.config.env.id() != id || trained_on != here {
+        return Err(Error::usage(format!(
+            "{flag} {shown}: trained on --env {} with {trained_on} observations; this {id} has {here}",
+            m.config.env.id()
+        )));
+    }
+    Ok(())
+}
+
 fn trained(args: &PlayArgs) -> Result<Option<crate::run::TrainedPolicy>> {
     match &args.policy {
         Some(p) if p.ends_with(".safetensors") => {
@@ -171,6 +197,8 @@ struct Plan {
     options: ResetOptions,
     /// The episode the trace and the picture show.
     shown: u64,
+    /// `--critic`: the model whose values the trace adds.
+    critic: Option<crate::run::TrainedPolicy>,
     picture: Option<(PathBuf, render::Format)>,
 }
 
@@ -237,15 +265,7 @@ fn plan(args: &PlayArgs) -> Result<Plan> {
             Choice::Replay(actions::read(path, names)?)
         }
         (None, Some(m)) => {
-            let trained_on = m.config.env.make()?.observation_space().dim();
-            let here = env.make()?.observation_space().dim();
-            if m.config.env.id() != id || trained_on != here {
-                return Err(Error::usage(format!(
-                    "--policy {}: trained on --env {} with {trained_on} observations; this {id} has {here}",
-                    args.policy.as_deref().unwrap_or(""),
-                    m.config.env.id()
-                )));
-            }
+            check_fits("--policy", args.policy.as_deref().unwrap_or(""), &m, &env)?;
             Choice::Model(Box::new(m))
         }
         (None, None) => {
@@ -257,6 +277,14 @@ fn plan(args: &PlayArgs) -> Result<Plan> {
                 ))
             })?
         }
+    };
+    let critic = match &args.critic {
+        Some(path) => {
+            let m = crate::run::TrainedPolicy::load(path)?;
+            check_fits("--critic", &path.display().to_string(), &m, &env)?;
+            Some(m)
+        }
+        None => None,
     };
     let mut options = ResetOptions::default();
     if let Some(q) = &args.start {
@@ -270,28 +298,66 @@ fn plan(args: &PlayArgs) -> Result<Plan> {
         choice,
         options,
         shown,
+        critic,
         picture,
     })
 }
 
-/// Every episode, the shown one recorded if anything is to be written of it.
+/// Every episode, the shown one recorded if anything is to be written of it, and the
+/// critic's value of each of the shown episode's states (with --critic; else empty).
 fn episodes<E: crate::env::Env, R: Recorder<E>>(
     args: &PlayArgs,
     plan: &Plan,
     env: &mut E,
     crane_cfg: Option<&crate::env::crane::CraneConfig>,
-) -> Result<Vec<Played<R>>> {
+) -> Result<(Vec<Played<R>>, Vec<f32>)> {
     let record = args.trace.is_some() || plan.picture.is_some();
     let dim = env.action_space().dim();
     let mut played = Vec::new();
+    let mut states: Vec<f32> = Vec::new();
     for i in 0..args.episodes {
         let seed = args.seed + i;
         let mut controller = plan.choice.controller(seed, crane_cfg);
-        let act = |obs: &[f32], step: usize| controller.act(obs, step, dim);
         let shown = record && i == plan.shown;
-        played.push(episode::play(env, seed, &plan.options, act, shown)?);
+        let keep = shown && plan.critic.is_some();
+        let act = |obs: &[f32], step: usize| {
+            if keep {
+                states.extend_from_slice(obs);
+            }
+            controller.act(obs, step, dim)
+        };
+        let p = episode::play(env, seed, &plan.options, act, shown)?;
+        // The state after the last step: `act` saw it too unless the episode ended there.
+        if let (true, Some(last)) = (keep, p.last.as_ref().filter(|s| s.done())) {
+            states.extend_from_slice(&last.obs);
+        }
+        played.push(p);
     }
-    Ok(played)
+    let values = match &plan.critic {
+        Some(m) => m.values(&states)?,
+        None => Vec::new(),
+    };
+    Ok((played, values))
+}
+
+/// The trace with a `value` column: one value per state row, in order (the trace itself when
+/// there are none). A replay that ran out of rows before its first step has one state, as
+/// its trace has one row.
+fn with_values(trace: &str, values: &[f32]) -> String {
+    if values.is_empty() {
+        return trace.to_string();
+    }
+    let mut out = String::with_capacity(trace.len() + 12 * values.len());
+    let mut lines = trace.lines();
+    if let Some(header) = lines.next() {
+        out.push_str(header);
+        out.push_str(",value\n");
+    }
+    for (line, v) in lines.zip(values) {
+        out.push_str(line);
+        out.push_str(&format!(",{v}\n"));
+    }
+    out
 }
 
 pub fn run(args: &PlayArgs, out: &mut dyn std::io::Write) -> Result<()> {
@@ -299,11 +365,11 @@ pub fn run(args: &PlayArgs, out: &mut dyn std::io::Write) -> Result<()> {
     let (text, trace, recording) = match &plan.env {
         EnvConfig::Crane(c) => {
             let mut env = Crane::new(c.clone())?;
-            let mut played = episodes(args, &plan, &mut env, Some(c))?;
+            let (mut played, values) = episodes(args, &plan, &mut env, Some(c))?;
             let rec = played
                 .get_mut(plan.shown as usize)
                 .and_then(|p| p.recording.take());
-            let trace = rec.as_ref().map(crane::trace);
+            let trace = rec.as_ref().map(|r| with_values(&crane::trace(r), &values));
             (
                 crane::report(&played, args.format),
                 trace,
@@ -312,11 +378,11 @@ pub fn run(args: &PlayArgs, out: &mut dyn std::io::Write) -> Result<()> {
         }
         EnvConfig::Lunar(c) => {
             let mut env = LunarLander::new(c.clone())?;
-            let mut played = episodes(args, &plan, &mut env, None)?;
+            let (mut played, values) = episodes(args, &plan, &mut env, None)?;
             let rec = played
                 .get_mut(plan.shown as usize)
                 .and_then(|p| p.recording.take());
-            let trace = rec.as_ref().map(lunar::trace);
+            let trace = rec.as_ref().map(|r| with_values(&lunar::trace(r), &values));
             (
                 lunar::report(&played, args.format),
                 trace,
