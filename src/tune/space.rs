@@ -176,10 +176,19 @@ pub struct TuneConfig {
     pub params: Vec<Param>,
 }
 
+/// How much less than a success the return's metre counts in `success_return`: the blend is
+/// `success_rate + return_mean / SUCCESS_RETURN_SCALE`. A crane return lies within about
+/// [-2,300, 300] (at most -1 per step of the 2,048 at a joint limit, a collision's -100, a
+/// success's +100 and the progress), so two returns differ by at most 0.026 in the blend: less
+/// than one success in 25 episodes (0.04). The return then only orders trials of equal
+/// success rate, those at 0 included (early in a study nearly all of them).
+pub const SUCCESS_RETURN_SCALE: f64 = 1e5;
+
 /// The metrics a study can optimise, with the direction that is better.
 pub const METRICS: &[(&str, Direction)] = &[
     ("return_mean", Direction::Maximize),
     ("success_rate", Direction::Maximize),
+    ("success_return", Direction::Maximize),
     ("collision_rate", Direction::Minimize),
     ("length_mean", Direction::Minimize),
     ("success_length_mean", Direction::Minimize),
@@ -190,6 +199,7 @@ impl TuneConfig {
     pub fn metric_of(&self, s: &crate::eval::EvalSummary) -> f64 {
         match self.metric.as_str() {
             "success_rate" => s.success_rate,
+            "success_return" => s.success_rate + s.return_mean / SUCCESS_RETURN_SCALE,
             "collision_rate" => s.collision_rate,
             "length_mean" => s.length_mean,
             "success_length_mean" => s.success_length_mean,
@@ -609,6 +619,40 @@ mod tests {
                 let _ = std::fs::remove_dir_all(&self.0);
             }
         }
+    }
+
+    /// `success_return` orders by success first, whatever the returns, and by return among
+    /// equal success rates (0 included).
+    #[test]
+    fn success_return_ranks_success_then_return() {
+        let crane = format!(
+            "{}\n[tune.params]\n\"ppo.gamma\" = {{ type = \"float\", low = 0.9, high = 0.99 }}\n",
+            BASE.replace("lunar", "crane")
+                .replace("return_mean", "success_return")
+        );
+        let d = tempdir::Dir::new();
+        let p = d.path().join("t.toml");
+        std::fs::write(&p, crane).unwrap();
+        let (f, _) = load(&p, &[]).unwrap();
+        assert_eq!(f.tune.direction, Direction::Maximize);
+        let at = |success_rate: f64, return_mean: f64| {
+            f.tune.metric_of(&crate::eval::EvalSummary {
+                episodes: 25,
+                return_mean,
+                return_std: 0.0,
+                length_mean: 100.0,
+                success_rate,
+                collision_rate: 0.0,
+                success_length_mean: 100.0,
+            })
+        };
+        // One more success in 25 beats the widest gap of crane returns.
+        assert!(at(0.04, -2300.0) > at(0.0, 300.0));
+        assert!(at(1.0, -2300.0) > at(0.96, 300.0));
+        // Equal success: the larger return wins.
+        assert!(at(0.0, 12.0) > at(0.0, -40.0));
+        assert!(at(0.96, 150.0) > at(0.96, 149.0));
+        assert_eq!(at(0.5, 0.0), 0.5);
     }
 
     #[test]
