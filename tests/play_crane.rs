@@ -222,15 +222,7 @@ fn crane_trace_with_a_critic_adds_its_values() {
             "--no-progress",
         ])
         .args(["--out", run.to_str().unwrap()])
-        .args(["--set", "ppo.n_envs=2", "--set", "ppo.n_steps=32"])
-        .args(["--set", "ppo.batch_size=64", "--set", "ppo.n_epochs=1"])
-        .args([
-            "--set",
-            "train.total_timesteps=64",
-            "--set",
-            "train.eval_freq=0",
-        ])
-        .args(["--set", "train.final_eval_episodes=1"])
+        .args(common::TINY_CRANE)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", common::text(&o));

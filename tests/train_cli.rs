@@ -344,15 +344,7 @@ fn a_set_inside_a_nested_table_keeps_the_rest_of_it() {
             "--set",
             "env.max_steps=32",
         ])
-        .args(["--set", "ppo.n_envs=2", "--set", "ppo.n_steps=32"])
-        .args(["--set", "ppo.batch_size=64", "--set", "ppo.n_epochs=1"])
-        .args([
-            "--set",
-            "train.total_timesteps=64",
-            "--set",
-            "train.eval_freq=0",
-        ])
-        .args(["--set", "train.final_eval_episodes=1"])
+        .args(common::TINY_CRANE)
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", text(&out));

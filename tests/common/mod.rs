@@ -59,6 +59,25 @@ pub fn text(o: &Output) -> String {
 }
 
 /// Runs the binary with `args` and waits for it.
+/// `--set`s that cut a crane training to the shortest that writes a model: 64 steps on 2
+/// environments, one epoch, no periodic evaluation and one final episode.
+pub const TINY_CRANE: [&str; 14] = [
+    "--set",
+    "ppo.n_envs=2",
+    "--set",
+    "ppo.n_steps=32",
+    "--set",
+    "ppo.batch_size=64",
+    "--set",
+    "ppo.n_epochs=1",
+    "--set",
+    "train.total_timesteps=64",
+    "--set",
+    "train.eval_freq=0",
+    "--set",
+    "train.final_eval_episodes=1",
+];
+
 pub fn crane_rl(args: &[&str]) -> Output {
     bin().args(args).output().expect("the binary runs")
 }
