@@ -361,19 +361,7 @@ fn a_set_inside_a_nested_table_keeps_the_rest_of_it() {
 
 /// progress.csv without the timing columns, which differ between any two runs.
 fn progress_values(run: &Path) -> Vec<String> {
-    let text = std::fs::read_to_string(run.join("progress.csv")).unwrap();
-    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
-    let timing = ["steps_per_s", "rollout_s", "env_s", "update_s", "wall_s"];
-    text.lines()
-        .map(|l| {
-            l.split(',')
-                .zip(&header)
-                .filter(|(_, h)| !timing.contains(h))
-                .map(|(v, _)| v)
-                .collect::<Vec<_>>()
-                .join(",")
-        })
-        .collect()
+    csv_values(&run.join("progress.csv"))
 }
 
 /// `train --no-progress --config cfg --out run`, to add flags to and run.
