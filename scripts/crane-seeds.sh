@@ -26,7 +26,8 @@ if [ -z "$out" ]; then
   trap 'rm -rf "$tmp"' EXIT
   out=$tmp/sweep
 fi
-# A periodic evaluation only chooses the best model, which this check does not score.
+# A periodic evaluation only chooses the best model, which this check does not score; the final
+# weights are the same bits with or without it.
 status=0
 "$bin" eval --config "$config" --seeds "$seeds" --episodes 25 --no-progress \
   --set train.eval_freq=0 --out "$out" "$@" > "$out.log" 2>&1 || status=$?
