@@ -121,7 +121,6 @@ fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
-/// The trained model `--policy` names, if it names a file.
 /// Refuses a trained model whose environment is not the one played, or whose observations
 /// differ in number (`flag` and `shown` name it in the message).
 fn check_fits(
@@ -142,6 +141,7 @@ fn check_fits(
     Ok(())
 }
 
+/// The trained model `--policy` names, if it names a file.
 fn trained(args: &PlayArgs) -> Result<Option<crate::run::TrainedPolicy>> {
     match &args.policy {
         Some(p) if p.ends_with(".safetensors") => {
