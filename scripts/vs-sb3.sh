@@ -5,7 +5,7 @@
 # STEPS (default 65536) should be a multiple of 16384, one rollout of either setting, so that
 # both tools train exactly STEPS steps.
 # PYTHON is a virtual environment's python with stable-baselines3 and gymnasium[box2d]
-# (README, "Benchmarks"). Settings: RL-zoo's (configs/bench/lunar-zoo.toml, the script's default)
+# (docs/benchmarks.md). Settings: RL-zoo's (configs/bench/lunar-zoo.toml, the script's default)
 # and the paper's larger crane learner (configs/bench/lunar-big.toml, the script's --big).
 #
 # Default (a lone run, as a user runs crane-rl): crane-rl, then SB3, then crane-rl again, one
