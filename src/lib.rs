@@ -15,6 +15,7 @@ pub mod json;
 pub mod nn;
 pub mod policy;
 pub mod ppo;
+pub mod protocol;
 pub mod render;
 pub mod report;
 pub mod rng;

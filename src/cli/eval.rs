@@ -219,42 +219,8 @@ fn plan_sweep(args: &EvalArgs, config: &Path) -> Result<(PathBuf, Vec<RunJob>)> 
         swap: args.swap.clone(),
         config: cfg.to_toml()?,
     };
-    // Every check before sweep.toml is written (a refused rerun must not add its seeds).
-    let spec = spec.merged(&dir)?;
-    let jobs = spec.jobs(&cfg, &dir);
-    for job in &jobs {
-        check_run_config(job)?;
-    }
-    spec.write(&dir)?;
+    let jobs = sweep::prepare(&spec, &cfg, &dir)?;
     Ok((dir, jobs))
-}
-
-/// Refuses a sweep's run folder that was trained under another config than the sweep gives
-/// its seed (edited, or copied in from elsewhere): its scores would be reused as the sweep's.
-fn check_run_config(job: &RunJob) -> Result<()> {
-    let path = job.dir.join("config.toml");
-    if !path.exists() {
-        return Ok(());
-    }
-    let theirs = crate::config::load(&path, &[])?;
-    if theirs == job.cfg {
-        return Ok(());
-    }
-    let (a, b) = (theirs.to_toml()?, job.cfg.to_toml()?);
-    let differs = a
-        .lines()
-        .zip(b.lines())
-        .find(|(x, y)| x != y)
-        .map_or_else(String::new, |(x, y)| {
-            format!(" (`{x}` there, `{y}` in the sweep)")
-        });
-    Err(Error::BadFile {
-        path,
-        message: format!(
-            "this run was trained under another config than the sweep gives seed {}{differs}; remove its folder to retrain it, or use another --out",
-            job.seed
-        ),
-    })
 }
 
 /// Existing run folders for `--run`: scored, never trained.
@@ -303,7 +269,7 @@ fn train(
 ) -> Result<Vec<sweep::Failure>> {
     let remaining: u64 = runs
         .iter()
-        .filter(|j| job_state(&j.dir) != JobState::Finished)
+        .filter(|j| !matches!(job_state(&j.dir), JobState::Finished | JobState::Scored))
         .map(|j| j.cfg.train.total_timesteps)
         .sum();
     let progress = SweepProgress::default();

@@ -11,6 +11,7 @@ use crate::error::{Error, Result};
 mod dist;
 mod eval;
 mod play;
+mod protocol;
 mod report;
 mod train;
 mod tune;
@@ -34,6 +35,9 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Run a built-in controller on an environment and print per-episode results.
     Play(play::PlayArgs),
+    /// The paper's whole protocol from one TOML: tune each pair, retrain its top trials on the
+    /// seeds (and the swaps), score them, report; resumable, --status shows where it stands.
+    Protocol(protocol::ProtocolArgs),
     /// Tables and figures (PNG, SVG) of one or more sweeps, with an index.md.
     Report(report::ReportArgs),
     /// Train a PPO agent from a TOML config (or continue a run with --resume).
@@ -102,6 +106,7 @@ fn run(cli: Cli, out: &mut dyn Write) -> Result<()> {
         Command::Dist(args) => dist::run(&args, out),
         Command::Eval(args) => eval::run(&args, out),
         Command::Play(args) => play::run(&args, out),
+        Command::Protocol(args) => protocol::run(&args, out),
         Command::Report(args) => report::run(&args, out),
         Command::Train(args) => train::run(&args, out),
         Command::Tune(args) => tune::run(&args, out),

@@ -131,7 +131,11 @@ pub fn read_spec(path: &Path) -> Result<SweepSpec> {
 /// Where a job stands before the sweep touches it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum JobState {
+    /// Trained: its final model is there (and is scored, or will be).
     Finished,
+    /// Trained and scored, its models left out (a sweep's state published without them, as
+    /// `crane-rl protocol` commits it): its scores are kept as they are.
+    Scored,
     Resumable,
     New,
 }
@@ -139,11 +143,54 @@ pub enum JobState {
 pub fn job_state(dir: &Path) -> JobState {
     if dir.join("model.safetensors").exists() {
         JobState::Finished
+    } else if dir.join("test_episodes.csv").exists() && dir.join("test_actions.csv").exists() {
+        JobState::Scored
     } else if dir.join("config.toml").exists() {
         JobState::Resumable
     } else {
         JobState::New
     }
+}
+
+/// The jobs of `spec` in `dir`, checked against what the folder holds (its `sweep.toml` and
+/// any run folder's `config.toml`), and the folder's `sweep.toml` written: every check comes
+/// before the write, so a refused rerun adds nothing.
+pub fn prepare(spec: &SweepSpec, base: &Config, dir: &Path) -> Result<Vec<RunJob>> {
+    let spec = spec.merged(dir)?;
+    let jobs = spec.jobs(base, dir);
+    for job in &jobs {
+        check_run_config(job)?;
+    }
+    spec.write(dir)?;
+    Ok(jobs)
+}
+
+/// Refuses a sweep's run folder that was trained under another config than the sweep gives
+/// its seed (edited, or copied in from elsewhere): its scores would be reused as the sweep's.
+fn check_run_config(job: &RunJob) -> Result<()> {
+    let path = job.dir.join("config.toml");
+    if !path.exists() {
+        return Ok(());
+    }
+    let theirs = crate::config::load(&path, &[])?;
+    if theirs == job.cfg {
+        return Ok(());
+    }
+    let (a, b) = (theirs.to_toml()?, job.cfg.to_toml()?);
+    let differs = a
+        .lines()
+        .zip(b.lines())
+        .find(|(x, y)| x != y)
+        .map_or_else(String::new, |(x, y)| {
+            format!(" (`{x}` there, `{y}` in the sweep)")
+        });
+    Err(Error::BadFile {
+        path,
+        message: format!(
+            "this run was trained under another config than the sweep gives seed {}{differs}; remove its folder to retrain it, or use another --out",
+            job.seed
+        ),
+    })
 }
 
 /// Steps trained so far across the sweep, for its progress display.
@@ -182,6 +229,9 @@ pub struct Scoring {
 /// Trains one job to the end (starting, resuming or skipping it) and scores its models.
 pub fn train_and_score(job: &RunJob, scoring: Scoring, progress: &SweepProgress) -> Result<()> {
     let state = job_state(&job.dir);
+    if state == JobState::Scored {
+        return Ok(());
+    }
     if state != JobState::Finished {
         let mut trainer = match state {
             JobState::Resumable => Trainer::resume(&job.dir, &[])?,

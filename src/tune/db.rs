@@ -677,9 +677,57 @@ pub fn format_utc(secs: i64, micros: u32) -> String {
     )
 }
 
+/// The inverse of [`format_utc`]: `YYYY-MM-DD HH:MM:SS[.ffffff]` (Optuna's form) as seconds
+/// since 1970-01-01 UTC; `None` for anything else.
+pub fn parse_utc(text: &str) -> Option<f64> {
+    let (date, time) = text.trim().split_once(' ')?;
+    let d: Vec<i64> = date
+        .split('-')
+        .map(|x| x.parse().ok())
+        .collect::<Option<_>>()?;
+    let (hms, frac) = time.split_once('.').unwrap_or((time, "0"));
+    let t: Vec<i64> = hms
+        .split(':')
+        .map(|x| x.parse().ok())
+        .collect::<Option<_>>()?;
+    let (&[y, m, day], &[h, min, sec]) = (d.as_slice(), t.as_slice()) else {
+        return None;
+    };
+    if !(1..=12).contains(&m) || !(1..=31).contains(&day) || h > 23 || min > 59 || sec > 60 {
+        return None;
+    }
+    // Days since 1970-01-01 from a civil date (H. Hinnant's algorithm, as format_utc).
+    let y = y - i64::from(m <= 2);
+    let era = y.div_euclid(400);
+    let yoe = y.rem_euclid(400);
+    let mp = (m + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + day - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    let days = era * 146_097 + doe - 719_468;
+    let frac: f64 = format!("0.{frac}").parse().ok()?;
+    Some((days * 86_400 + h * 3600 + min * 60 + sec) as f64 + frac)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn utc_times_read_back() {
+        for secs in [0i64, 951_782_400, 1_798_160_445, 4_107_542_399] {
+            let text = format_utc(secs, 250_000);
+            assert_eq!(parse_utc(&text), Some(secs as f64 + 0.25), "{text}");
+        }
+        assert_eq!(parse_utc("2026-12-25 02:30:46"), Some(1_798_165_846.0));
+        for bad in [
+            "",
+            "2026-13-01 00:00:00",
+            "2026-12-25T02:30:46",
+            "x-y-z 1:2:3",
+        ] {
+            assert_eq!(parse_utc(bad), None, "{bad}");
+        }
+    }
 
     #[test]
     fn placeholders_and_redaction() {

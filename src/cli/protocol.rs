@@ -1,0 +1,111 @@
+//! `crane-rl protocol`: the paper's whole protocol (tune, retrain the top trials, the swaps,
+//! the report) from one TOML, resumable at any point; `--status` says where a folder stands.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use super::emit;
+use crate::error::{Error, Result};
+use crate::protocol::status::{self, StageStatus};
+use crate::protocol::{Protocol, Stage};
+
+#[derive(clap::Args, Debug)]
+pub struct ProtocolArgs {
+    /// The protocol: its pairs (tune configs), trials, top, seeds, episodes and swaps.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// The protocol folder (default: results/<config file stem>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Trainings at once (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Print where the folder stands, per stage, and run nothing.
+    #[arg(long)]
+    pub status: bool,
+    /// Delete a stage's outputs so that it runs again (`tune:<pair>`, which takes its
+    /// retrain with it, or `retrain:<pair>`); repeatable.
+    #[arg(long, value_name = "STAGE")]
+    pub discard: Vec<String>,
+    /// Render no test episodes in the report.
+    #[arg(long)]
+    pub no_episodes: bool,
+}
+
+pub fn run(args: &ProtocolArgs, out: &mut dyn Write) -> Result<()> {
+    let dir = args.out.clone().unwrap_or_else(|| {
+        let stem = args.config.file_stem().and_then(|s| s.to_str());
+        PathBuf::from("results").join(stem.unwrap_or("protocol"))
+    });
+    let jobs = super::eval::trainings_at_once(args.jobs)?;
+    let mut protocol = Protocol::open(&args.config, &dir)?;
+    let discard: Vec<Stage> = args
+        .discard
+        .iter()
+        .map(|s| {
+            Stage::parse(s).ok_or_else(|| {
+                Error::usage(format!(
+                    "--discard {s}: a stage, tune:<pair> or retrain:<pair>"
+                ))
+            })
+        })
+        .collect::<Result<_>>()?;
+    if args.status {
+        if !discard.is_empty() {
+            return Err(Error::usage(
+                "--status runs nothing: give --discard without it",
+            ));
+        }
+        return emit(out, &table(&status::status(&protocol)?, jobs));
+    }
+    for stage in &discard {
+        protocol.discard(stage)?;
+        eprintln!("discarded {}", stage.key());
+    }
+    let opts = crate::protocol::run::RunOptions {
+        jobs,
+        episodes_every: (!args.no_episodes).then_some(2),
+    };
+    let done = protocol.run(opts, &|line| eprintln!("{line}"))?;
+    let mut text = table(&status::status(&protocol)?, jobs);
+    text += &format!(
+        "\nprotocol done: {} sweeps; open {}\n",
+        done.sweeps.len(),
+        done.report.join("index.md").display()
+    );
+    emit(out, &text)
+}
+
+/// The status table, the hours at `jobs` trainings at once.
+fn table(rows: &[StageStatus], jobs: usize) -> String {
+    let mut s = format!(
+        "{:<34} {:>9} {:>8} {:>6} {:>11}\n",
+        "stage", "done", "running", "left", "hours left"
+    );
+    let mut hours = 0.0;
+    let mut unknown = 0;
+    for r in rows {
+        let h = r.hours_left(jobs);
+        match h {
+            Some(h) => hours += h,
+            None => unknown += 1,
+        }
+        s += &format!(
+            "{:<34} {:>9} {:>8} {:>6} {:>11}\n",
+            r.stage.key(),
+            format!("{}/{}", r.done, r.total),
+            r.running,
+            r.left(),
+            h.map_or("?".into(), |h| format!("{h:.1}"))
+        );
+    }
+    s += &format!("{:<34} {:>37}\n", "in all", format!("{hours:.1}"));
+    if unknown > 0 {
+        s += &format!(
+            "({unknown} stages not begun count as 0 hours; at {jobs} trainings at once)\n"
+        );
+    } else {
+        s += &format!("(at {jobs} trainings at once)\n");
+    }
+    s
+}

@@ -1,0 +1,295 @@
+//! Running a protocol on this host: each pair's tune, then its retrain, then the report over
+//! every finished retrain, one line per finished trial or run.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+use super::{Pair, Protocol, Stage};
+use crate::error::{Error, Result};
+use crate::sweep::{self, summary, RunJob, Scoring, SweepProgress, SweepSpec};
+use crate::tune::storage::TrialState;
+use crate::tune::study::{Event, Study};
+
+/// How this host runs the protocol.
+#[derive(Clone, Copy, Debug)]
+pub struct RunOptions {
+    /// Trainings at once (tune workers, sweep runs).
+    pub jobs: usize,
+    /// The report's rendered test episodes (every k-th step), or none.
+    pub episodes_every: Option<usize>,
+}
+
+/// Where the report went and which sweeps it covers.
+pub struct Done {
+    pub report: PathBuf,
+    pub sweeps: Vec<PathBuf>,
+}
+
+impl Protocol {
+    /// Runs every stage not yet done, in order; a stage whose inputs changed since it started
+    /// is refused before anything runs ([`Protocol::check`]).
+    pub fn run(&mut self, opts: RunOptions, log: &(dyn Fn(String) + Sync)) -> Result<Done> {
+        for stage in self.plan.stages() {
+            self.check(&stage)?;
+        }
+        crate::run::set_trainings_at_once(opts.jobs);
+        let mut done = None;
+        for pair in self.plan.pairs.clone() {
+            let tune = Stage::Tune(pair.name.clone());
+            self.record(&tune)?;
+            self.tune(&pair, opts.jobs, log)?;
+            self.record(&Stage::Retrain(pair.name.clone()))?;
+            if self.retrain(&pair, opts.jobs, log)? || done.is_none() {
+                // The report over every finished retrain, after each that trained something.
+                done = Some(self.report(opts, log)?);
+            }
+        }
+        done.ok_or_else(|| Error::Runtime("a protocol without pairs".into()))
+    }
+
+    /// Runs the pair's study to its number of finished trials with `jobs` workers (one
+    /// thread and one connection each), then writes trials.csv and best-1..k.toml.
+    fn tune(&self, pair: &Pair, jobs: usize, log: &(dyn Fn(String) + Sync)) -> Result<()> {
+        let opts = self.study_options(pair);
+        let total = self.plan.trials;
+        let study = Study::open(opts.clone())?;
+        let finished = AtomicU64::new(finished_trials(&study)?);
+        if finished.load(Ordering::Relaxed) < total {
+            log(format!(
+                "tune {}: {}/{total} trials, {jobs} at once",
+                pair.name,
+                finished.load(Ordering::Relaxed)
+            ));
+            let (started, first) = (Instant::now(), finished.load(Ordering::Relaxed));
+            let on_event = |ev: &Event| {
+                if let Some(line) = trial_line(&pair.name, ev, &finished, total, started, first) {
+                    log(line);
+                }
+            };
+            std::thread::scope(|s| {
+                let workers: Vec<_> = (0..jobs.max(1))
+                    .map(|_| {
+                        let opts = opts.clone();
+                        let on_event = &on_event;
+                        s.spawn(move || Study::open(opts)?.run_worker(&mut |ev| on_event(ev)))
+                    })
+                    .collect();
+                join_all(workers)
+            })?;
+        }
+        let best = study.write_outputs()?;
+        if (best.len() as u64) < self.plan.top {
+            return Err(Error::Runtime(format!(
+                "tune {}: {} complete trials, fewer than the top {} the retrain needs",
+                pair.name,
+                best.len(),
+                self.plan.top
+            )));
+        }
+        Ok(())
+    }
+
+    /// Retrains the pair's top trials on the seeds (with the swap family too), scores each
+    /// model, and writes each rank's sweep tables; whether anything was left to run.
+    fn retrain(&self, pair: &Pair, jobs: usize, log: &(dyn Fn(String) + Sync)) -> Result<bool> {
+        let mut ranks: Vec<(PathBuf, Vec<RunJob>)> = Vec::new();
+        for rank in 1..=self.plan.top {
+            let best = self
+                .layout
+                .tune(&pair.name)
+                .join(format!("best-{rank}.toml"));
+            let cfg = crate::config::load(&best, &[])?;
+            let spec = SweepSpec {
+                seeds: self.plan.seeds.clone(),
+                episodes: self.plan.episodes,
+                swap: pair.swap.clone(),
+                config: cfg.to_toml()?,
+            };
+            let dir = self.layout.sweep(&pair.name, rank);
+            let runs = sweep::prepare(&spec, &cfg, &dir)?;
+            ranks.push((dir, runs));
+        }
+        let all: Vec<RunJob> = ranks.iter().flat_map(|(_, r)| r.clone()).collect();
+        let left: Vec<RunJob> = all.iter().filter(|j| !is_done(j)).cloned().collect();
+        if left.is_empty() {
+            // Tables a stopped process may not have written, from the runs' own files.
+            for (dir, runs) in &ranks {
+                summary::write_sweep(dir, runs)?;
+            }
+            return Ok(false);
+        }
+        let steps: u64 = left.iter().map(|j| j.cfg.train.total_timesteps).sum();
+        log(format!(
+            "retrain {}: {}/{} runs, {jobs} at once",
+            pair.name,
+            all.len() - left.len(),
+            all.len()
+        ));
+        let progress = SweepProgress::default();
+        let (started, total, before) = (Instant::now(), all.len(), all.len() - left.len());
+        let on_done = |job: &RunJob, result: &Result<()>| {
+            let done = before as u64
+                + progress.runs_done.load(Ordering::Relaxed)
+                + progress.runs_failed.load(Ordering::Relaxed);
+            let taken = progress.steps.load(Ordering::Relaxed);
+            let what = match result {
+                Ok(()) => "done".to_string(),
+                Err(e) => format!("FAILED: {e}"),
+            };
+            log(format!(
+                "retrain {}: {} {} seed {} {what}  [{done}/{total} runs, eta {}]",
+                pair.name,
+                rank_of(job),
+                job.variant,
+                job.seed,
+                eta(started.elapsed().as_secs_f64(), taken, steps)
+            ));
+        };
+        let scoring = Scoring {
+            episodes: self.plan.episodes,
+            deterministic: None,
+        };
+        let failures = sweep::run_jobs(left, jobs, scoring, &progress, &on_done);
+        for (dir, runs) in &ranks {
+            summary::write_sweep(dir, runs)?;
+        }
+        match failures.first() {
+            None => Ok(true),
+            Some(f) => Err(Error::Runtime(format!(
+                "retrain {}: {} of {total} runs failed (first: {}: {}); run the protocol again \
+                 to retry them",
+                pair.name,
+                failures.len(),
+                f.dir.display(),
+                f.error
+            ))),
+        }
+    }
+
+    /// The report over every retrain stage that is done.
+    fn report(&self, opts: RunOptions, log: &(dyn Fn(String) + Sync)) -> Result<Done> {
+        let sweeps = self.finished_sweeps()?;
+        let out = self.layout.report();
+        if !sweeps.is_empty() {
+            let ropts = crate::report::Options {
+                episodes_every: opts.episodes_every,
+            };
+            let written = crate::report::write_report(&sweeps, &out, &ropts)?;
+            log(format!(
+                "report: {} sweeps, {} files in {}",
+                sweeps.len(),
+                written.len(),
+                out.display()
+            ));
+        }
+        Ok(Done {
+            report: out,
+            sweeps,
+        })
+    }
+
+    /// The sweep folders of the retrain stages whose every run is trained and scored.
+    pub fn finished_sweeps(&self) -> Result<Vec<PathBuf>> {
+        let mut dirs = Vec::new();
+        for pair in &self.plan.pairs {
+            let ranks: Vec<PathBuf> = (1..=self.plan.top)
+                .map(|r| self.layout.sweep(&pair.name, r))
+                .collect();
+            let done = super::status::retrain_counts(self, pair)?.done;
+            if done == self.plan.retrain_runs(pair)
+                && ranks.iter().all(|d| d.join("runs.csv").exists())
+            {
+                dirs.extend(ranks);
+            }
+        }
+        Ok(dirs)
+    }
+}
+
+pub(super) fn is_done(job: &RunJob) -> bool {
+    matches!(
+        sweep::job_state(&job.dir),
+        sweep::JobState::Scored | sweep::JobState::Finished
+    ) && job.dir.join("test_episodes.csv").exists()
+}
+
+/// `#2` for a job in `<pair>-2/<variant>/seed<k>`.
+fn rank_of(job: &RunJob) -> String {
+    let sweep = job.dir.parent().and_then(|v| v.parent());
+    let name = sweep.and_then(|d| d.file_name()).and_then(|n| n.to_str());
+    match name.and_then(|n| n.rsplit_once('-')) {
+        Some((_, r)) => format!("#{r}"),
+        None => String::new(),
+    }
+}
+
+/// Complete and pruned trials: those that count towards the study's number.
+fn finished_trials(study: &Study) -> Result<u64> {
+    Ok(study
+        .trials()?
+        .iter()
+        .filter(|t| matches!(t.state, TrialState::Complete | TrialState::Pruned))
+        .count() as u64)
+}
+
+fn trial_line(
+    pair: &str,
+    ev: &Event,
+    finished: &AtomicU64,
+    total: u64,
+    started: Instant,
+    first: u64,
+) -> Option<String> {
+    match ev {
+        Event::Stale(n) => Some(format!(
+            "tune {pair}: trials {n:?} were left running by a stopped worker: failed and re-queued"
+        )),
+        Event::Finished {
+            number,
+            state,
+            value,
+            best,
+            ..
+        } => {
+            let counts = matches!(state, TrialState::Complete | TrialState::Pruned);
+            let done = finished.fetch_add(u64::from(counts), Ordering::Relaxed) + u64::from(counts);
+            let v = value.map_or("-".into(), |v| format!("{v:.4}"));
+            let b = best.map_or("-".into(), |(n, v)| format!("{v:.4} (trial {n})"));
+            let here = (done.saturating_sub(first)).max(1) as f64;
+            let left = total.saturating_sub(done) as f64;
+            let secs = started.elapsed().as_secs_f64() / here * left;
+            Some(format!(
+                "tune {pair}: trial {number} {} value {v}, best {b}  [{done}/{total} trials, eta {}]",
+                state.name(),
+                hms(secs)
+            ))
+        }
+    }
+}
+
+fn join_all(workers: Vec<std::thread::ScopedJoinHandle<'_, Result<()>>>) -> Result<()> {
+    let mut first = Ok(());
+    for w in workers {
+        let r = w
+            .join()
+            .unwrap_or_else(|_| Err(Error::Runtime("a tune worker panicked".into())));
+        if first.is_ok() {
+            first = r;
+        }
+    }
+    first
+}
+
+/// Time left for the steps not yet taken at the rate measured since `elapsed` began.
+fn eta(elapsed: f64, taken: u64, steps: u64) -> String {
+    if taken == 0 {
+        return "?".into();
+    }
+    hms(elapsed / taken as f64 * steps.saturating_sub(taken) as f64)
+}
+
+pub(super) fn hms(s: f64) -> String {
+    let s = s.max(0.0) as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}
