@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
+use super::status::is_done;
 use super::{Pair, Protocol, Stage};
 use crate::error::{Error, Result};
 use crate::sweep::{self, summary, RunJob, Scoring, SweepProgress, SweepSpec};
@@ -205,13 +206,6 @@ impl Protocol {
         }
         Ok(dirs)
     }
-}
-
-pub(super) fn is_done(job: &RunJob) -> bool {
-    matches!(
-        sweep::job_state(&job.dir),
-        sweep::JobState::Scored | sweep::JobState::Finished
-    ) && job.dir.join("test_episodes.csv").exists()
 }
 
 /// `#2` for a job in `<pair>-2/<variant>/seed<k>`.

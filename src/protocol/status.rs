@@ -4,10 +4,9 @@
 
 use std::time::{Duration, SystemTime};
 
-use super::run::is_done;
 use super::{Pair, Protocol, Stage};
 use crate::error::Result;
-use crate::sweep::{self, SweepSpec};
+use crate::sweep::{self, RunJob, SweepSpec};
 use crate::tune::storage::TrialState;
 use crate::tune::study::Study;
 
@@ -129,6 +128,14 @@ pub fn retrain_counts(p: &Protocol, pair: &Pair) -> Result<RetrainCounts> {
         }
     }
     Ok(c)
+}
+
+/// Whether a run is trained and scored (its models may be gone: see [`sweep::JobState`]).
+pub fn is_done(job: &RunJob) -> bool {
+    matches!(
+        sweep::job_state(&job.dir),
+        sweep::JobState::Scored | sweep::JobState::Finished
+    ) && job.dir.join("test_episodes.csv").exists()
 }
 
 fn recently_written(path: &std::path::Path) -> bool {
