@@ -263,3 +263,38 @@ fn bad_protocol_files_are_refused_with_one_line_and_nothing_written() {
     assert!(text(&o).contains("no pair `other`"), "{}", text(&o));
     assert!(!dir.join("o").exists());
 }
+
+#[test]
+fn a_crane_pair_gets_the_columns_of_table_6() {
+    let dir = tmp("protocol-crane");
+    std::fs::write(
+        dir.join("crane-kumaraswamy.toml"),
+        "[env]\nid = \"crane\"\n\n[policy]\ndistribution = \"kumaraswamy\"\nactor_hidden = [8]\n\
+         critic_hidden = [8]\n\n[ppo]\nn_envs = 2\nn_steps = 32\nbatch_size = 64\nn_epochs = 1\n\n\
+         [train]\ntotal_timesteps = 64\neval_freq = 0\nfinal_eval_episodes = 1\n\n\
+         [tune]\nmetric = \"success_return\"\ntotal_timesteps = 64\nn_startup_trials = 1\n\n\
+         [tune.params]\n\"ppo.actor_lr\" = { type = \"float\", low = 1e-5, high = 1e-3, log = true }\n",
+    )
+    .unwrap();
+    let cfg = dir.join("protocol.toml");
+    std::fs::write(
+        &cfg,
+        "pairs = [\"crane-kumaraswamy.toml\"]\ntrials = 1\ntop = 1\nseeds = [0, 1]\nepisodes = 1\n\n\
+         [[swaps]]\npair = \"crane-kumaraswamy\"\nfamily = \"gaussian\"\n",
+    )
+    .unwrap();
+    let out = dir.join("p");
+    let o = protocol(&cfg, &out, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let index = std::fs::read_to_string(out.join("report/index.md")).unwrap();
+    let head = index.split("Sweeps read").next().unwrap();
+    for want in [
+        "Crane (the paper's Table 6)",
+        "seeds at 0 | collisions | completion (s) | paper |",
+        "| Kumaraswamy #1 | 0 (",
+        "0.80–0.84 (#1–#3)",
+        "| Gaussian with Kumaraswamy #1's hyperparameters |",
+    ] {
+        assert!(head.contains(want), "{want}: {head}");
+    }
+}

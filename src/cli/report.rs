@@ -27,6 +27,7 @@ pub fn run(args: &ReportArgs, out: &mut dyn Write) -> Result<()> {
     let opts = crate::report::Options {
         episodes_every: (!args.no_episodes)
             .then(|| usize::try_from(args.episode_every).unwrap_or(usize::MAX)),
+        preface: None,
     };
     let written = crate::report::write_report(&args.dirs, &args.out, &opts)?;
     emit(

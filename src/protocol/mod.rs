@@ -23,6 +23,7 @@ use crate::tune::study::StudyOptions;
 pub mod plan;
 pub mod run;
 pub mod status;
+mod tables;
 
 pub use plan::{Layout, Pair, Plan, Stage};
 

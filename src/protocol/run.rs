@@ -173,10 +173,12 @@ impl Protocol {
         let sweeps = self.finished_sweeps()?;
         let out = self.layout.report();
         if !sweeps.is_empty() {
+            let read = crate::report::read_sweeps(&sweeps)?;
             let ropts = crate::report::Options {
                 episodes_every: opts.episodes_every,
+                preface: Some(super::tables::markdown(self, &read)),
             };
-            let written = crate::report::write_report(&sweeps, &out, &ropts)?;
+            let written = crate::report::write_sweeps(&read, &out, &ropts)?;
             log(format!(
                 "report: {} sweeps, {} files in {}",
                 sweeps.len(),

@@ -14,8 +14,12 @@ pub struct Page {
 }
 
 impl Page {
-    pub fn new(sweeps: &[Sweep]) -> Self {
+    pub fn new(sweeps: &[Sweep], preface: Option<&str>) -> Self {
         let mut t = String::from("# crane-rl report\n\n");
+        if let Some(p) = preface {
+            t += p;
+            t += "\n";
+        }
         t += "Sweeps read (one folder each, written by `crane-rl eval`):\n\n";
         t += "| Sweep | Folder | Variants | Seeds | Test episodes per model and mode |\n";
         t += "|---|---|---|---|---|\n";

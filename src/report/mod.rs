@@ -180,17 +180,20 @@ pub struct Output {
 }
 
 /// What a report includes beyond its tables and figures.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct Options {
     /// Render test episodes of the best and the median seed of each group as GIFs, keeping
     /// every k-th step; `None` renders none.
     pub episodes_every: Option<usize>,
+    /// Markdown that opens index.md, before the sweeps (the protocol's headline tables).
+    pub preface: Option<String>,
 }
 
 impl Default for Options {
     fn default() -> Self {
         Options {
             episodes_every: Some(2),
+            preface: None,
         }
     }
 }
@@ -199,7 +202,7 @@ impl Default for Options {
 pub fn build(sweeps: &[Sweep], opts: &Options) -> Result<Vec<Output>> {
     let envs = by_env(sweeps);
     let mut out = Vec::new();
-    let mut page = index::Page::new(sweeps);
+    let mut page = index::Page::new(sweeps, opts.preface.as_deref());
     for env in &envs {
         let main = tables::main_columns(&env.env);
         let rows = tables::rows(env, main);
@@ -244,8 +247,12 @@ pub fn build(sweeps: &[Sweep], opts: &Options) -> Result<Vec<Output>> {
 /// episodes as `opts` says), then writes it under
 /// `out` (folders created as needed, each file atomically). Returns the paths written.
 pub fn write_report(dirs: &[PathBuf], out: &Path, opts: &Options) -> Result<Vec<PathBuf>> {
-    let sweeps = read_sweeps(dirs)?;
-    let files = build(&sweeps, opts)?;
+    write_sweeps(&read_sweeps(dirs)?, out, opts)
+}
+
+/// [`write_report`] of sweeps already read.
+pub fn write_sweeps(sweeps: &[Sweep], out: &Path, opts: &Options) -> Result<Vec<PathBuf>> {
+    let files = build(sweeps, opts)?;
     let mut written = Vec::new();
     for f in files {
         let path = out.join(&f.path);

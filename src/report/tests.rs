@@ -188,6 +188,7 @@ fn action_histograms_pool_the_seeds_counts() {
     let out = root.join("out");
     let opts = Options {
         episodes_every: None,
+        preface: None,
     };
     write_report(std::slice::from_ref(&c), &out, &opts).unwrap();
     let index = std::fs::read_to_string(out.join("index.md")).unwrap();
