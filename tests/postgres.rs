@@ -395,3 +395,61 @@ fn a_sweep_through_the_database_equals_the_same_sweep_without() {
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(trials(&url, "sw").len(), 4);
 }
+
+#[test]
+fn a_protocol_on_two_hosts_through_the_server_trains_each_run_once() {
+    let Some(admin) = server() else { return };
+    let url = fresh_db(&admin, "protocol");
+    let dir = tmp("pg-protocol");
+    // Two start-up trials (seeded by their numbers, so the same on any host), the top one
+    // retrained on two seeds with a Beta swap.
+    std::fs::write(
+        dir.join("pair.toml"),
+        "[env]\nid = \"lunar\"\n\n[policy]\ndistribution = \"gaussian\"\nactor_hidden = [16, 16]\n\
+         critic_hidden = [16, 16]\n\n[ppo]\nn_envs = 4\nn_steps = 128\nbatch_size = 128\nn_epochs = 1\n\n\
+         [train]\ntotal_timesteps = 1024\neval_freq = 512\neval_episodes = 1\nfinal_eval_episodes = 1\n\n\
+         [tune]\nmetric = \"return_mean\"\ntotal_timesteps = 1024\nn_startup_trials = 5\n\n\
+         [tune.params]\n\"ppo.actor_lr\" = { type = \"float\", low = 1e-5, high = 1e-3, log = true }\n",
+    )
+    .unwrap();
+    let cfg = dir.join("protocol.toml");
+    std::fs::write(
+        &cfg,
+        "pairs = [\"pair.toml\"]\ntrials = 2\ntop = 1\nseeds = [0, 1]\nepisodes = 2\n\n\
+         [[swaps]]\npair = \"pair\"\nfamily = \"beta\"\n",
+    )
+    .unwrap();
+    let host = || {
+        bin()
+            .args([
+                "protocol",
+                "--jobs",
+                "1",
+                "--no-episodes",
+                "--storage",
+                &url,
+                "--config",
+            ])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(dir.join("p"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let hosts = [host(), host()];
+    let outs: Vec<_> = hosts
+        .into_iter()
+        .map(|h| h.wait_with_output().unwrap())
+        .collect();
+    for o in &outs {
+        assert!(o.status.success(), "{}", text(o));
+    }
+    assert_eq!(finished(&trials(&url, "protocol/pair")), 2);
+    let runs = trials(&url, "protocol/retrain");
+    assert_eq!(runs.len(), 4, "each run enqueued once");
+    assert!(runs.iter().all(|t| t.state == TrialState::Complete));
+    let table = std::fs::read_to_string(dir.join("p/retrain/pair-1/runs.csv")).unwrap();
+    assert_eq!(table.lines().count(), 1 + 16, "{table}");
+}

@@ -9,7 +9,9 @@ use common::{bin, text, tmp};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-/// A tune config whose trials and retrains train 1,024 LunarLander steps.
+/// A tune config whose trials and retrains train 1,024 LunarLander steps; its few trials are
+/// all the sampler's seeded random start-up ones, so they are the same points whichever host
+/// or worker takes them.
 fn tiny_pair(dir: &Path) -> PathBuf {
     let p = dir.join("tiny.toml");
     std::fs::write(
@@ -18,7 +20,7 @@ fn tiny_pair(dir: &Path) -> PathBuf {
          critic_hidden = [16, 16]\n\n[ppo]\nn_envs = 4\nn_steps = 128\nbatch_size = 128\nn_epochs = 1\n\n\
          [train]\ntotal_timesteps = 1024\neval_freq = 512\neval_episodes = 1\n\
          final_eval_episodes = 1\ncheckpoint_every = 1\n\n\
-         [tune]\nmetric = \"return_mean\"\ntotal_timesteps = 1024\nn_startup_trials = 2\n\n\
+         [tune]\nmetric = \"return_mean\"\ntotal_timesteps = 1024\nn_startup_trials = 5\n\n\
          [tune.params]\n\"ppo.actor_lr\" = { type = \"float\", low = 1e-5, high = 1e-3, log = true }\n",
     )
     .unwrap();
@@ -297,4 +299,83 @@ fn a_crane_pair_gets_the_columns_of_table_6() {
     ] {
         assert!(head.contains(want), "{want}: {head}");
     }
+}
+
+/// A sweep table without its wall-time columns and rows (which differ from run to run).
+fn without_wall(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let keep: Vec<bool> = head.iter().map(|h| !h.contains("wall")).collect();
+    text.lines()
+        .map(|l| {
+            l.split(',')
+                .zip(&keep)
+                .filter(|(_, k)| **k)
+                .map(|(c, _)| c)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .filter(|l| !l.contains("wall"))
+        .collect()
+}
+
+#[test]
+fn two_hosts_on_a_shared_study_give_the_tables_of_one() {
+    let dir = tmp("protocol-shared");
+    let cfg = tiny_protocol(&dir, "[0, 1]");
+    let one = dir.join("one");
+    assert!(protocol(&cfg, &one, &[]).status.success());
+    // Two processes with one training each, on one study file and one folder.
+    let (db, two) = (dir.join("shared.db"), dir.join("two"));
+    let hosts: Vec<_> = (0..2)
+        .map(|_| {
+            bin()
+                .args(["protocol", "--jobs", "1", "--no-episodes", "--config"])
+                .arg(&cfg)
+                .arg("--out")
+                .arg(&two)
+                .arg("--storage")
+                .arg(&db)
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let outs: Vec<Output> = hosts
+        .into_iter()
+        .map(|h| h.wait_with_output().unwrap())
+        .collect();
+    for o in &outs {
+        assert!(o.status.success(), "{}", text(o));
+    }
+    // Each run was trained once, by one host or the other.
+    let lines: Vec<String> = outs
+        .iter()
+        .flat_map(|o| {
+            String::from_utf8_lossy(&o.stderr)
+                .lines()
+                .map(String::from)
+                .collect::<Vec<_>>()
+        })
+        .filter(|l| l.starts_with("retrain tiny: #") && l.contains(" done "))
+        .collect();
+    assert_eq!(lines.len(), 8, "{lines:#?}");
+    for rank in 1..=2 {
+        for f in ["runs.csv", "summary.csv"] {
+            let (a, b) = (
+                one.join(format!("retrain/tiny-{rank}/{f}")),
+                two.join(format!("retrain/tiny-{rank}/{f}")),
+            );
+            assert_eq!(without_wall(&a), without_wall(&b), "{}", b.display());
+        }
+    }
+    let status = protocol(&cfg, &two, &["--status", "--storage", db.to_str().unwrap()]);
+    let table = String::from_utf8_lossy(&status.stdout);
+    assert!(
+        table.contains("3/3") && table.contains("8/8"),
+        "{}",
+        text(&status)
+    );
 }

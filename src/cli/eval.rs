@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use super::emit;
 use crate::error::{Error, Result};
 use crate::policy::Deterministic;
-use crate::sweep::queue::SweepQueue;
+use crate::sweep::queue::{self, SweepQueue};
 use crate::sweep::{self, job_state, summary, JobState, RunJob, Scoring, SweepProgress, SweepSpec};
 use crate::tune::db::Location;
 
@@ -129,7 +129,7 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
             );
             drop(q);
             work_queue(&at, name, jobs)?;
-            queue_failures(&SweepQueue::open(&at, name)?, &dir, &runs)?
+            SweepQueue::open(&at, name)?.failures(&dir, &runs)?
         }
         _ => train(&runs, jobs, scoring, args)?,
     };
@@ -332,63 +332,18 @@ fn train(
     Ok(failures)
 }
 
-/// Runs `jobs` workers of a sweep study in threads, each with its own connection, until no run
-/// is waiting or running; one line per finished run.
+/// Works a sweep study with `jobs` trainings at once, one line per finished run.
 pub fn work_queue(at: &Location, name: &str, jobs: usize) -> Result<()> {
-    let progress = SweepProgress::default();
-    let results: Vec<Result<()>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..jobs.max(1))
-            .map(|_| {
-                s.spawn(|| {
-                    let mut q = SweepQueue::open(at, name)?;
-                    q.work(&progress, &mut |d| {
-                        let what = match &d.result {
-                            Ok(v) => format!("done (final test return {v:.2})"),
-                            Err(e) => format!("FAILED: {e}"),
-                        };
-                        eprintln!(
-                            "trial {}: {} seed {} {what}",
-                            d.number, d.run.variant, d.run.seed
-                        );
-                    })
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err(Error::Runtime("a worker panicked".into())))
-            })
-            .collect()
-    });
-    results.into_iter().collect()
-}
-
-/// The runs of a queued sweep that failed (and were not redone), or are still unfinished.
-fn queue_failures(q: &SweepQueue, dir: &Path, runs: &[RunJob]) -> Result<Vec<sweep::Failure>> {
-    let st = q.status(dir)?;
-    if st.open > 0 {
-        return Err(Error::Runtime(format!(
-            "{} runs of {} are still waiting or running in the study",
-            st.open,
-            dir.display()
-        )));
-    }
-    Ok(st
-        .failed
-        .into_iter()
-        .map(|(r, error, damaged_input)| sweep::Failure {
-            dir: runs
-                .iter()
-                .find(|j| j.variant == r.variant && j.seed == r.seed)
-                .map_or_else(|| r.dir.clone(), |j| j.dir.clone()),
-            variant: r.variant,
-            seed: r.seed,
-            error,
-            damaged_input,
-        })
-        .collect())
+    queue::work_threads(at, name, jobs, &|d| {
+        let what = match &d.result {
+            Ok(v) => format!("done (final test return {v:.2})"),
+            Err(e) => format!("FAILED: {e}"),
+        };
+        eprintln!(
+            "trial {}: {} seed {} {what}",
+            d.number, d.run.variant, d.run.seed
+        );
+    })
 }
 
 /// Time left at `rate` for the steps not yet taken; unknown ("?") until a step is measured.

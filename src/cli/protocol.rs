@@ -8,6 +8,7 @@ use super::emit;
 use crate::error::{Error, Result};
 use crate::protocol::status::{self, StageStatus};
 use crate::protocol::{Protocol, Stage};
+use crate::tune::db::Location;
 
 #[derive(clap::Args, Debug)]
 pub struct ProtocolArgs {
@@ -27,6 +28,12 @@ pub struct ProtocolArgs {
     /// retrain with it, or `retrain:<pair>`); repeatable.
     #[arg(long, value_name = "STAGE")]
     pub discard: Vec<String>,
+    /// Work through a shared study database (postgresql://user@host:port/db, or an SQLite
+    /// file every host reaches): each pair's study and a queue of the retrain runs live there,
+    /// and the same command on any host (the protocol folder at the same path) takes trials
+    /// and runs of whichever stage is open.
+    #[arg(long, value_name = "URL")]
+    pub storage: Option<String>,
     /// Render no test episodes in the report.
     #[arg(long)]
     pub no_episodes: bool,
@@ -38,7 +45,8 @@ pub fn run(args: &ProtocolArgs, out: &mut dyn Write) -> Result<()> {
         PathBuf::from("results").join(stem.unwrap_or("protocol"))
     });
     let jobs = super::eval::trainings_at_once(args.jobs)?;
-    let mut protocol = Protocol::open(&args.config, &dir)?;
+    let storage = args.storage.as_deref().map(Location::parse).transpose()?;
+    let mut protocol = Protocol::open(&args.config, &dir, storage)?;
     let discard: Vec<Stage> = args
         .discard
         .iter()

@@ -33,18 +33,25 @@ pub struct Protocol {
     pub layout: Layout,
     /// What each started stage was started with (`protocol.lock`).
     lock: BTreeMap<String, String>,
+    /// The shared study database every host works through (`--storage`), if any.
+    pub storage: Option<Location>,
 }
 
 impl Protocol {
     /// Reads the protocol file, every pair's tune config and the folder's lock; nothing is
     /// written.
-    pub fn open(config: &Path, out: &Path) -> Result<Self> {
+    pub fn open(config: &Path, out: &Path, storage: Option<Location>) -> Result<Self> {
         let plan = plan::load(config)?;
         let layout = Layout {
             root: out.to_path_buf(),
         };
         let lock = read_lock(&layout.lock())?;
-        let p = Protocol { plan, layout, lock };
+        let p = Protocol {
+            plan,
+            layout,
+            lock,
+            storage,
+        };
         for pair in &p.plan.pairs {
             // A tune config that is wrong is refused before any stage runs.
             p.inputs(&Stage::Tune(pair.name.clone()))?;
@@ -52,9 +59,14 @@ impl Protocol {
         Ok(p)
     }
 
-    /// The study of a pair: its file in the pair's tune folder, named after the pair.
+    /// The study of a pair: its file in the pair's tune folder, named after the pair, or
+    /// `<protocol>/<pair>` in the shared database.
     pub fn study_options(&self, pair: &Pair) -> StudyOptions {
         let dir = self.layout.tune(&pair.name);
+        let (storage, name) = match &self.storage {
+            Some(at) => (at.clone(), format!("{}/{}", self.plan.name, pair.name)),
+            None => (Location::Sqlite(dir.join("study.db")), pair.name.clone()),
+        };
         StudyOptions {
             config: pair.config.clone(),
             sets: self
@@ -63,12 +75,17 @@ impl Protocol {
                 .map(|n| format!("train.total_timesteps={n}"))
                 .into_iter()
                 .collect(),
-            storage: Location::Sqlite(dir.join("study.db")),
-            name: pair.name.clone(),
+            storage,
+            name,
             dir,
             n_trials: self.plan.trials,
             seed: self.plan.sampler_seed,
         }
+    }
+
+    /// The shared database's queue of every retrain run (`--storage`).
+    pub fn queue_name(&self) -> String {
+        format!("{}/retrain", self.plan.name)
     }
 
     /// What a stage's outputs depend on, as text: the resolved tune config and the study's

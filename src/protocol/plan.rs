@@ -72,6 +72,8 @@ pub struct Pair {
 /// A checked protocol.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Plan {
+    /// The protocol file's stem: its studies' prefix in a shared database.
+    pub name: String,
     pub pairs: Vec<Pair>,
     pub trials: u64,
     pub trial_timesteps: Option<u64>,
@@ -150,7 +152,12 @@ pub fn load(path: &Path) -> Result<Plan> {
     for s in &file.swaps {
         add_swap(&mut pairs, s).map_err(|m| bad(format!("swaps: {m}")))?;
     }
+    let name = path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("protocol");
     Ok(Plan {
+        name: name.to_string(),
         pairs,
         trials: within("trials", file.trials, 1, 100_000).map_err(bad)?,
         trial_timesteps: match file.trial_timesteps {

@@ -1,14 +1,16 @@
 //! Running a protocol on this host: each pair's tune, then its retrain, then the report over
 //! every finished retrain, one line per finished trial or run.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use super::status::is_done;
 use super::{Pair, Protocol, Stage};
 use crate::error::{Error, Result};
-use crate::sweep::{self, summary, RunJob, Scoring, SweepProgress, SweepSpec};
+use crate::sweep::queue::{self, SweepQueue};
+use crate::sweep::{self, summary, Failure, RunJob, Scoring, SweepProgress, SweepSpec};
+use crate::tune::db::Location;
 use crate::tune::storage::TrialState;
 use crate::tune::study::{Event, Study};
 
@@ -20,6 +22,9 @@ pub struct RunOptions {
     /// The report's rendered test episodes (every k-th step), or none.
     pub episodes_every: Option<usize>,
 }
+
+/// The line of one finished run: its sweep folder, variant, seed and error.
+type Line<'a> = dyn Fn(&Path, &str, u64, Option<String>) + Sync + 'a;
 
 /// Where the report went and which sweeps it covers.
 pub struct Done {
@@ -94,13 +99,62 @@ impl Protocol {
     /// Retrains the pair's top trials on the seeds (with the swap family too), scores each
     /// model, and writes each rank's sweep tables; whether anything was left to run.
     fn retrain(&self, pair: &Pair, jobs: usize, log: &(dyn Fn(String) + Sync)) -> Result<bool> {
-        let mut ranks: Vec<(PathBuf, Vec<RunJob>)> = Vec::new();
+        let ranks = self.sweeps_of(pair)?;
+        let all: Vec<RunJob> = ranks.iter().flat_map(|(_, r)| r.clone()).collect();
+        let left: Vec<RunJob> = all.iter().filter(|j| !is_done(j)).cloned().collect();
+        let failures = if left.is_empty() {
+            Vec::new()
+        } else {
+            log(format!(
+                "retrain {}: {}/{} runs, {jobs} at once",
+                pair.name,
+                all.len() - left.len(),
+                all.len()
+            ));
+            let (started, total, before) = (Instant::now(), all.len(), all.len() - left.len());
+            let finished = AtomicU64::new(0);
+            let line = |sweep: &Path, variant: &str, seed: u64, error: Option<String>| {
+                let here = finished.fetch_add(1, Ordering::Relaxed) + 1;
+                let done = before as u64 + here;
+                let secs = started.elapsed().as_secs_f64() / here as f64
+                    * total.saturating_sub(done as usize) as f64;
+                let what = error.map_or("done".into(), |e| format!("FAILED: {e}"));
+                log(format!(
+                    "retrain {}: {} {variant} seed {seed} {what}  [{done}/{total} runs, eta {}]",
+                    pair.name,
+                    rank_of(sweep),
+                    hms(secs)
+                ));
+            };
+            match &self.storage {
+                None => self.retrain_here(left.clone(), jobs, &line),
+                Some(at) => self.retrain_shared(at, &ranks, &left, jobs, &line)?,
+            }
+        };
+        // Tables from the runs' own files (also those a stopped process did not write).
+        for (dir, runs) in &ranks {
+            summary::write_sweep(dir, runs)?;
+        }
+        match failures.first() {
+            None => Ok(!left.is_empty()),
+            Some(f) => Err(Error::Runtime(format!(
+                "retrain {}: {} of {} runs failed (first: {}: {}); run the protocol again \
+                 to retry them",
+                pair.name,
+                failures.len(),
+                all.len(),
+                f.dir.display(),
+                f.error
+            ))),
+        }
+    }
+
+    /// The sweep folder and runs of each of the pair's top trials, checked and prepared.
+    fn sweeps_of(&self, pair: &Pair) -> Result<Vec<(PathBuf, Vec<RunJob>)>> {
+        let mut ranks = Vec::new();
         for rank in 1..=self.plan.top {
-            let best = self
-                .layout
-                .tune(&pair.name)
-                .join(format!("best-{rank}.toml"));
-            let cfg = crate::config::load(&best, &[])?;
+            let tune = self.layout.tune(&pair.name);
+            let cfg = crate::config::load(&tune.join(format!("best-{rank}.toml")), &[])?;
             let spec = SweepSpec {
                 seeds: self.plan.seeds.clone(),
                 episodes: self.plan.episodes,
@@ -111,61 +165,54 @@ impl Protocol {
             let runs = sweep::prepare(&spec, &cfg, &dir)?;
             ranks.push((dir, runs));
         }
-        let all: Vec<RunJob> = ranks.iter().flat_map(|(_, r)| r.clone()).collect();
-        let left: Vec<RunJob> = all.iter().filter(|j| !is_done(j)).cloned().collect();
-        if left.is_empty() {
-            // Tables a stopped process may not have written, from the runs' own files.
-            for (dir, runs) in &ranks {
-                summary::write_sweep(dir, runs)?;
-            }
-            return Ok(false);
-        }
-        let steps: u64 = left.iter().map(|j| j.cfg.train.total_timesteps).sum();
-        log(format!(
-            "retrain {}: {}/{} runs, {jobs} at once",
-            pair.name,
-            all.len() - left.len(),
-            all.len()
-        ));
-        let progress = SweepProgress::default();
-        let (started, total, before) = (Instant::now(), all.len(), all.len() - left.len());
-        let on_done = |job: &RunJob, result: &Result<()>| {
-            let done = before as u64
-                + progress.runs_done.load(Ordering::Relaxed)
-                + progress.runs_failed.load(Ordering::Relaxed);
-            let taken = progress.steps.load(Ordering::Relaxed);
-            let what = match result {
-                Ok(()) => "done".to_string(),
-                Err(e) => format!("FAILED: {e}"),
-            };
-            log(format!(
-                "retrain {}: {} {} seed {} {what}  [{done}/{total} runs, eta {}]",
-                pair.name,
-                rank_of(job),
-                job.variant,
-                job.seed,
-                eta(started.elapsed().as_secs_f64(), taken, steps)
-            ));
-        };
+        Ok(ranks)
+    }
+
+    /// Trains and scores `left` on this host, `jobs` at once.
+    fn retrain_here(&self, left: Vec<RunJob>, jobs: usize, line: &Line) -> Vec<Failure> {
         let scoring = Scoring {
             episodes: self.plan.episodes,
             deterministic: None,
         };
-        let failures = sweep::run_jobs(left, jobs, scoring, &progress, &on_done);
-        for (dir, runs) in &ranks {
-            summary::write_sweep(dir, runs)?;
+        let on_done = |job: &RunJob, result: &Result<()>| {
+            let sweep = job.dir.parent().and_then(Path::parent).unwrap_or(&job.dir);
+            let error = result.as_ref().err().map(|e| e.to_string());
+            line(sweep, &job.variant, job.seed, error);
+        };
+        sweep::run_jobs(left, jobs, scoring, &SweepProgress::default(), &on_done)
+    }
+
+    /// Enqueues `left` in the shared study's queue of runs and works it with the other hosts
+    /// until no run of it is waiting or running.
+    fn retrain_shared(
+        &self,
+        at: &Location,
+        ranks: &[(PathBuf, Vec<RunJob>)],
+        left: &[RunJob],
+        jobs: usize,
+        line: &Line,
+    ) -> Result<Vec<Failure>> {
+        let name = self.queue_name();
+        let mut q = SweepQueue::open(at, &name)?;
+        for (dir, runs) in ranks {
+            let mine: Vec<RunJob> = runs
+                .iter()
+                .filter(|j| left.iter().any(|l| l.dir == j.dir))
+                .cloned()
+                .collect();
+            q.enqueue(dir, &mine, None)?;
         }
-        match failures.first() {
-            None => Ok(true),
-            Some(f) => Err(Error::Runtime(format!(
-                "retrain {}: {} of {total} runs failed (first: {}: {}); run the protocol again \
-                 to retry them",
-                pair.name,
-                failures.len(),
-                f.dir.display(),
-                f.error
-            ))),
+        drop(q);
+        queue::work_threads(at, &name, jobs, &|d| {
+            let error = d.result.as_ref().err().map(|e| e.to_string());
+            line(&d.run.dir, &d.run.variant, d.run.seed, error);
+        })?;
+        let q = SweepQueue::open(at, &name)?;
+        let mut failures = Vec::new();
+        for (dir, runs) in ranks {
+            failures.extend(q.failures(dir, runs)?);
         }
+        Ok(failures)
     }
 
     /// The report over every retrain stage that is done.
@@ -210,10 +257,9 @@ impl Protocol {
     }
 }
 
-/// `#2` for a job in `<pair>-2/<variant>/seed<k>`.
-fn rank_of(job: &RunJob) -> String {
-    let sweep = job.dir.parent().and_then(|v| v.parent());
-    let name = sweep.and_then(|d| d.file_name()).and_then(|n| n.to_str());
+/// `#2` for the sweep folder `<pair>-2`.
+fn rank_of(sweep: &Path) -> String {
+    let name = sweep.file_name().and_then(|n| n.to_str());
     match name.and_then(|n| n.rsplit_once('-')) {
         Some((_, r)) => format!("#{r}"),
         None => String::new(),
@@ -275,14 +321,6 @@ fn join_all(workers: Vec<std::thread::ScopedJoinHandle<'_, Result<()>>>) -> Resu
         }
     }
     first
-}
-
-/// Time left for the steps not yet taken at the rate measured since `elapsed` began.
-fn eta(elapsed: f64, taken: u64, steps: u64) -> String {
-    if taken == 0 {
-        return "?".into();
-    }
-    hms(elapsed / taken as f64 * steps.saturating_sub(taken) as f64)
 }
 
 pub(super) fn hms(s: f64) -> String {

@@ -7,7 +7,8 @@ use std::time::{Duration, SystemTime};
 use super::{Pair, Protocol, Stage};
 use crate::error::Result;
 use crate::sweep::{self, RunJob, SweepSpec};
-use crate::tune::storage::TrialState;
+use crate::tune::db::Location;
+use crate::tune::storage::{Storage, TrialState};
 use crate::tune::study::Study;
 
 /// One stage's standing.
@@ -73,7 +74,11 @@ fn tune_status(p: &Protocol, pair: &Pair) -> Result<(StageStatus, Option<f64>)> 
         running: 0,
         each_s: None,
     };
-    if !opts.dir.join("study.db").exists() {
+    let exists = match &opts.storage {
+        Location::Sqlite(file) if !file.exists() => false,
+        at => Storage::open(at)?.has_study(&opts.name)?,
+    };
+    if !exists {
         return Ok((row, None));
     }
     let trials = Study::open(opts)?.trials()?;

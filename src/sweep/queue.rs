@@ -10,12 +10,13 @@
 //! (enqueued, no parameters; the value is the final model's mean deterministic test return),
 //! so optuna-dashboard follows a sweep as it follows a tune.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use serde_json::{json, Value};
 
-use super::{read_spec, train_and_score, RunJob, Scoring, SweepProgress};
+use super::{read_spec, train_and_score, Failure, RunJob, Scoring, SweepProgress};
 use crate::error::{Error, Result};
 use crate::policy::Deterministic;
 use crate::tune::db::Location;
@@ -50,7 +51,10 @@ impl QueuedRun {
     }
 
     fn of(t: &TrialRecord) -> Option<QueuedRun> {
-        let v = t.system_attrs.get(RUN_ATTR)?;
+        Self::of_json(t.system_attrs.get(RUN_ATTR)?)
+    }
+
+    fn of_json(v: &Value) -> Option<QueuedRun> {
         Some(QueuedRun {
             dir: PathBuf::from(v.get("dir")?.as_str()?),
             variant: v.get("variant")?.as_str()?.to_owned(),
@@ -112,7 +116,8 @@ impl SweepQueue {
     }
 
     /// Enqueues every job of the sweep in `dir` that no trial already holds (waiting, running
-    /// or complete; a failed run is enqueued again). Returns the numbers of the new trials.
+    /// or complete; a failed run is enqueued again), in one transaction, so hosts enqueueing
+    /// the same sweep at once add each run once. Returns the numbers of the new trials.
     pub fn enqueue(
         &mut self,
         dir: &Path,
@@ -120,33 +125,29 @@ impl SweepQueue {
         deterministic: Option<Deterministic>,
     ) -> Result<Vec<u64>> {
         let dir = absolute(dir)?;
-        let held: Vec<QueuedRun> = self
-            .storage
-            .trials(self.study)?
+        let each: Vec<BTreeMap<String, Value>> = jobs
             .iter()
-            .filter(|t| t.state != TrialState::Fail)
-            .filter_map(QueuedRun::of)
+            .map(|job| {
+                let run = QueuedRun {
+                    dir: dir.clone(),
+                    variant: job.variant.clone(),
+                    seed: job.seed,
+                    deterministic,
+                };
+                [(RUN_ATTR.to_string(), run.json())].into_iter().collect()
+            })
             .collect();
-        let mut numbers = Vec::new();
-        for job in jobs {
-            let run = QueuedRun {
-                dir: dir.clone(),
-                variant: job.variant.clone(),
-                seed: job.seed,
-                deterministic,
-            };
-            let same =
-                |h: &QueuedRun| h.dir == run.dir && h.variant == run.variant && h.seed == run.seed;
-            if held.iter().any(same) {
-                continue;
-            }
-            let attrs = [(RUN_ATTR.to_string(), run.json())].into_iter().collect();
-            numbers.push(
-                self.storage
-                    .enqueue_with(self.study, &serde_json::Map::new(), &attrs)?,
-            );
-        }
-        Ok(numbers)
+        self.storage
+            .enqueue_absent(self.study, &each, |trials, attrs| {
+                let Some(run) = attrs.get(RUN_ATTR).and_then(QueuedRun::of_json) else {
+                    return false;
+                };
+                trials
+                    .iter()
+                    .filter(|t| t.state != TrialState::Fail)
+                    .filter_map(QueuedRun::of)
+                    .any(|h| h.dir == run.dir && h.variant == run.variant && h.seed == run.seed)
+            })
     }
 
     /// Runs queued runs until none is waiting or running, calling `on_done` after each.
@@ -231,6 +232,64 @@ impl SweepQueue {
         }
         Ok(QueueStatus { failed, open })
     }
+}
+
+impl SweepQueue {
+    /// The runs among `runs` (the sweep in `dir`) that failed and were not redone; an error
+    /// while any is still waiting or running.
+    pub fn failures(&self, dir: &Path, runs: &[RunJob]) -> Result<Vec<Failure>> {
+        let st = self.status(dir)?;
+        if st.open > 0 {
+            return Err(Error::Runtime(format!(
+                "{} runs of {} are still waiting or running in the study",
+                st.open,
+                dir.display()
+            )));
+        }
+        Ok(st
+            .failed
+            .into_iter()
+            .map(|(r, error, damaged_input)| Failure {
+                dir: runs
+                    .iter()
+                    .find(|j| j.variant == r.variant && j.seed == r.seed)
+                    .map_or_else(|| r.dir.clone(), |j| j.dir.clone()),
+                variant: r.variant,
+                seed: r.seed,
+                error,
+                damaged_input,
+            })
+            .collect())
+    }
+}
+
+/// Runs `jobs` workers of a sweep study in threads, each with its own connection, until no
+/// run is waiting or running; `on_done` after each finished run.
+pub fn work_threads(
+    at: &Location,
+    name: &str,
+    jobs: usize,
+    on_done: &(dyn Fn(&Done) + Sync),
+) -> Result<()> {
+    let progress = SweepProgress::default();
+    let results: Vec<Result<()>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..jobs.max(1))
+            .map(|_| {
+                s.spawn(|| {
+                    let mut q = SweepQueue::open(at, name)?;
+                    q.work(&progress, &mut |d| on_done(d))
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(Error::Runtime("a worker panicked".into())))
+            })
+            .collect()
+    });
+    results.into_iter().collect()
 }
 
 fn absolute(dir: &Path) -> Result<PathBuf> {

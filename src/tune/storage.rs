@@ -832,19 +832,26 @@ impl Storage {
         system: &BTreeMap<String, Value>,
     ) -> Result<u64> {
         self.write(Lock::Study(study), |db| {
-            let t = insert_trial(db, study, TrialState::Waiting, None)?;
-            let fixed = Value::Object(fixed.clone());
-            set_attr_in(
-                db,
-                "trial_system_attributes",
-                t.trial_id,
-                "fixed_params",
-                &fixed,
-            )?;
-            for (k, v) in system {
-                set_attr_in(db, "trial_system_attributes", t.trial_id, k, v)?;
+            enqueue_in(db, study, fixed, system)
+        })
+    }
+
+    /// Enqueues (no fixed parameters) each set of system attributes in `each` that `held`
+    /// does not find among the study's trials, all in one transaction holding the study: hosts
+    /// that enqueue the same trials at once add each of them once. The new trials' numbers.
+    pub fn enqueue_absent(
+        &mut self,
+        study: i64,
+        each: &[BTreeMap<String, Value>],
+        held: impl Fn(&[TrialRecord], &BTreeMap<String, Value>) -> bool,
+    ) -> Result<Vec<u64>> {
+        self.write(Lock::Study(study), |db| {
+            let trials = load_trials(db, study)?;
+            let mut numbers = Vec::new();
+            for system in each.iter().filter(|s| !held(&trials, s)) {
+                numbers.push(enqueue_in(db, study, &serde_json::Map::new(), system)?);
             }
-            Ok(t.number)
+            Ok(numbers)
         })
     }
 
@@ -995,6 +1002,28 @@ fn set_param_in(db: &mut Db, trial_id: i64, name: &str, p: &StoredParam) -> DbRe
         ],
     )
     .map(|_| ())
+}
+
+/// A WAITING trial with its fixed parameters and system attributes; its number.
+fn enqueue_in(
+    db: &mut Db,
+    study: i64,
+    fixed: &serde_json::Map<String, Value>,
+    system: &BTreeMap<String, Value>,
+) -> DbResult<u64> {
+    let t = insert_trial(db, study, TrialState::Waiting, None)?;
+    let fixed = Value::Object(fixed.clone());
+    set_attr_in(
+        db,
+        "trial_system_attributes",
+        t.trial_id,
+        "fixed_params",
+        &fixed,
+    )?;
+    for (k, v) in system {
+        set_attr_in(db, "trial_system_attributes", t.trial_id, k, v)?;
+    }
+    Ok(t.number)
 }
 
 fn set_attr_in(db: &mut Db, table: &str, trial_id: i64, key: &str, value: &Value) -> DbResult<()> {
