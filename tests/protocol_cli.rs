@@ -379,3 +379,35 @@ fn two_hosts_on_a_shared_study_give_the_tables_of_one() {
         text(&status)
     );
 }
+
+#[test]
+fn a_sampled_objective_scores_trials_and_chooses_best_models_with_sampled_actions() {
+    let dir = tmp("protocol-sampled");
+    tiny_pair(&dir);
+    let cfg = dir.join("protocol.toml");
+    std::fs::write(
+        &cfg,
+        "pairs = [\"tiny.toml\"]\ntrials = 2\ntop = 1\nseeds = [0]\nepisodes = 1\nobjective = \"sampled\"\n",
+    )
+    .unwrap();
+    let out = dir.join("p");
+    let o = protocol(&cfg, &out, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    for f in [
+        "tune/tiny/trials/0000/config.toml",
+        "tune/tiny/best-1.toml",
+        "retrain/tiny-1/base/seed0/config.toml",
+    ] {
+        let body = std::fs::read_to_string(out.join(f)).unwrap();
+        assert!(body.contains("eval_actions = \"sampled\""), "{f}: {body}");
+    }
+    let index = std::fs::read_to_string(out.join("report/index.md")).unwrap();
+    assert!(
+        index.contains("final validation evaluation, sampled actions"),
+        "{index}"
+    );
+    std::fs::write(&cfg, "pairs = [\"tiny.toml\"]\nobjective = \"mode\"\n").unwrap();
+    let o = protocol(&cfg, &dir.join("q"), &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("unknown variant `mode`"), "{}", text(&o));
+}

@@ -141,7 +141,7 @@ impl Default for PpoConfig {
 pub struct TrainConfig {
     pub total_timesteps: u64,
     pub seed: u64,
-    /// Timesteps between deterministic evaluations (0 = only at the end).
+    /// Timesteps between validation evaluations (0 = only at the end).
     pub eval_freq: u64,
     /// Episodes per periodic evaluation.
     pub eval_episodes: u64,
@@ -151,6 +151,26 @@ pub struct TrainConfig {
     pub checkpoint_every: u64,
     /// Threads stepping the environments (the network math always uses one).
     pub env_threads: EnvThreads,
+    /// How the validation evaluations act: `deterministic` (the `[policy] deterministic`
+    /// action) or `sampled` (draws of the policy, each episode's from its own seeded stream).
+    /// They choose the best model and score the tuner's trials.
+    #[serde(skip_serializing_if = "EvalActions::is_deterministic")]
+    pub eval_actions: EvalActions,
+}
+
+/// `train.eval_actions`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EvalActions {
+    #[default]
+    Deterministic,
+    Sampled,
+}
+
+impl EvalActions {
+    fn is_deterministic(&self) -> bool {
+        *self == EvalActions::Deterministic
+    }
 }
 
 impl Default for TrainConfig {
@@ -163,6 +183,7 @@ impl Default for TrainConfig {
             final_eval_episodes: 25,
             checkpoint_every: 5,
             env_threads: EnvThreads::Auto,
+            eval_actions: EvalActions::Deterministic,
         }
     }
 }

@@ -202,6 +202,8 @@ struct Running {
     ret: f64,
     len: u64,
     t0: Instant,
+    /// The episode's stream of policy draws, as in [`run_episodes`].
+    rng: Rng,
 }
 
 impl Running {
@@ -215,21 +217,24 @@ impl Running {
             ret: 0.0,
             len: 0,
             t0,
+            rng: Rng::seed_from(derive_seed(seed, STOCHASTIC_STREAM)),
         })
     }
 }
 
-/// [`run_episodes`] with deterministic actions, one episode per environment of `envs` at a
-/// time and their observations in one forward pass per step: one pass of many rows costs
-/// little more than one of a single row, whose cost is mostly per call. Each episode sees
-/// what [`run_episodes`] shows it (a row's arithmetic does not depend on the rows beside it,
-/// and every episode starts from a reset with its seed), so the results are the same and in
-/// the same order; `wall_s` is each episode's own span, overlapping the others'.
+/// [`run_episodes`], one episode per environment of `envs` at a time and their observations
+/// in one forward pass per step: one pass of many rows costs little more than one of a single
+/// row, whose cost is mostly per call. Each episode sees what [`run_episodes`] shows it (a
+/// row's arithmetic does not depend on the rows beside it, every episode starts from a reset
+/// with its seed, and a sampled action's noise comes from the episode's own stream), so the
+/// results are the same and in the same order; the Beta's sampled actions are the exception,
+/// made from uniform noise through its quantile here where [`run_episodes`] draws gammas.
+/// `wall_s` is each episode's own span, overlapping the others'.
 pub fn run_episodes_batched(
     ppo: &Ppo,
     envs: &mut [Box<dyn Env>],
     obs_norm: &ObsNormalizer,
-    kind: Deterministic,
+    mode: Mode,
     set: SeedSet,
     (first, n): (u64, u64),
 ) -> Result<Vec<EpisodeResult>> {
@@ -257,7 +262,17 @@ pub fn run_episodes_batched(
         if rows == 0 {
             break;
         }
-        let acts = ppo.act_deterministic(&batch, rows, kind)?;
+        let acts = match mode {
+            Mode::Deterministic(kind) => ppo.act_deterministic(&batch, rows, kind)?,
+            Mode::Stochastic => {
+                let dims = envs.first().map_or(0, |e| e.action_space().dim());
+                let mut noise = Vec::with_capacity(rows * dims);
+                for ep in slots.iter_mut().flatten() {
+                    noise.extend((0..dims).map(|_| ppo.dist.draw_noise(&mut ep.rng)));
+                }
+                ppo.act_with_noise(&batch, rows, &noise)?.actions
+            }
+        };
         let mut actions = acts.chunks_exact(acts.len() / rows);
         for (slot, env) in slots.iter_mut().zip(envs.iter_mut()) {
             let Some(ep) = slot.as_mut() else {
@@ -353,33 +368,25 @@ mod tests {
         let ppo = Ppo::new(spec, dist, hyper, &mut Rng::seed_from(5)).unwrap();
         let norm = ObsNormalizer::new(false, 8);
         let make = || Box::new(LunarLander::new(LunarConfig::default()).unwrap()) as Box<dyn Env>;
-        let kind = Deterministic::Median;
-        let mut env = make();
-        let one = run_episodes(
-            &ppo,
-            env.as_mut(),
-            &norm,
-            Mode::Deterministic(kind),
-            SeedSet::Validation,
-            (3, 41),
-            None,
-        )
-        .unwrap();
-        let mut envs: Vec<_> = (0..20).map(|_| make()).collect();
-        let batched =
-            run_episodes_batched(&ppo, &mut envs, &norm, kind, SeedSet::Validation, (3, 41))
-                .unwrap();
-        assert_eq!(one.len(), 41);
-        let lengths: Vec<u64> = one.iter().map(|e| e.length).collect();
-        assert!(lengths.iter().any(|&l| l != lengths[0]), "{lengths:?}");
-        for (a, b) in one.iter().zip(&batched) {
-            let b = EpisodeResult {
-                wall_s: a.wall_s,
-                ..b.clone()
-            };
-            assert_eq!(a, &b);
+        // The Kumaraswamy's sampled actions too: each episode's noise from its own stream.
+        for mode in [Mode::Deterministic(Deterministic::Median), Mode::Stochastic] {
+            let mut env = make();
+            let (set, range) = (SeedSet::Validation, (3, 41));
+            let one = run_episodes(&ppo, env.as_mut(), &norm, mode, set, range, None).unwrap();
+            let mut envs: Vec<_> = (0..20).map(|_| make()).collect();
+            let batched = run_episodes_batched(&ppo, &mut envs, &norm, mode, set, range).unwrap();
+            assert_eq!(one.len(), 41);
+            let lengths: Vec<u64> = one.iter().map(|e| e.length).collect();
+            assert!(lengths.iter().any(|&l| l != lengths[0]), "{lengths:?}");
+            for (a, b) in one.iter().zip(&batched) {
+                let b = EpisodeResult {
+                    wall_s: a.wall_s,
+                    ..b.clone()
+                };
+                assert_eq!(a, &b, "{mode:?}");
+            }
+            assert_eq!(batched.len(), one.len());
         }
-        assert_eq!(batched.len(), one.len());
     }
 
     #[test]

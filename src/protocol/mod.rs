@@ -15,6 +15,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use crate::config::EvalActions;
 use crate::error::{Error, Result};
 use crate::run::files::write_atomic;
 use crate::tune::db::Location;
@@ -69,18 +70,26 @@ impl Protocol {
         };
         StudyOptions {
             config: pair.config.clone(),
-            sets: self
-                .plan
-                .trial_timesteps
-                .map(|n| format!("train.total_timesteps={n}"))
-                .into_iter()
-                .collect(),
+            sets: self.sets(),
             storage,
             name,
             dir,
             n_trials: self.plan.trials,
             seed: self.plan.sampler_seed,
         }
+    }
+
+    /// The overrides every trial of every study takes: the trial budget, and sampled
+    /// validation actions when they are the objective (the retrained runs keep the latter).
+    fn sets(&self) -> Vec<String> {
+        let mut sets = Vec::new();
+        if let Some(n) = self.plan.trial_timesteps {
+            sets.push(format!("train.total_timesteps={n}"));
+        }
+        if self.plan.objective == EvalActions::Sampled {
+            sets.push("train.eval_actions=\"sampled\"".into());
+        }
+        sets
     }
 
     /// The shared database's queue of every retrain run (`--storage`).

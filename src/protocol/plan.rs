@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+use crate::config::EvalActions;
 use crate::error::{Error, Result};
 
 /// The protocol file as written: every key but `pairs` has the paper's value as its default.
@@ -26,6 +27,9 @@ struct File {
     episodes: u64,
     #[serde(default)]
     sampler_seed: u64,
+    /// What scores a trial: its validation episodes with `deterministic` or `sampled` actions.
+    #[serde(default)]
+    objective: EvalActions,
     #[serde(default)]
     swaps: Vec<Swap>,
 }
@@ -81,6 +85,9 @@ pub struct Plan {
     pub seeds: Vec<u64>,
     pub episodes: u64,
     pub sampler_seed: u64,
+    /// The actions of the validation episodes that score the trials (and choose each
+    /// retrained run's best model).
+    pub objective: EvalActions,
 }
 
 /// A stage of the protocol.
@@ -168,6 +175,7 @@ pub fn load(path: &Path) -> Result<Plan> {
         seeds: seeds(&file.seeds).map_err(bad)?,
         episodes: within("episodes", file.episodes, 1, 100_000).map_err(bad)?,
         sampler_seed: file.sampler_seed,
+        objective: file.objective,
     })
 }
 

@@ -7,6 +7,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::{Pair, Protocol};
+use crate::config::EvalActions;
 use crate::eval::stats::{self, Summary};
 use crate::report::data::{Cond, Sweep};
 
@@ -27,8 +28,12 @@ pub fn markdown(p: &Protocol, sweeps: &[Sweep]) -> String {
         "Final models, {} test episodes per seed; mean ± std across the seeds, [95% CI of the \
          mean]. Each family's ranks are its study's best trials, retrained from scratch; a swap \
          retrains a rank's hyperparameters with the other family. Trial values are the \
-         study's objective (the final validation evaluation, deterministic actions).\n",
-        p.plan.episodes
+         study's objective (the final validation evaluation, {} actions).\n",
+        p.plan.episodes,
+        match p.plan.objective {
+            EvalActions::Deterministic => "deterministic",
+            EvalActions::Sampled => "sampled",
+        }
     );
     for env in ["crane", "lunar"] {
         let rows = rows(p, sweeps, env);

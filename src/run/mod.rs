@@ -35,7 +35,7 @@ use std::time::Instant;
 
 use files::{cell, write_atomic, CsvLog};
 
-use crate::config::{Config, LrSchedule};
+use crate::config::{Config, EvalActions, LrSchedule};
 use crate::env::{Env, VecEnv};
 use crate::error::{Error, Result};
 use crate::eval::{self, EvalSummary};
@@ -267,11 +267,15 @@ impl Trainer {
         is_final: bool,
         observer: &mut dyn Observer,
     ) -> Result<(EvalSummary, Control)> {
+        let mode = match self.cfg.train.eval_actions {
+            EvalActions::Deterministic => eval::Mode::Deterministic(self.cfg.policy.deterministic),
+            EvalActions::Sampled => eval::Mode::Stochastic,
+        };
         let eps = eval::run_episodes_batched(
             &self.ppo,
             &mut self.eval_envs,
             &self.obs_norm,
-            self.cfg.policy.deterministic,
+            mode,
             eval::SeedSet::Validation,
             (0, episodes),
         )?;
