@@ -24,6 +24,10 @@ pub struct ProtocolArgs {
     /// Print where the folder stands, per stage, and run nothing.
     #[arg(long)]
     pub status: bool,
+    /// Rewrite the report over the finished retrains from the folder's files, and run
+    /// nothing else (how the committed report is checked against its data).
+    #[arg(long, conflicts_with_all = ["status", "discard"])]
+    pub report: bool,
     /// Delete a stage's outputs so that it runs again (`tune:<pair>`, which takes its
     /// retrain with it, or `retrain:<pair>`); repeatable.
     #[arg(long, value_name = "STAGE")]
@@ -66,14 +70,25 @@ pub fn run(args: &ProtocolArgs, out: &mut dyn Write) -> Result<()> {
         }
         return emit(out, &table(&status::status(&protocol)?, jobs));
     }
-    for stage in &discard {
-        protocol.discard(stage)?;
-        eprintln!("discarded {}", stage.key());
-    }
     let opts = crate::protocol::run::RunOptions {
         jobs,
         episodes_every: (!args.no_episodes).then_some(2),
     };
+    if args.report {
+        let done = protocol.write_report(opts, &|line| eprintln!("{line}"))?;
+        return emit(
+            out,
+            &format!(
+                "{} sweeps; open {}\n",
+                done.sweeps.len(),
+                done.report.join("index.md").display()
+            ),
+        );
+    }
+    for stage in &discard {
+        protocol.discard(stage)?;
+        eprintln!("discarded {}", stage.key());
+    }
     let done = protocol.run(opts, &|line| eprintln!("{line}"))?;
     let mut text = table(&status::status(&protocol)?, jobs);
     text += &format!(

@@ -48,7 +48,7 @@ impl Protocol {
             self.record(&Stage::Retrain(pair.name.clone()))?;
             if self.retrain(&pair, opts.jobs, log)? || done.is_none() {
                 // The report over every finished retrain, after each that trained something.
-                done = Some(self.report(opts, log)?);
+                done = Some(self.write_report(opts, log)?);
             }
         }
         done.ok_or_else(|| Error::Runtime("a protocol without pairs".into()))
@@ -215,8 +215,8 @@ impl Protocol {
         Ok(failures)
     }
 
-    /// The report over every retrain stage that is done.
-    fn report(&self, opts: RunOptions, log: &(dyn Fn(String) + Sync)) -> Result<Done> {
+    /// The report over every retrain stage that is done (nothing when none is).
+    pub fn write_report(&self, opts: RunOptions, log: &(dyn Fn(String) + Sync)) -> Result<Done> {
         let sweeps = self.finished_sweeps()?;
         let out = self.layout.report();
         if !sweeps.is_empty() {

@@ -1,0 +1,79 @@
+//! The protocol's report committed in `results/protocol/` is what `crane-rl protocol --report`
+//! makes of the committed data: every table, CSV and the index page, byte for byte (the
+//! figures and GIFs aside). Before the first retrain is done there is no report to check, and
+//! the test says so.
+
+mod common;
+use common::{bin, text, tmp};
+
+use std::path::{Path, PathBuf};
+
+fn files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn the_committed_report_is_what_the_committed_data_gives() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let committed = root.join("results/protocol");
+    if !committed.join("report/index.md").exists() {
+        eprintln!("skipped: results/protocol holds no report yet (no retrain is done)");
+        return;
+    }
+    // The committed folder alone, at the same relative path, so the index names the same
+    // folders; the trial folders are not part of it.
+    let dir = tmp("results-protocol");
+    let copy = dir.join("results/protocol");
+    std::fs::create_dir_all(copy.parent().unwrap()).unwrap();
+    let ok = std::process::Command::new("cp")
+        .arg("-r")
+        .arg(&committed)
+        .arg(&copy)
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok);
+    for t in std::fs::read_dir(copy.join("tune")).unwrap() {
+        let _ = std::fs::remove_dir_all(t.unwrap().path().join("trials"));
+    }
+    std::fs::remove_dir_all(copy.join("report")).unwrap();
+    let o = bin()
+        .current_dir(&*dir)
+        .args(["protocol", "--report", "--config"])
+        .arg(root.join("configs/protocol.toml"))
+        .args(["--out", "results/protocol"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let (want, got) = (committed.join("report"), copy.join("report"));
+    let checked: Vec<PathBuf> = files(&want)
+        .into_iter()
+        .filter(|f| f.extension().is_some_and(|e| e == "md" || e == "csv"))
+        .collect();
+    assert!(checked.iter().any(|f| f == Path::new("index.md")));
+    for f in &checked {
+        let (a, b) = (
+            std::fs::read(want.join(f)).unwrap(),
+            std::fs::read(got.join(f)),
+        );
+        assert_eq!(
+            Some(&a),
+            b.as_ref().ok(),
+            "{} differs from a fresh report",
+            f.display()
+        );
+    }
+}
