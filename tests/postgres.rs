@@ -453,3 +453,32 @@ fn a_protocol_on_two_hosts_through_the_server_trains_each_run_once() {
     let table = std::fs::read_to_string(dir.join("p/retrain/pair-1/runs.csv")).unwrap();
     assert_eq!(table.lines().count(), 1 + 16, "{table}");
 }
+
+#[test]
+fn study_names_with_quotes_semicolons_and_comments_reach_the_server_only_as_parameters() {
+    let Some(admin) = server() else { return };
+    let url = fresh_db(&admin, "names");
+    let dir = tmp("pg-names");
+    let cfg = tiny_study(&dir, TINY_SPACE);
+    let name = "a'b\"c; DROP TABLE trials; -- d";
+    let o = bin()
+        .args([
+            "tune",
+            "--trials",
+            "1",
+            "--study",
+            name,
+            "--set",
+            "train.total_timesteps=512",
+        ])
+        .args(["--storage", &url, "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(finished(&trials(&url, name)), 1);
+    let s = Storage::open(&Location::parse(&url).unwrap()).unwrap();
+    assert!(s.has_study(name).unwrap() && !s.has_study("a").unwrap());
+}

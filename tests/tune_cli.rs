@@ -337,3 +337,35 @@ fn a_study_keeps_its_space_and_refused_input_writes_no_study() {
     assert!(!missing.exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn study_names_with_quotes_semicolons_and_comments_reach_sql_only_as_parameters() {
+    let dir = tmp("tune-sql-names");
+    let cfg = tiny(&dir, SPACE);
+    let db = dir.join("study.db");
+    let name = "a'b\"c; DROP TABLE trials; -- d";
+    let o = bin()
+        .args([
+            "tune",
+            "--trials",
+            "1",
+            "--study",
+            name,
+            "--set",
+            "train.total_timesteps=512",
+        ])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--storage")
+        .arg(&db)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let (finished, _, _) = study(&db, name);
+    assert_eq!(finished, 1);
+    let s = Storage::open(&Location::Sqlite(db.clone())).unwrap();
+    assert!(s.has_study(name).unwrap());
+    assert!(!s.has_study("a").unwrap());
+}

@@ -101,8 +101,10 @@ fn rules(c: &Config) -> Vec<Rule> {
         real("ppo.gae_lambda", o.gae_lambda, 0.0..=1.0),
         real("ppo.clip_range", o.clip_range, POSITIVE),
         optional("ppo.clip_range_vf", o.clip_range_vf, POSITIVE),
-        real("ppo.ent_coef", o.ent_coef, 0.0..),
-        real("ppo.vf_coef", o.vf_coef, 0.0..),
+        // Far above any use (SB3: 0 and 0.5; the tune spaces stay below 1), and far below the
+        // values whose products overflow the f32 gradients.
+        real("ppo.ent_coef", o.ent_coef, 0.0..=100.0),
+        real("ppo.vf_coef", o.vf_coef, 0.0..=100.0),
         real("ppo.max_grad_norm", o.max_grad_norm, POSITIVE),
         optional("ppo.target_kl", o.target_kl, POSITIVE),
         real("ppo.actor_lr", o.actor_lr, (Bound::Excluded(0.0), Bound::Included(1.0))),

@@ -292,6 +292,8 @@ impl<'a> FromSql<'a> for Val {
 pub struct DbError {
     pub message: String,
     pub lost: bool,
+    /// The database file itself is damaged (SQLite: corrupt, or not a database): bad input.
+    pub damaged: bool,
 }
 
 impl fmt::Display for DbError {
@@ -302,9 +304,14 @@ impl fmt::Display for DbError {
 
 impl From<rusqlite::Error> for DbError {
     fn from(e: rusqlite::Error) -> Self {
+        let damaged = matches!(
+            e.sqlite_error_code(),
+            Some(rusqlite::ErrorCode::DatabaseCorrupt | rusqlite::ErrorCode::NotADatabase)
+        );
         DbError {
             message: one_line(&e),
             lost: false,
+            damaged,
         }
     }
 }
@@ -321,7 +328,11 @@ impl From<postgres::Error> for DbError {
             Some(d) => one_line(d),
             None => one_line(&e),
         };
-        DbError { message, lost }
+        DbError {
+            message,
+            lost,
+            damaged: false,
+        }
     }
 }
 

@@ -568,9 +568,15 @@ impl Storage {
         }
     }
 
-    /// A failure while the study runs (exit 1); a lost connection says so.
+    /// A failure while the study runs (exit 1); a lost connection says so; a damaged file is
+    /// bad input (exit 2).
     fn err(&self, e: DbError) -> Error {
-        if e.lost {
+        if e.damaged {
+            Error::Storage {
+                at: self.at.to_string(),
+                message: format!("{}: the study file is damaged", e.message),
+            }
+        } else if e.lost {
             Error::Runtime(format!(
                 "{}: the database went away ({}); the study is kept, run the same command \
                  again when it is back",
