@@ -482,3 +482,97 @@ fn study_names_with_quotes_semicolons_and_comments_reach_the_server_only_as_para
     let s = Storage::open(&Location::parse(&url).unwrap()).unwrap();
     assert!(s.has_study(name).unwrap() && !s.has_study("a").unwrap());
 }
+
+/// The TLS-only server's URL and its CA and another CA's certificates, or a notice and `None`.
+fn tls_server() -> Option<(String, String, String)> {
+    let var = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
+    match (
+        var("CRANE_RL_TEST_PG_TLS"),
+        var("CRANE_RL_TEST_PG_TLS_CA"),
+        var("CRANE_RL_TEST_PG_TLS_OTHER_CA"),
+    ) {
+        (Some(u), Some(ca), Some(other)) => Some((u, ca, other)),
+        _ => {
+            eprintln!(
+                "skipped: set CRANE_RL_TEST_PG_TLS, CRANE_RL_TEST_PG_TLS_CA and \
+                 CRANE_RL_TEST_PG_TLS_OTHER_CA (`.ci/run` starts such a server)"
+            );
+            None
+        }
+    }
+}
+
+/// `crane-rl tune --trials 1` of a tiny study through `storage`.
+fn tune_through(dir: &Path, storage: &str, out: &str) -> std::process::Output {
+    let cfg = tiny_study(dir, TINY_SPACE);
+    bin()
+        .args([
+            "tune",
+            "--trials",
+            "1",
+            "--study",
+            out,
+            "--set",
+            "train.total_timesteps=512",
+        ])
+        .args(["--storage", storage, "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.join(out))
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn tls_verify_full_connects_and_each_failed_check_is_named_in_one_line() {
+    let Some((url, ca, other)) = tls_server() else {
+        return;
+    };
+    // The server's own database, with study names of this process.
+    let dir = tmp("pg-tls");
+    let with = |host: &str, q: &str| url.replace("127.0.0.1", host) + "?" + q;
+    let full = with(
+        "127.0.0.1",
+        &format!("sslmode=verify-full&sslrootcert={ca}"),
+    );
+    let pid = std::process::id();
+    let o = tune_through(&dir, &full, &format!("full-{pid}"));
+    assert!(o.status.success(), "{}", text(&o));
+    // verify-ca checks the chain and not the name; `localhost` is not on the certificate.
+    let ca_only = with("localhost", &format!("sslmode=verify-ca&sslrootcert={ca}"));
+    let o = tune_through(&dir, &ca_only, &format!("ca-{pid}"));
+    assert!(o.status.success(), "{}", text(&o));
+    let refused = |storage: String, want: &str| {
+        let o = tune_through(&dir, &storage, &format!("refused-{pid}"));
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert_eq!(o.status.code(), Some(2), "{want}: {}", text(&o));
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.contains(want), "{want}: {err}");
+    };
+    refused(
+        with(
+            "127.0.0.1",
+            &format!("sslmode=verify-full&sslrootcert={other}"),
+        ),
+        "not signed by the CA of sslrootcert=",
+    );
+    refused(
+        with(
+            "localhost",
+            &format!("sslmode=verify-full&sslrootcert={ca}"),
+        ),
+        "not made out to host `localhost`",
+    );
+    refused(
+        with("127.0.0.1", "sslmode=disable"),
+        "takes TLS connections only",
+    );
+    refused(
+        with(
+            "127.0.0.1",
+            "sslmode=verify-full&sslrootcert=/no/such/ca.pem",
+        ),
+        "/no/such/ca.pem",
+    );
+    refused(with("127.0.0.1", "sslmode=allow"), "sslmode=allow: one of");
+}

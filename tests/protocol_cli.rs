@@ -4,7 +4,7 @@
 //! trial folders continued elsewhere, and bad protocol files refused.
 
 mod common;
-use common::{bin, text, tmp};
+use common::{bin, files_under, text, tmp};
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -59,20 +59,13 @@ fn modified(p: &Path) -> std::time::SystemTime {
 
 /// Every file under `dir` with its contents, for before/after comparisons.
 fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push((p.clone(), std::fs::read(&p).unwrap()));
-            }
-        }
-    }
-    out.sort();
-    out
+    files_under(dir)
+        .into_iter()
+        .map(|p| {
+            let bytes = std::fs::read(&p).unwrap();
+            (p, bytes)
+        })
+        .collect()
 }
 
 #[test]

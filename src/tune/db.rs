@@ -33,6 +33,7 @@ pub enum Location {
 pub struct PgTarget {
     config: postgres::Config,
     shown: String,
+    tls: super::tls::Tls,
 }
 
 impl fmt::Debug for PgTarget {
@@ -67,11 +68,17 @@ impl Location {
             }
             return Ok(Location::Sqlite(PathBuf::from(s)));
         }
-        let config: postgres::Config = s.parse().map_err(|e: postgres::Error| {
+        let (url, tls) = super::tls::split(s)
+            .map_err(|e| Error::usage(format!("--storage {}: {e}", redact_url(s))))?;
+        let config: postgres::Config = url.parse().map_err(|e: postgres::Error| {
             Error::usage(format!("--storage {}: {}", redact_url(s), one_line(&e)))
         })?;
         let shown = shown(&config);
-        Ok(Location::Postgres(Box::new(PgTarget { config, shown })))
+        Ok(Location::Postgres(Box::new(PgTarget {
+            config,
+            shown,
+            tls,
+        })))
     }
 
     pub fn is_postgres(&self) -> bool {
@@ -398,11 +405,24 @@ impl Db {
                 if config.get_connect_timeout().is_none() {
                     config.connect_timeout(Duration::from_secs(10));
                 }
+                let host = config
+                    .get_hosts()
+                    .first()
+                    .map_or("localhost".into(), host_name);
                 let refused = |e: postgres::Error| Error::Storage {
                     at: t.shown.clone(),
-                    message: format!("cannot connect: {}", DbError::from(e)),
+                    message: format!(
+                        "cannot connect: {}",
+                        t.tls.explain(&DbError::from(e).message, &host)
+                    ),
                 };
-                let mut client = config.connect(postgres::NoTls).map_err(refused)?;
+                let mut client = connect_with_tls(config, &t.tls).map_err(|e| match e {
+                    TlsOr::Tls(m) => Error::Storage {
+                        at: t.shown.clone(),
+                        message: m,
+                    },
+                    TlsOr::Pg(e) => refused(e),
+                })?;
                 client
                     .batch_execute("SET TIME ZONE 'UTC'")
                     .map_err(refused)?;
@@ -590,6 +610,32 @@ impl Db {
             }
         }
     }
+}
+
+/// Why a connection could not be made: the TLS settings, or the server.
+enum TlsOr {
+    Tls(String),
+    Pg(postgres::Error),
+}
+
+/// Connects with the TLS the settings ask for (none for `sslmode=disable`).
+fn connect_with_tls(
+    mut config: postgres::Config,
+    tls: &super::tls::Tls,
+) -> std::result::Result<postgres::Client, TlsOr> {
+    use super::tls::SslMode;
+    use postgres::config::SslMode as Pg;
+    if tls.mode == SslMode::Disable {
+        config.ssl_mode(Pg::Disable);
+        return config.connect(postgres::NoTls).map_err(TlsOr::Pg);
+    }
+    config.ssl_mode(match tls.mode {
+        SslMode::Prefer => Pg::Prefer,
+        _ => Pg::Require,
+    });
+    let rustls = tls.client_config().map_err(TlsOr::Tls)?;
+    let maker = tokio_postgres_rustls::MakeRustlsConnect::new(rustls);
+    config.connect(maker).map_err(TlsOr::Pg)
 }
 
 fn sqlite_open_err(path: &Path, e: rusqlite::Error) -> Error {

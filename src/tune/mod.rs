@@ -14,4 +14,5 @@ pub mod random;
 pub mod space;
 pub mod storage;
 pub mod study;
+pub mod tls;
 pub mod tpe;

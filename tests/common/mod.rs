@@ -111,3 +111,21 @@ pub fn tiny_study(dir: &Path, params: &str) -> PathBuf {
 pub const TINY_SPACE: &str =
     "\"ppo.actor_lr\" = { type = \"float\", low = 1e-5, high = 1e-3, log = true }\n\
                      \"ppo.batch_size\" = { type = \"categorical\", choices = [64, 128] }\n";
+
+/// Every file under `dir` (not folders), sorted.
+pub fn files_under(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
