@@ -101,34 +101,48 @@ pub fn run(args: &ProtocolArgs, out: &mut dyn Write) -> Result<()> {
 
 /// The status table, the hours at `jobs` trainings at once.
 fn table(rows: &[StageStatus], jobs: usize) -> String {
-    let mut s = format!(
-        "{:<34} {:>9} {:>8} {:>6} {:>11}\n",
-        "stage", "done", "running", "left", "hours left"
+    let line = |a: &str, b: &str, c: &str, d: &str, e: &str, f: &str| {
+        format!("{a:<34} {b:>9} {c:>8} {d:>6} {e:>11} {f:>11}\n")
+    };
+    let mut s = line(
+        "stage",
+        "done",
+        "running",
+        "left",
+        "hours spent",
+        "hours left",
     );
-    let mut hours = 0.0;
-    let mut unknown = 0;
+    let (mut spent, mut left, mut unknown) = (0.0, 0.0, 0);
     for r in rows {
         let h = r.hours_left(jobs);
         match h {
-            Some(h) => hours += h,
+            Some(h) => left += h,
             None => unknown += 1,
         }
-        s += &format!(
-            "{:<34} {:>9} {:>8} {:>6} {:>11}\n",
-            r.stage.key(),
-            format!("{}/{}", r.done, r.total),
-            r.running,
-            r.left(),
-            h.map_or("?".into(), |h| format!("{h:.1}"))
+        spent += r.hours_spent(jobs);
+        s += &line(
+            &r.stage.key(),
+            &format!("{}/{}", r.done, r.total),
+            &r.running.to_string(),
+            &r.left().to_string(),
+            &format!("{:.1}", r.hours_spent(jobs)),
+            &h.map_or("?".into(), |h| format!("{h:.1}")),
         );
     }
-    s += &format!("{:<34} {:>37}\n", "in all", format!("{hours:.1}"));
-    if unknown > 0 {
-        s += &format!(
-            "({unknown} stages not begun count as 0 hours; at {jobs} trainings at once)\n"
-        );
-    } else {
-        s += &format!("(at {jobs} trainings at once)\n");
-    }
+    s += &line(
+        "in all",
+        "",
+        "",
+        "",
+        &format!("{spent:.1}"),
+        &format!("{left:.1}"),
+    );
+    s += &format!(
+        "(hours of training, at {jobs} trainings at once{})\n",
+        match unknown {
+            0 => String::new(),
+            n => format!("; {n} stages not begun count as 0 hours left"),
+        }
+    );
     s
 }

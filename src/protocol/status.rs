@@ -21,11 +21,18 @@ pub struct StageStatus {
     /// Seconds of one trial or run, measured (or, for a retrain not begun, its study's
     /// complete trials); `None` when nothing is measured yet.
     pub each_s: Option<f64>,
+    /// Seconds of training the finished trials or runs took, summed (their own clocks).
+    pub spent_s: f64,
 }
 
 impl StageStatus {
     pub fn left(&self) -> u64 {
         self.total.saturating_sub(self.done)
+    }
+
+    /// Hours the finished part took with `jobs` trainings at once.
+    pub fn hours_spent(&self, jobs: usize) -> f64 {
+        self.spent_s / jobs.max(1) as f64 / 3600.0
     }
 
     /// Hours left with `jobs` trainings at once.
@@ -59,6 +66,7 @@ pub fn status(p: &Protocol) -> Result<Vec<StageStatus>> {
             total: p.plan.retrain_runs(pair),
             running: c.running,
             each_s: mean(&c.wall_s).or(complete_s),
+            spent_s: c.wall_s.iter().fold(0.0, |a, b| a + b),
         });
     }
     Ok(rows)
@@ -73,6 +81,7 @@ fn tune_status(p: &Protocol, pair: &Pair) -> Result<(StageStatus, Option<f64>)> 
         total: p.plan.trials,
         running: 0,
         each_s: None,
+        spent_s: 0.0,
     };
     let exists = match &opts.storage {
         Location::Sqlite(file) if !file.exists() => false,
@@ -103,6 +112,7 @@ fn tune_status(p: &Protocol, pair: &Pair) -> Result<(StageStatus, Option<f64>)> 
         }
     }
     row.each_s = mean(&all);
+    row.spent_s = all.iter().fold(0.0, |a, b| a + b);
     Ok((row, mean(&complete)))
 }
 
