@@ -305,3 +305,64 @@ fn crane_trace_with_a_critic_adds_its_values() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(!trace.exists(), "nothing written on a refusal");
 }
+
+#[test]
+fn a_trained_policys_deterministic_action_can_be_chosen_and_bad_kinds_are_refused() {
+    let dir = tmp("play-kind");
+    let run = dir.join("run");
+    let o = common::bin()
+        .args([
+            "train",
+            "--config",
+            "configs/crane-kumaraswamy.toml",
+            "--no-progress",
+        ])
+        .args(["--out", run.to_str().unwrap()])
+        .args(common::TINY_CRANE)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", common::text(&o));
+    let model = run.join("model.safetensors");
+    let play = |kind: &str| {
+        let trace = dir.join(format!("{kind}.csv"));
+        let o = crane_rl(&[
+            "play",
+            "--policy",
+            model.to_str().unwrap(),
+            "--episodes",
+            "1",
+            "--set",
+            "env.max_steps=30",
+            "--deterministic",
+            kind,
+            "--trace",
+            trace.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{kind}: {}", stderr(&o));
+        std::fs::read_to_string(trace).unwrap()
+    };
+    // The Kumaraswamy's mean, mode and median are three different actions.
+    let (mean, mode, median) = (play("mean"), play("mode"), play("median"));
+    assert!(mean != mode && mode != median && mean != median);
+    for (args, want) in [
+        (
+            vec![
+                "play",
+                "--policy",
+                model.to_str().unwrap(),
+                "--deterministic",
+                "modal",
+            ],
+            "one of mean, mode, median",
+        ),
+        (
+            vec!["play", "--env", "crane", "--deterministic", "mode"],
+            "give a trained model",
+        ),
+    ] {
+        let o = crane_rl(&args);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains(want), "{}", stderr(&o));
+        assert_eq!(stderr(&o).trim_end().lines().count(), 1);
+    }
+}

@@ -50,6 +50,12 @@ pub struct PlayArgs {
     /// Override a config value, e.g. --set env.enable_wind=true (repeatable).
     #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
     pub set: Vec<String>,
+    /// With a trained --policy: its deterministic action, `mean`, `mode` or `median`, instead
+    /// of the model's own `[policy] deterministic`. With --seed 1000000000 the episodes are
+    /// a run's validation episodes, so a choice between them can be made without the test
+    /// episodes.
+    #[arg(long, value_name = "KIND")]
+    pub deterministic: Option<String>,
     /// Number of episodes; episode i uses seed `seed + i`.
     #[arg(long, default_value_t = 10)]
     pub episodes: u64,
@@ -143,10 +149,23 @@ fn check_fits(
 
 /// The trained model `--policy` names, if it names a file.
 fn trained(args: &PlayArgs) -> Result<Option<crate::run::TrainedPolicy>> {
+    let kind = match &args.deterministic {
+        Some(k) => Some(crate::policy::Deterministic::parse(k).ok_or_else(|| {
+            Error::usage(format!("--deterministic {k}: one of mean, mode, median"))
+        })?),
+        None => None,
+    };
     match &args.policy {
         Some(p) if p.ends_with(".safetensors") => {
-            Ok(Some(crate::run::TrainedPolicy::load(Path::new(p))?))
+            let mut m = crate::run::TrainedPolicy::load(Path::new(p))?;
+            if let Some(k) = kind {
+                m.config.policy.deterministic = k;
+            }
+            Ok(Some(m))
         }
+        _ if kind.is_some() => Err(Error::usage(
+            "--deterministic: give a trained model with --policy FILE.safetensors",
+        )),
         _ => Ok(None),
     }
 }
