@@ -215,6 +215,9 @@ fn set_and_config_change_the_environment_that_is_played() {
     refused(&o, "--env crane");
     let o = crane_rl(&["play", "--env", "crane", "--set", "env.no_such_key=1"]);
     refused(&o, "no_such_key");
+    // A key outside [env] would be dropped unseen: refused, naming what to use.
+    let o = crane_rl(&["play", "--env", "crane", "--set", "ppo.gamma=0.9"]);
+    refused(&o, "play changes the [env] table only");
     let sway = crane_rl(&[
         "play",
         "--env",

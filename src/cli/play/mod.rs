@@ -173,6 +173,20 @@ fn trained(args: &PlayArgs) -> Result<Option<crate::run::TrainedPolicy>> {
 /// The environment's settings: --config (with --set), else the trained model's, else the
 /// defaults of --env, with --set applied by the config loader in every case.
 fn env_config(args: &PlayArgs, model: Option<&crate::run::TrainedPolicy>) -> Result<EnvConfig> {
+    // Play reads only the environment's settings: any other --set would be dropped unseen.
+    if let Some(s) = args
+        .set
+        .iter()
+        .find(|s| !s.trim_start().starts_with("env."))
+    {
+        let hint = match s.trim_start().starts_with("policy.deterministic") {
+            true => "; a trained policy's action kind is --deterministic KIND",
+            false => "",
+        };
+        return Err(Error::usage(format!(
+            "--set {s}: play changes the [env] table only (--set env.KEY=VALUE){hint}"
+        )));
+    }
     if let Some(path) = &args.config {
         // A tuner's config holds a training config and its [tune] table, which play skips.
         let tune = std::fs::read_to_string(path)
