@@ -5,7 +5,8 @@
 # The protocol's processes are paused (SIGSTOP) while the files are staged, so each study file
 # is staged with its rollback journal if a transaction was under way, and resumed (SIGCONT)
 # after. Trial folders, checkpoints and models are left out by .gitignore, except the final
-# models of the seeds the report replays (its index.md names them), which are added by name.
+# models of the seeds the report replays (its index.md names them), which are added by name;
+# runs still training are left out whole.
 # Only the folder is staged: other changes in the work tree stay as they are.
 set -eu
 dir=${1:-results/protocol}
@@ -23,6 +24,14 @@ if [ -f "$dir/report/index.md" ]; then
       model="$dir/retrain/$sweep/$variant/seed$seed/model.safetensors"
       [ -f "$model" ] && git add -f -- "$model"
     done
+fi
+# A run still training is left out: its checkpoint is not committed, so a clone could not
+# continue it, and without its folder the clone trains it again from the start.
+if [ -d "$dir/retrain" ]; then
+  find "$dir/retrain" -name config.toml | while read -r cfg; do
+    run=${cfg%/config.toml}
+    [ -f "$run/test_episodes.csv" ] || git reset -q -- "$run"
+  done
 fi
 resume
 trap - EXIT
