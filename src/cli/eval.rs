@@ -12,7 +12,9 @@ use super::emit;
 use crate::error::{Error, Result};
 use crate::policy::Deterministic;
 use crate::sweep::queue::{self, SweepQueue};
-use crate::sweep::{self, job_state, summary, JobState, RunJob, Scoring, SweepProgress, SweepSpec};
+use crate::sweep::{
+    self, hms, job_state, summary, JobState, RunJob, Scoring, SweepProgress, SweepSpec,
+};
 use crate::tune::db::Location;
 
 #[derive(clap::Args, Debug)]
@@ -355,11 +357,6 @@ fn eta(remaining: u64, steps: u64, rate: f64) -> String {
     } else {
         hms((remaining - steps) as f64 / rate)
     }
-}
-
-fn hms(s: f64) -> String {
-    let s = s.max(0.0) as u64;
-    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
 }
 
 #[cfg(test)]

@@ -9,7 +9,7 @@ use super::status::is_done;
 use super::{Pair, Protocol, Stage};
 use crate::error::{Error, Result};
 use crate::sweep::queue::{self, SweepQueue};
-use crate::sweep::{self, summary, Failure, RunJob, Scoring, SweepProgress, SweepSpec};
+use crate::sweep::{self, hms, summary, Failure, RunJob, Scoring, SweepProgress, SweepSpec};
 use crate::tune::db::Location;
 use crate::tune::storage::TrialState;
 use crate::tune::study::{Event, Study};
@@ -321,9 +321,4 @@ fn join_all(workers: Vec<std::thread::ScopedJoinHandle<'_, Result<()>>>) -> Resu
         }
     }
     first
-}
-
-pub(super) fn hms(s: f64) -> String {
-    let s = s.max(0.0) as u64;
-    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
 }

@@ -164,10 +164,8 @@ fn recently_written(path: &std::path::Path) -> bool {
 
 /// The `wall_s` of a progress.csv's last row.
 fn last_wall_s(path: &std::path::Path) -> Option<f64> {
-    let text = std::fs::read_to_string(path).ok()?;
-    let mut lines = text.lines();
-    let col = lines.next()?.split(',').position(|h| h == "wall_s")?;
-    lines.next_back()?.split(',').nth(col)?.parse().ok()
+    let table = crate::run::table::Table::read(path).ok()?;
+    table.nums("wall_s").ok()?.last().copied()
 }
 
 fn mean(v: &[f64]) -> Option<f64> {

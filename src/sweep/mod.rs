@@ -128,6 +128,12 @@ pub fn read_spec(path: &Path) -> Result<SweepSpec> {
     })
 }
 
+/// Seconds as `h:mm:ss`, for the ETAs of sweeps and protocols.
+pub fn hms(s: f64) -> String {
+    let s = s.max(0.0) as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}
+
 /// Where a job stands before the sweep touches it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum JobState {
