@@ -7,9 +7,14 @@
 #     --from-literal=password='...'
 #   kubectl apply -f deploy/k8s-workers.yaml
 #
-# The volume `crane-rl-work` (ReadWriteMany: NFS, CephFS, EFS, ...) holds a checkout of this
-# repository (its configs) and receives the run folders, at the same path in every pod;
-# `crane-rl report` reads them from there.
+# No shared volume is needed. The image holds the binary and this repository's configs (at
+# /srv/crane-rl); each pod writes only to its own scratch volume (emptyDir).
+# - Tuning: the study holds everything the tuner reads; trial folders stay in the pod.
+# - A sweep: enqueue it from any machine with the files in the study, then start the Job
+#   with the worker command below; the pods store each finished run in the study, and the
+#   same `eval` command, run again where it was started, fetches them and writes the summary:
+#     crane-rl eval --config configs/lunar-kumaraswamy.toml --seeds 10 --jobs 0 \
+#       --artifacts study --storage "$URL" --study sweep-lunar-kum --out sweeps/lunar-kum
 apiVersion: batch/v1
 kind: Job
 metadata:
@@ -23,7 +28,7 @@ spec:
       restartPolicy: OnFailure
       containers:
         - name: worker
-          image: ghcr.io/your-org/crane-rl:latest   # the binary built from this repository
+          image: ghcr.io/your-org/crane-rl:latest   # the binary and configs/ of this repository
           workingDir: /srv/crane-rl
           command: ["crane-rl"]
           args:
@@ -32,9 +37,10 @@ spec:
             - --trials=100
             - --storage=$(CRANE_RL_STORAGE)
             - --study=crane-beta
-            - --out=runs/tune-crane-beta
-          # For a sweep enqueued by `crane-rl eval --storage ... --study NAME`:
-          #   args: [worker, --storage=$(CRANE_RL_STORAGE), --study=NAME, --jobs=1]
+            - --out=/scratch/tune-crane-beta
+          # For a sweep enqueued with `--artifacts study`:
+          #   args: [worker, --storage=$(CRANE_RL_STORAGE), --study=sweep-lunar-kum, --jobs=1,
+          #          --workdir=/scratch/runs]
           env:
             - name: CRANE_RL_STORAGE
               valueFrom: { secretKeyRef: { name: crane-rl-db, key: url } }
@@ -46,7 +52,7 @@ spec:
             requests: { cpu: "1", memory: 2Gi }
             limits: { cpu: "1", memory: 2Gi }
           volumeMounts:
-            - { name: work, mountPath: /srv/crane-rl }
+            - { name: scratch, mountPath: /scratch }
       volumes:
-        - name: work
-          persistentVolumeClaim: { claimName: crane-rl-work }
+        - name: scratch
+          emptyDir: {}

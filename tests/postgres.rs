@@ -1,6 +1,6 @@
 //! Studies and sweeps on a real PostgreSQL server: workers numbering trials contiguously, a
 //! worker killed mid-trial, the database going away, refused connections, Optuna reading the
-//! study, and a sweep run through the database.
+//! study, and sweeps run through the database (on a shared disk, and with no disk shared).
 //!
 //! Needs `CRANE_RL_TEST_PG`, the URL of a server where the tests may create databases (for
 //! example `postgresql://crane@127.0.0.1:55432/postgres`; `.ci/run` starts one). Without it
@@ -9,7 +9,7 @@
 //! case.
 
 mod common;
-use common::{bin, text, tiny_study, tmp, TINY_SPACE};
+use common::{bin, table_without_walls, text, tiny_study, tmp, TINY_SPACE};
 
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -364,26 +364,10 @@ fn a_sweep_through_the_database_equals_the_same_sweep_without() {
     assert!(via_db.wait().unwrap().success());
     let o = sweep("plain", false).output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
-    // Every column but the wall times.
-    let table = |p: &Path| -> Vec<String> {
-        let text = std::fs::read_to_string(p).unwrap();
-        let mut lines = text.lines();
-        let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-        let keep: Vec<usize> = (0..head.len())
-            .filter(|&i| !head[i].contains("wall"))
-            .collect();
-        lines
-            .filter(|l| !l.contains("_wall_s,"))
-            .map(|l| {
-                let f: Vec<&str> = l.split(',').collect();
-                keep.iter().map(|&i| f[i]).collect::<Vec<_>>().join(",")
-            })
-            .collect()
-    };
     for f in ["runs.csv", "summary.csv"] {
         assert_eq!(
-            table(&dir.join("db").join(f)),
-            table(&dir.join("plain").join(f)),
+            table_without_walls(&dir.join("db").join(f)),
+            table_without_walls(&dir.join("plain").join(f)),
             "{f}"
         );
     }
@@ -394,6 +378,14 @@ fn a_sweep_through_the_database_equals_the_same_sweep_without() {
     let o = sweep("db", true).output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(trials(&url, "sw").len(), 4);
+}
+
+#[test]
+fn a_sweep_whose_workers_share_no_disk_equals_the_same_sweep_on_one_host() {
+    let Some(admin) = server() else { return };
+    let url = fresh_db(&admin, "far");
+    let dir = tmp("pg-far");
+    common::sweep_without_a_shared_disk(&url, &dir, 10);
 }
 
 #[test]

@@ -374,6 +374,72 @@ fn two_hosts_on_a_shared_study_give_the_tables_of_one() {
 }
 
 #[test]
+fn a_worker_without_the_protocol_folder_takes_retrain_runs_through_the_study() {
+    let dir = tmp("protocol-far");
+    let cfg = tiny_protocol(&dir, "[0, 1]");
+    let one = dir.join("one");
+    assert!(protocol(&cfg, &one, &[]).status.success());
+    let (db, two) = (dir.join("far.db"), dir.join("two"));
+    let mut host = bin()
+        .args(["protocol", "--jobs", "1", "--no-episodes", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&two)
+        .arg("--storage")
+        .arg(&db)
+        .args(["--artifacts", "study"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // A worker in a folder of its own, started again until the protocol ends (it leaves when
+    // no run is waiting, and is refused while the retrain queue does not exist yet).
+    let home = dir.join("elsewhere");
+    std::fs::create_dir_all(&home).unwrap();
+    let mut taken = 0;
+    while host.try_wait().unwrap().is_none() {
+        let w = bin()
+            .current_dir(&home)
+            .args([
+                "worker",
+                "--jobs",
+                "1",
+                "--study",
+                "protocol/retrain",
+                "--storage",
+            ])
+            .arg(&db)
+            .output()
+            .unwrap();
+        assert!(matches!(w.status.code(), Some(0 | 2)), "{}", text(&w));
+        taken += String::from_utf8_lossy(&w.stderr)
+            .matches(" done (")
+            .count();
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let o = host.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let here = String::from_utf8_lossy(&o.stderr)
+        .matches(" done  [")
+        .count();
+    eprintln!("{here} runs trained by the protocol's host, {taken} by the worker");
+    assert_eq!(
+        here + taken,
+        8,
+        "each run trained once: {here} by the host, {taken} by the worker"
+    );
+    for rank in 1..=2 {
+        for f in ["runs.csv", "summary.csv"] {
+            let (a, b) = (
+                one.join(format!("retrain/tiny-{rank}/{f}")),
+                two.join(format!("retrain/tiny-{rank}/{f}")),
+            );
+            assert_eq!(without_wall(&a), without_wall(&b), "{}", b.display());
+        }
+    }
+}
+
+#[test]
 fn a_sampled_objective_scores_trials_and_chooses_best_models_with_sampled_actions() {
     let dir = tmp("protocol-sampled");
     tiny_pair(&dir);

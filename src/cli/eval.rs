@@ -58,6 +58,18 @@ pub struct EvalArgs {
     /// The study's name in --storage.
     #[arg(long, requires = "storage")]
     pub study: Option<String>,
+    /// Where the runs' files go with --storage: `shared-disk` (the default: every worker
+    /// writes into the sweep folder, at the same path on every host) or `study` (no shared
+    /// disk: workers store finished runs in the study, and this command fetches them into
+    /// the sweep folder before it writes the summary). With `study`, `--jobs 0` trains
+    /// nothing here and waits for the workers.
+    #[arg(
+        long,
+        value_name = "WHERE",
+        requires = "storage",
+        default_value = "shared-disk"
+    )]
+    pub artifacts: String,
 }
 
 fn parse_deterministic(text: &str) -> Result<Deterministic> {
@@ -99,7 +111,14 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
             args.episodes
         )));
     }
-    let jobs = trainings_at_once(args.jobs)?;
+    let in_study = artifacts_in_study(&args.artifacts)?;
+    // With the runs' files in the study, this host may only enqueue, wait and collect.
+    let wait_only = in_study && args.jobs == Some(0);
+    let jobs = if wait_only {
+        1
+    } else {
+        trainings_at_once(args.jobs)?
+    };
     crate::run::set_trainings_at_once(jobs);
     let scoring = Scoring {
         episodes: args.episodes,
@@ -123,15 +142,29 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
     };
     let failures = match queue {
         Some((mut q, at, name)) => {
-            let new = q.enqueue(&dir, &runs, scoring.deterministic)?;
+            let new = q.enqueue(&dir, &runs, scoring.deterministic, in_study)?;
             eprintln!(
                 "study `{name}` in {at}: {} runs enqueued, {} already there",
                 new.len(),
                 runs.len() - new.len()
             );
-            drop(q);
-            work_queue(&at, name, jobs)?;
-            SweepQueue::open(&at, name)?.failures(&dir, &runs)?
+            if wait_only {
+                eprintln!("waiting for the workers to take and finish them");
+                q.wait(&dir)?;
+            } else {
+                drop(q);
+                let local = queue::Local {
+                    own: vec![queue::absolute(&dir)?],
+                    ..queue::Local::default()
+                };
+                work_queue(&at, name, jobs, &local)?;
+                q = SweepQueue::open(&at, name)?;
+            }
+            if in_study {
+                let n = q.fetch(&dir, &runs)?;
+                eprintln!("fetched {n} files of the sweep's runs from the study");
+            }
+            q.failures(&dir, &runs)?
         }
         _ => train(&runs, jobs, scoring, args)?,
     };
@@ -180,6 +213,17 @@ fn refuse_bad_input(failures: &[sweep::Failure], runs: usize) -> Result<()> {
         bad.len(),
         bad.join("; ")
     )))
+}
+
+/// `--artifacts`: whether the runs' files travel through the study.
+pub fn artifacts_in_study(text: &str) -> Result<bool> {
+    match text {
+        "shared-disk" => Ok(false),
+        "study" => Ok(true),
+        other => Err(Error::usage(format!(
+            "--artifacts {other}: `shared-disk` or `study`"
+        ))),
+    }
 }
 
 /// `--jobs`: trainings at once, by default one per core.
@@ -335,8 +379,8 @@ fn train(
 }
 
 /// Works a sweep study with `jobs` trainings at once, one line per finished run.
-pub fn work_queue(at: &Location, name: &str, jobs: usize) -> Result<()> {
-    queue::work_threads(at, name, jobs, &|d| {
+pub fn work_queue(at: &Location, name: &str, jobs: usize, local: &queue::Local) -> Result<()> {
+    queue::work_threads(at, name, jobs, local, &|d| {
         let what = match &d.result {
             Ok(v) => format!("done (final test return {v:.2})"),
             Err(e) => format!("FAILED: {e}"),

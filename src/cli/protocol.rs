@@ -38,6 +38,16 @@ pub struct ProtocolArgs {
     /// and runs of whichever stage is open.
     #[arg(long, value_name = "URL")]
     pub storage: Option<String>,
+    /// With --storage, where the retrain runs' files go: `shared-disk` (the default) or
+    /// `study` (hosts share no disk: each stores its finished runs in the study, and every
+    /// host fetches them before it writes the tables and the report).
+    #[arg(
+        long,
+        value_name = "WHERE",
+        requires = "storage",
+        default_value = "shared-disk"
+    )]
+    pub artifacts: String,
     /// Render no test episodes in the report.
     #[arg(long)]
     pub no_episodes: bool,
@@ -51,6 +61,7 @@ pub fn run(args: &ProtocolArgs, out: &mut dyn Write) -> Result<()> {
     let jobs = super::eval::trainings_at_once(args.jobs)?;
     let storage = args.storage.as_deref().map(Location::parse).transpose()?;
     let mut protocol = Protocol::open(&args.config, &dir, storage)?;
+    protocol.artifacts = super::eval::artifacts_in_study(&args.artifacts)?;
     let discard: Vec<Stage> = args
         .discard
         .iter()

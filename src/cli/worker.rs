@@ -3,6 +3,7 @@
 //! Start one per host (or per core) against the same study; see docs/many-hosts.md.
 
 use std::io::Write;
+use std::path::PathBuf;
 
 use super::emit;
 use crate::error::{Error, Result};
@@ -21,6 +22,11 @@ pub struct WorkerArgs {
     /// Trainings at once on this host (default: the number of cores).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Where this worker trains the runs of sweeps whose files travel through the study
+    /// (`eval --artifacts study`), one folder per sweep. Runs of a sweep on a shared disk
+    /// train in its own folder.
+    #[arg(long, default_value = "crane-rl-work")]
+    pub workdir: PathBuf,
 }
 
 pub fn run(args: &WorkerArgs, out: &mut dyn Write) -> Result<()> {
@@ -46,7 +52,11 @@ pub fn run(args: &WorkerArgs, out: &mut dyn Write) -> Result<()> {
         });
     }
     crate::run::set_trainings_at_once(jobs);
-    super::eval::work_queue(&at, &args.study, jobs)?;
+    let local = crate::sweep::queue::Local {
+        workdir: args.workdir.clone(),
+        own: Vec::new(),
+    };
+    super::eval::work_queue(&at, &args.study, jobs, &local)?;
     emit(
         out,
         &format!("study `{}` in {at}: no run left to take\n", args.study),

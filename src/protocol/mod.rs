@@ -36,6 +36,9 @@ pub struct Protocol {
     lock: BTreeMap<String, String>,
     /// The shared study database every host works through (`--storage`), if any.
     pub storage: Option<Location>,
+    /// The retrain runs' files travel through that study, not a shared disk
+    /// (`--artifacts study`).
+    pub artifacts: bool,
 }
 
 impl Protocol {
@@ -52,6 +55,7 @@ impl Protocol {
             layout,
             lock,
             storage,
+            artifacts: false,
         };
         for pair in &p.plan.pairs {
             // A tune config that is wrong is refused before any stage runs.

@@ -200,16 +200,27 @@ impl Protocol {
                 .filter(|j| left.iter().any(|l| l.dir == j.dir))
                 .cloned()
                 .collect();
-            q.enqueue(dir, &mine, None)?;
+            q.enqueue(dir, &mine, None, self.artifacts)?;
         }
         drop(q);
-        queue::work_threads(at, &name, jobs, &|d| {
+        let own = ranks
+            .iter()
+            .map(|(dir, _)| queue::absolute(dir))
+            .collect::<Result<_>>()?;
+        let local = queue::Local {
+            own,
+            ..queue::Local::default()
+        };
+        queue::work_threads(at, &name, jobs, &local, &|d| {
             let error = d.result.as_ref().err().map(|e| e.to_string());
             line(&d.run.dir, &d.run.variant, d.run.seed, error);
         })?;
-        let q = SweepQueue::open(at, &name)?;
+        let mut q = SweepQueue::open(at, &name)?;
         let mut failures = Vec::new();
         for (dir, runs) in ranks {
+            if self.artifacts {
+                q.fetch(dir, runs)?;
+            }
             failures.extend(q.failures(dir, runs)?);
         }
         Ok(failures)

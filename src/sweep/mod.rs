@@ -122,10 +122,18 @@ impl SweepSpec {
 /// Reads a sweep folder's `sweep.toml`.
 pub fn read_spec(path: &Path) -> Result<SweepSpec> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    toml::from_str(&text).map_err(|e| Error::BadFile {
+    let spec: SweepSpec = toml::from_str(&text).map_err(|e| Error::BadFile {
         path: path.into(),
         message: format!("not a sweep description: {}", e.message()),
-    })
+    })?;
+    // The swap family names a folder: only a known family does.
+    if let Some(family) = &spec.swap {
+        crate::policy::by_name(family).map_err(|e| Error::BadFile {
+            path: path.into(),
+            message: format!("swap = {family:?}: {e}"),
+        })?;
+    }
+    Ok(spec)
 }
 
 /// Seconds as `h:mm:ss`, for the ETAs of sweeps and protocols.

@@ -2,11 +2,15 @@
 //! run (seed and variant), and every worker on every host (`crane-rl worker`, or the `eval`
 //! that enqueued) claims them one at a time, trains and scores the run, and ends the trial.
 //!
-//! The run folders live in the sweep folder, which every worker reaches at the same path (a
-//! shared file system: NFS or Lustre under Slurm, a ReadWriteMany volume under Kubernetes);
-//! each trial names its folder, so a worker needs no flags but the study. A run is resumed
-//! from its checkpoint by whichever worker claims it next, so a worker killed mid-run loses
-//! only the updates since that run's last checkpoint. The trials are ordinary Optuna trials
+//! By default the run folders live in the sweep folder, which every worker reaches at the same
+//! path (a shared file system: NFS or Lustre under Slurm, a ReadWriteMany volume under
+//! Kubernetes); each trial names its folder, so a worker needs no flags but the study. A run is
+//! resumed from its checkpoint by whichever worker claims it next, so a worker killed mid-run
+//! loses only the updates since that run's last checkpoint. With the files in the study
+//! (`eval --artifacts study`) no disk is shared: the study holds the sweep's `sweep.toml`, a
+//! worker trains a run in a folder of its own (`--workdir`) and stores the finished run's
+//! files in the study ([`crate::tune::artifacts`]), and the sweeper fetches them into the
+//! sweep folder before it writes the summary. The trials are ordinary Optuna trials
 //! (enqueued, no parameters; the value is the final model's mean deterministic test return),
 //! so optuna-dashboard follows a sweep as it follows a tune.
 
@@ -19,6 +23,8 @@ use serde_json::{json, Value};
 use super::{read_spec, train_and_score, Failure, RunJob, Scoring, SweepProgress};
 use crate::error::{Error, Result};
 use crate::policy::Deterministic;
+use crate::run::files::write_atomic;
+use crate::tune::artifacts::{sha256_hex, ArtifactStore};
 use crate::tune::db::Location;
 use crate::tune::space::Direction;
 use crate::tune::storage::{Ask, Claimed, Heartbeat, Storage, TrialRecord, TrialState, RUN_ATTR};
@@ -34,20 +40,32 @@ pub const GRACE_S: u64 = 60;
 /// One sweep run as a trial describes it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct QueuedRun {
+    /// The sweep folder on the host that enqueued it; with `artifacts`, only its name.
     pub dir: PathBuf,
     pub variant: String,
     pub seed: u64,
     pub deterministic: Option<Deterministic>,
+    /// The run's files travel through the study, not a shared disk.
+    pub artifacts: bool,
 }
 
 impl QueuedRun {
     fn json(&self) -> Value {
-        json!({
+        let mut v = json!({
             "dir": self.dir.display().to_string(),
             "variant": self.variant,
             "seed": self.seed,
             "deterministic": self.deterministic.map(|d| d.name()),
-        })
+        });
+        if self.artifacts {
+            v["artifacts"] = Value::Bool(true);
+        }
+        v
+    }
+
+    /// The run's folder within its sweep folder, as the study names its files.
+    fn rel(&self) -> String {
+        format!("{}/seed{}", self.variant, self.seed)
     }
 
     fn of(t: &TrialRecord) -> Option<QueuedRun> {
@@ -63,7 +81,77 @@ impl QueuedRun {
                 Value::String(s) => Some(Deterministic::parse(s)?),
                 _ => None,
             },
+            artifacts: v.get("artifacts").and_then(Value::as_bool) == Some(true),
         })
+    }
+}
+
+/// The files of a finished run that the study carries, in the order they are fetched: the
+/// models before the scores of them, so the scores read as newer than the models.
+pub const RUN_FILES: [&str; 8] = [
+    "config.toml",
+    "model.safetensors",
+    "best_model.safetensors",
+    "progress.csv",
+    "eval.csv",
+    "final_episodes.csv",
+    "test_episodes.csv",
+    "test_actions.csv",
+];
+
+/// Files a finished run cannot be without.
+const REQUIRED_FILES: [&str; 4] = [
+    "config.toml",
+    "model.safetensors",
+    "test_episodes.csv",
+    "test_actions.csv",
+];
+
+/// Where this process trains the runs it claims.
+#[derive(Clone, Debug)]
+pub struct Local {
+    /// Runs whose files travel through the study train under here, one folder per sweep.
+    pub workdir: PathBuf,
+    /// The sweep folders this process enqueued (`crane-rl eval`, `crane-rl protocol`),
+    /// absolute: their runs train in place.
+    pub own: Vec<PathBuf>,
+}
+
+impl Default for Local {
+    fn default() -> Self {
+        Local {
+            workdir: PathBuf::from("crane-rl-work"),
+            own: Vec::new(),
+        }
+    }
+}
+
+impl Local {
+    /// Whether `run` trains in its sweep's own folder here: on a shared disk, or in a sweep
+    /// this process enqueued.
+    fn in_place(&self, run: &QueuedRun) -> bool {
+        !run.artifacts || self.own.contains(&run.dir)
+    }
+
+    /// This worker's folder for the sweep of `run`, whose `sweep.toml` is `spec`: named after
+    /// the sweep folder, and a hash of its path and description, so a sweep made anew at the
+    /// same path (another config) never resumes or reuses this worker's older runs.
+    fn worker_dir(&self, run: &QueuedRun, spec: &[u8]) -> PathBuf {
+        let name = run
+            .dir
+            .file_name()
+            .and_then(|n| n.to_str())
+            .filter(|n| {
+                n.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+            })
+            .filter(|n| !n.starts_with('.'))
+            .unwrap_or("sweep");
+        let mut id = run.dir.display().to_string().into_bytes();
+        id.push(b'\n');
+        id.extend_from_slice(spec);
+        self.workdir
+            .join(format!("{name}-{}", &sha256_hex(&id)[..12]))
     }
 }
 
@@ -86,8 +174,12 @@ pub struct QueueStatus {
 /// A sweep study: its trials are runs.
 pub struct SweepQueue {
     storage: Storage,
+    at: Location,
     study: i64,
     heart: Heartbeat,
+    local: Local,
+    /// Opened when a run's files travel through the study.
+    store: Option<ArtifactStore>,
 }
 
 impl SweepQueue {
@@ -110,21 +202,48 @@ impl SweepQueue {
         let heart = Heartbeat::start(at, HEARTBEAT_S);
         Ok(SweepQueue {
             storage,
+            at: at.clone(),
             study,
             heart,
+            local: Local::default(),
+            store: None,
         })
+    }
+
+    /// This queue training its runs where `local` says.
+    pub fn with_local(mut self, local: Local) -> Self {
+        self.local = local;
+        self
+    }
+
+    fn store(&mut self) -> Result<&mut ArtifactStore> {
+        if self.store.is_none() {
+            self.store = Some(ArtifactStore::open(&self.at, self.study)?);
+        }
+        self.store
+            .as_mut()
+            .ok_or_else(|| Error::Runtime("the artifact store did not open".into()))
     }
 
     /// Enqueues every job of the sweep in `dir` that no trial already holds (waiting, running
     /// or complete; a failed run is enqueued again), in one transaction, so hosts enqueueing
     /// the same sweep at once add each run once. Returns the numbers of the new trials.
+    /// With `artifacts`, the sweep's `sweep.toml` is stored in the study first, and the runs'
+    /// files travel through it.
     pub fn enqueue(
         &mut self,
         dir: &Path,
         jobs: &[RunJob],
         deterministic: Option<Deterministic>,
+        artifacts: bool,
     ) -> Result<Vec<u64>> {
         let dir = absolute(dir)?;
+        if artifacts {
+            let path = dir.join("sweep.toml");
+            let spec = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+            let key = dir.display().to_string();
+            self.store()?.put(&key, &[("sweep.toml".into(), spec)])?;
+        }
         let each: Vec<BTreeMap<String, Value>> = jobs
             .iter()
             .map(|job| {
@@ -133,6 +252,7 @@ impl SweepQueue {
                     variant: job.variant.clone(),
                     seed: job.seed,
                     deterministic,
+                    artifacts,
                 };
                 [(RUN_ATTR.to_string(), run.json())].into_iter().collect()
             })
@@ -176,7 +296,7 @@ impl SweepQueue {
     fn run_one(&mut self, c: &Claimed, run: QueuedRun, progress: &SweepProgress) -> Result<Done> {
         self.heart.track(Some(c.trial_id));
         let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            train_queued(&run, progress)
+            self.train_claimed(&run, progress)
         }))
         .unwrap_or_else(|_| Err(Error::Runtime("the run panicked".into())));
         self.heart.track(None);
@@ -199,6 +319,79 @@ impl SweepQueue {
             number: c.number,
             result,
         })
+    }
+
+    /// Trains and scores a claimed run where it belongs on this host; a run whose files
+    /// travel through the study gets its `sweep.toml` from there, and its files go back.
+    fn train_claimed(&mut self, run: &QueuedRun, progress: &SweepProgress) -> Result<f64> {
+        if !run.artifacts {
+            return train_queued(run, &run.dir, progress);
+        }
+        let key = run.dir.display().to_string();
+        let local = if self.local.in_place(run) {
+            run.dir.clone()
+        } else {
+            let spec = self.store()?.get(&key, "sweep.toml")?.ok_or_else(|| {
+                Error::Runtime(format!("the study holds no sweep.toml of sweep {key}"))
+            })?;
+            let local = self.local.worker_dir(run, &spec);
+            std::fs::create_dir_all(&local).map_err(|e| Error::io(&local, e))?;
+            write_atomic(&local.join("sweep.toml"), &spec)?;
+            local
+        };
+        let value = train_queued(run, &local, progress)?;
+        let run_dir = local.join(&run.variant).join(format!("seed{}", run.seed));
+        let mut files = Vec::new();
+        for name in RUN_FILES {
+            let path = run_dir.join(name);
+            match std::fs::read(&path) {
+                Ok(bytes) => files.push((format!("{}/{name}", run.rel()), bytes)),
+                Err(_) if !REQUIRED_FILES.contains(&name) => {}
+                Err(e) => return Err(Error::io(&path, e)),
+            }
+        }
+        self.store()?.put(&key, &files)?;
+        Ok(value)
+    }
+
+    /// Fetches the files of `runs` (the sweep in `dir`) that the study holds and the sweep
+    /// folder does not (or holds other bytes of); the number of files written.
+    pub fn fetch(&mut self, dir: &Path, runs: &[RunJob]) -> Result<usize> {
+        let key = absolute(dir)?.display().to_string();
+        let stored = self.store()?.list(&key)?;
+        let mut written = 0;
+        for job in runs {
+            for name in RUN_FILES {
+                let rel = format!("{}/seed{}/{name}", job.variant, job.seed);
+                let Some(f) = stored.iter().find(|f| f.path == rel) else {
+                    continue;
+                };
+                let path = job.dir.join(name);
+                let same = std::fs::read(&path).is_ok_and(|b| sha256_hex(&b) == f.sha256);
+                if same {
+                    continue;
+                }
+                let bytes = self.store()?.get(&key, &rel)?.ok_or_else(|| {
+                    Error::Runtime(format!("{rel} left the study while it was fetched"))
+                })?;
+                std::fs::create_dir_all(&job.dir).map_err(|e| Error::io(&job.dir, e))?;
+                write_atomic(&path, &bytes)?;
+                written += 1;
+            }
+        }
+        Ok(written)
+    }
+
+    /// Waits, training nothing, until no run of the sweep in `dir` is waiting or running
+    /// (failing and re-queueing the runs of workers gone silent, as a working queue does).
+    pub fn wait(&mut self, dir: &Path) -> Result<()> {
+        loop {
+            self.storage.fail_stale(self.study, GRACE_S)?;
+            if self.status(dir)?.open == 0 {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_secs(2));
+        }
     }
 
     /// Where the trials of the sweep in `dir` stand.
@@ -269,6 +462,7 @@ pub fn work_threads(
     at: &Location,
     name: &str,
     jobs: usize,
+    local: &Local,
     on_done: &(dyn Fn(&Done) + Sync),
 ) -> Result<()> {
     let progress = SweepProgress::default();
@@ -276,7 +470,7 @@ pub fn work_threads(
         let handles: Vec<_> = (0..jobs.max(1))
             .map(|_| {
                 s.spawn(|| {
-                    let mut q = SweepQueue::open(at, name)?;
+                    let mut q = SweepQueue::open(at, name)?.with_local(local.clone());
                     q.work(&progress, &mut |d| on_done(d))
                 })
             })
@@ -292,18 +486,19 @@ pub fn work_threads(
     results.into_iter().collect()
 }
 
-fn absolute(dir: &Path) -> Result<PathBuf> {
+/// `dir` as the study names it: absolute.
+pub fn absolute(dir: &Path) -> Result<PathBuf> {
     std::path::absolute(dir).map_err(|e| Error::io(dir, e))
 }
 
-/// Trains and scores one queued run from its sweep folder's `sweep.toml`; the final model's
-/// mean deterministic test return.
-fn train_queued(run: &QueuedRun, progress: &SweepProgress) -> Result<f64> {
-    let spec_path = run.dir.join("sweep.toml");
+/// Trains and scores one queued run from the `sweep.toml` of its sweep folder here, `local`;
+/// the final model's mean deterministic test return.
+fn train_queued(run: &QueuedRun, local: &Path, progress: &SweepProgress) -> Result<f64> {
+    let spec_path = local.join("sweep.toml");
     let spec = read_spec(&spec_path)?;
     let base = crate::config::parse(&spec_path, &spec.config, &[])?;
     let job = spec
-        .jobs(&base, &run.dir)
+        .jobs(&base, local)
         .into_iter()
         .find(|j| j.variant == run.variant && j.seed == run.seed)
         .ok_or_else(|| Error::BadFile {

@@ -138,6 +138,8 @@ pub enum Val {
     Int(i64),
     Float(f64),
     Text(String),
+    /// Bytes: a run's files in the study's artifact table (`BLOB`, `BYTEA`).
+    Blob(Vec<u8>),
 }
 
 impl Val {
@@ -159,6 +161,13 @@ impl Val {
     pub fn text(&self) -> Option<&str> {
         match self {
             Val::Text(s) => Some(s),
+            _ => None,
+        }
+    }
+
+    pub fn blob(&self) -> Option<&[u8]> {
+        match self {
+            Val::Blob(b) => Some(b),
             _ => None,
         }
     }
@@ -197,6 +206,7 @@ impl rusqlite::ToSql for Val {
             Val::Int(i) => ToSqlOutput::Borrowed(ValueRef::Integer(*i)),
             Val::Float(f) => ToSqlOutput::Borrowed(ValueRef::Real(*f)),
             Val::Text(s) => ToSqlOutput::Borrowed(ValueRef::Text(s.as_bytes())),
+            Val::Blob(b) => ToSqlOutput::Borrowed(ValueRef::Blob(b)),
         })
     }
 }
@@ -259,6 +269,10 @@ impl ToSql for Val {
                 }
                 _ => Err(format!("text for a column of type {ty}").into()),
             },
+            Val::Blob(b) => match *ty {
+                Type::BYTEA => b.as_slice().to_sql(ty, out),
+                _ => Err(format!("bytes for a column of type {ty}").into()),
+            },
         }
     }
 
@@ -281,6 +295,7 @@ impl<'a> FromSql<'a> for Val {
                 i64::from_sql(&Type::INT8, raw)? + PG_EPOCH_US,
             )),
             Type::BOOL => Val::Int(bool::from_sql(ty, raw)?.into()),
+            Type::BYTEA => Val::Blob(raw.to_vec()),
             _ => Val::Text(std::str::from_utf8(raw)?.to_owned()),
         })
     }
@@ -482,9 +497,10 @@ impl Db {
                                 ValueRef::Null => Val::Null,
                                 ValueRef::Integer(i) => Val::Int(i),
                                 ValueRef::Real(f) => Val::Float(f),
-                                ValueRef::Text(t) | ValueRef::Blob(t) => {
+                                ValueRef::Text(t) => {
                                     Val::Text(String::from_utf8_lossy(t).into_owned())
                                 }
+                                ValueRef::Blob(b) => Val::Blob(b.to_vec()),
                             })
                         })
                         .collect::<rusqlite::Result<Vec<Val>>>()?;

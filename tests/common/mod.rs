@@ -129,3 +129,141 @@ pub fn files_under(dir: &Path) -> Vec<PathBuf> {
     out.sort();
     out
 }
+
+/// A sweep's table (`runs.csv`, `summary.csv`) without its wall-time columns and rows, which
+/// differ from run to run.
+pub fn table_without_walls(p: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(p).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let keep: Vec<usize> = (0..head.len())
+        .filter(|&i| !head[i].contains("wall"))
+        .collect();
+    lines
+        .filter(|l| !l.contains("_wall_s,"))
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            keep.iter().map(|&i| f[i]).collect::<Vec<_>>().join(",")
+        })
+        .collect()
+}
+
+/// A LunarLander sweep of `seeds` seeds at 2,048 steps through the study at `storage` with the
+/// runs' files in the study (`--artifacts study`): the sweeper enqueues and waits (`--jobs
+/// 0`) in `dir/host`, two workers train in folders of their own (`dir/w1`, `dir/w2`, no
+/// folder shared). Checks that its runs.csv and summary.csv are those of the same sweep on one
+/// host with `--jobs 2` (`dir/plain`), that the sweeper's models are the workers' bytes, and
+/// that a rerun enqueues and fetches nothing.
+pub fn sweep_without_a_shared_disk(storage: &str, dir: &Path, seeds: u64) {
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        "[env]\nid = \"lunar\"\n\n[policy]\ndistribution = \"gaussian\"\nactor_hidden = [16, 16]\n\
+         critic_hidden = [16, 16]\n\n[ppo]\nn_envs = 4\nn_steps = 128\nbatch_size = 128\nn_epochs = 1\n\n\
+         [train]\ntotal_timesteps = 2048\neval_freq = 1024\neval_episodes = 2\n\
+         final_eval_episodes = 2\n",
+    )
+    .unwrap();
+    let seeds = seeds.to_string();
+    let sweep = |out: &str, db: &[&str]| {
+        let mut c = bin();
+        c.args([
+            "eval",
+            "--no-progress",
+            "--episodes",
+            "3",
+            "--seeds",
+            &seeds,
+        ])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.join(out))
+        .args(db);
+        c
+    };
+    let db = [
+        "--storage",
+        storage,
+        "--study",
+        "far",
+        "--artifacts",
+        "study",
+    ];
+    let host = sweep("host", &[&db[..], &["--jobs", "0"]].concat())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let worker = |name: &str| {
+        let home = dir.join(name);
+        std::fs::create_dir_all(&home).unwrap();
+        // The study exists once the sweeper has enqueued; a worker started before is refused.
+        loop {
+            let o = bin()
+                .current_dir(&home)
+                .args([
+                    "worker",
+                    "--storage",
+                    storage,
+                    "--study",
+                    "far",
+                    "--jobs",
+                    "1",
+                ])
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap();
+            let o = o.wait_with_output().unwrap();
+            if o.status.success() {
+                return;
+            }
+            assert!(
+                o.status.code() == Some(2) && t0.elapsed().as_secs() < 60,
+                "{}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+            std::thread::sleep(std::time::Duration::from_millis(200));
+        }
+    };
+    std::thread::scope(|s| {
+        s.spawn(|| worker("w1"));
+        s.spawn(|| worker("w2"));
+    });
+    let o = host.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let plain = sweep("plain", &["--jobs", "2"]).output().unwrap();
+    assert!(plain.status.success(), "{}", text(&plain));
+    for f in ["runs.csv", "summary.csv"] {
+        assert_eq!(
+            table_without_walls(&dir.join("host").join(f)),
+            table_without_walls(&dir.join("plain").join(f)),
+            "{f}"
+        );
+    }
+    // Every model the sweeper holds came from one worker's own folder, byte for byte.
+    let models = |d: &Path| -> Vec<Vec<u8>> {
+        files_under(d)
+            .into_iter()
+            .filter(|p| p.ends_with("model.safetensors"))
+            .map(|p| std::fs::read(p).unwrap())
+            .collect()
+    };
+    let mut theirs = models(&dir.join("w1"));
+    theirs.extend(models(&dir.join("w2")));
+    let mut mine = models(&dir.join("host"));
+    assert_eq!(mine.len(), seeds.parse::<usize>().unwrap());
+    theirs.sort();
+    mine.sort();
+    assert_eq!(mine, theirs, "the sweeper's models are the workers'");
+    // Run again: nothing enqueued, nothing fetched, the same tables.
+    let again = sweep("host", &db).output().unwrap();
+    assert!(again.status.success(), "{}", text(&again));
+    let said = String::from_utf8_lossy(&again.stderr).into_owned();
+    assert!(
+        said.contains("0 runs enqueued") && said.contains("fetched 0 files"),
+        "{said}"
+    );
+}
