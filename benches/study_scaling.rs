@@ -11,7 +11,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use crane_rl::tune::db::Location;
+use crane_rl::store::db::Location;
 use crane_rl::tune::study::{Study, StudyOptions};
 
 const CONFIG: &str = "[env]\nid = \"lunar\"\n\n[train]\ntotal_timesteps = 4096\neval_freq = 0\n\n\

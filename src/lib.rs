@@ -20,6 +20,7 @@ pub mod render;
 pub mod report;
 pub mod rng;
 pub mod run;
+pub mod store;
 pub mod sweep;
 pub mod tune;
 

@@ -10,9 +10,9 @@ use std::process::Command;
 
 use common::tmp;
 
-use crane_rl::tune::db::Location;
-use crane_rl::tune::space::{Direction, Distribution};
-use crane_rl::tune::storage::{distribution_json, Ask, Storage, StoredParam, TrialState};
+use crane_rl::store::db::Location;
+use crane_rl::store::{Ask, Direction, Storage, StoredParam, TrialState};
+use crane_rl::tune::space::{distribution_json, Distribution};
 use serde_json::{json, Value};
 
 fn python() -> Option<String> {
@@ -238,7 +238,7 @@ fn crane_rl_reads_a_study_optuna_wrote() {
             let p = &g.params["ppo.actor_lr"];
             assert_eq!(p.internal, x.as_f64().unwrap());
             // Optuna's distribution JSON means the same distribution as ours.
-            assert!(crane_rl::tune::storage::same_distribution(
+            assert!(crane_rl::store::optuna_json::same_distribution(
                 &p.distribution_json,
                 &distribution_json(&lr)
             ));

@@ -15,9 +15,8 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crane_rl::tune::db::Location;
-use crane_rl::tune::space::Direction;
-use crane_rl::tune::storage::{Storage, TrialRecord, TrialState};
+use crane_rl::store::db::Location;
+use crane_rl::store::{Direction, Storage, TrialRecord, TrialState};
 
 /// The server's admin URL, or a notice and `None`.
 fn server() -> Option<String> {

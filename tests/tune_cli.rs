@@ -9,9 +9,8 @@ use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use crane_rl::tune::db::Location;
-use crane_rl::tune::space::Direction;
-use crane_rl::tune::storage::{Storage, TrialState};
+use crane_rl::store::db::Location;
+use crane_rl::store::{Direction, Storage, TrialState};
 
 /// (finished, numbers in order, states) of the study in `db`.
 fn study(db: &Path, name: &str) -> (usize, Vec<u64>, Vec<TrialState>) {

@@ -11,11 +11,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use super::emit;
 use crate::error::{Error, Result};
 use crate::policy::Deterministic;
+use crate::store::db::Location;
 use crate::sweep::queue::{self, SweepQueue};
 use crate::sweep::{
     self, hms, job_state, summary, JobState, RunJob, Scoring, SweepProgress, SweepSpec,
 };
-use crate::tune::db::Location;
 
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {

@@ -8,7 +8,7 @@ use super::emit;
 use crate::error::{Error, Result};
 use crate::protocol::status::{self, StageStatus};
 use crate::protocol::{Protocol, Stage};
-use crate::tune::db::Location;
+use crate::store::db::Location;
 
 #[derive(clap::Args, Debug)]
 pub struct ProtocolArgs {

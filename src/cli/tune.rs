@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use super::emit;
 use crate::error::{Error, Result};
-use crate::tune::db::Location;
-use crate::tune::storage::TrialState;
+use crate::store::db::Location;
+use crate::store::TrialState;
 use crate::tune::study::{Event, Study, StudyOptions};
 
 #[derive(clap::Args, Debug)]

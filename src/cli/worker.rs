@@ -7,8 +7,8 @@ use std::path::PathBuf;
 
 use super::emit;
 use crate::error::{Error, Result};
-use crate::tune::db::Location;
-use crate::tune::storage::Storage;
+use crate::store::db::Location;
+use crate::store::Storage;
 
 #[derive(clap::Args, Debug)]
 pub struct WorkerArgs {

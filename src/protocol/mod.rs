@@ -18,7 +18,7 @@ use std::path::Path;
 use crate::config::EvalActions;
 use crate::error::{Error, Result};
 use crate::run::files::write_atomic;
-use crate::tune::db::Location;
+use crate::store::db::Location;
 use crate::tune::study::StudyOptions;
 
 pub mod plan;

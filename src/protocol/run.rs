@@ -8,10 +8,10 @@ use std::time::Instant;
 use super::status::is_done;
 use super::{Pair, Protocol, Stage};
 use crate::error::{Error, Result};
+use crate::store::db::Location;
+use crate::store::TrialState;
 use crate::sweep::queue::{self, SweepQueue};
 use crate::sweep::{self, hms, summary, Failure, RunJob, Scoring, SweepProgress, SweepSpec};
-use crate::tune::db::Location;
-use crate::tune::storage::TrialState;
 use crate::tune::study::{Event, Study};
 
 /// How this host runs the protocol.

@@ -6,9 +6,9 @@ use std::time::{Duration, SystemTime};
 
 use super::{Pair, Protocol, Stage};
 use crate::error::Result;
+use crate::store::db::Location;
+use crate::store::{Storage, TrialState};
 use crate::sweep::{self, RunJob, SweepSpec};
-use crate::tune::db::Location;
-use crate::tune::storage::{Storage, TrialState};
 use crate::tune::study::Study;
 
 /// One stage's standing.
@@ -94,8 +94,8 @@ fn tune_status(p: &Protocol, pair: &Pair) -> Result<(StageStatus, Option<f64>)> 
     let (mut all, mut complete) = (Vec::new(), Vec::new());
     for t in &trials {
         let secs = match (&t.datetime_start, &t.datetime_complete) {
-            (Some(a), Some(b)) => crate::tune::db::parse_utc(b)
-                .zip(crate::tune::db::parse_utc(a))
+            (Some(a), Some(b)) => crate::store::db::parse_utc(b)
+                .zip(crate::store::db::parse_utc(a))
                 .map(|(b, a)| b - a),
             _ => None,
         };

@@ -24,10 +24,10 @@ use super::{read_spec, train_and_score, Failure, RunJob, Scoring, SweepProgress}
 use crate::error::{Error, Result};
 use crate::policy::Deterministic;
 use crate::run::files::write_atomic;
-use crate::tune::artifacts::{sha256_hex, ArtifactStore};
-use crate::tune::db::Location;
+use crate::store::artifacts::{sha256_hex, ArtifactStore};
+use crate::store::db::Location;
+use crate::store::{Ask, Claimed, Heartbeat, Storage, TrialRecord, TrialState, RUN_ATTR};
 use crate::tune::space::Direction;
-use crate::tune::storage::{Ask, Claimed, Heartbeat, Storage, TrialRecord, TrialState, RUN_ATTR};
 
 /// The user attribute of a failed run trial whose folder held damaged input.
 const DAMAGED_ATTR: &str = "damaged_input";

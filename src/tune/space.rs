@@ -19,33 +19,12 @@
 
 use std::path::Path;
 
+use serde_json::{json, Value};
+
 use crate::config::Config;
 use crate::error::{Error, Result};
-
-/// Whether the objective is to be made small or large.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Direction {
-    Minimize,
-    Maximize,
-}
-
-impl Direction {
-    /// Optuna's enum name, as stored in `study_directions`.
-    pub fn optuna_name(self) -> &'static str {
-        match self {
-            Direction::Minimize => "MINIMIZE",
-            Direction::Maximize => "MAXIMIZE",
-        }
-    }
-
-    /// True when `a` is strictly better than `b`.
-    pub fn better(self, a: f64, b: f64) -> bool {
-        match self {
-            Direction::Minimize => a < b,
-            Direction::Maximize => a > b,
-        }
-    }
-}
+use crate::store::optuna_json::py_json;
+pub use crate::store::Direction;
 
 /// One parameter's domain, as Optuna's Float-, Int- and CategoricalDistribution.
 #[derive(Clone, Debug, PartialEq)]
@@ -575,9 +554,103 @@ fn check_numeric(
     Ok(())
 }
 
+/// A categorical choice in Optuna's JSON: scalars as themselves, arrays and tables (which
+/// Optuna cannot hold as choices) as their TOML text.
+pub fn choice_json(v: &toml::Value) -> Value {
+    match v {
+        toml::Value::String(s) => json!(s),
+        toml::Value::Integer(i) => json!(i),
+        toml::Value::Float(f) => json!(f),
+        toml::Value::Boolean(b) => json!(b),
+        other => json!(other.to_string()),
+    }
+}
+
+/// Optuna's `distribution_to_json`, byte for byte (attribute order included).
+pub fn distribution_json(d: &Distribution) -> String {
+    // serde_json's map sorts its keys: the attributes are written in Optuna's order by hand.
+    let (name, attrs): (&str, Vec<(&str, Value)>) = match d {
+        Distribution::Float {
+            low,
+            high,
+            log,
+            step,
+        } => (
+            "FloatDistribution",
+            vec![
+                ("step", step.map_or(Value::Null, |s| json!(s))),
+                ("low", json!(low)),
+                ("high", json!(high)),
+                ("log", json!(log)),
+            ],
+        ),
+        Distribution::Int {
+            low,
+            high,
+            log,
+            step,
+        } => (
+            "IntDistribution",
+            vec![
+                ("log", json!(log)),
+                ("step", json!(step)),
+                ("low", json!(low)),
+                ("high", json!(high)),
+            ],
+        ),
+        Distribution::Categorical { choices } => (
+            "CategoricalDistribution",
+            vec![(
+                "choices",
+                Value::Array(choices.iter().map(choice_json).collect()),
+            )],
+        ),
+    };
+    let body: Vec<String> = attrs
+        .iter()
+        .map(|(k, v)| format!("\"{k}\": {}", py_json(v)))
+        .collect();
+    format!(
+        "{{\"name\": \"{name}\", \"attributes\": {{{}}}}}",
+        body.join(", ")
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn distribution_json_is_optunas() {
+        // Strings copied from a study written by Optuna 5.1.0 (`trial_params.distribution_json`).
+        let f = Distribution::Float {
+            low: 1e-5,
+            high: 1.0,
+            log: true,
+            step: None,
+        };
+        assert_eq!(
+            distribution_json(&f),
+            r#"{"name": "FloatDistribution", "attributes": {"step": null, "low": 1e-05, "high": 1.0, "log": true}}"#
+        );
+        let i = Distribution::Int {
+            low: 1,
+            high: 9,
+            log: false,
+            step: 2,
+        };
+        assert_eq!(
+            distribution_json(&i),
+            r#"{"name": "IntDistribution", "attributes": {"log": false, "step": 2, "low": 1, "high": 9}}"#
+        );
+        let c = Distribution::Categorical {
+            choices: vec!["a".into(), 1.5.into(), true.into()],
+        };
+        assert_eq!(
+            distribution_json(&c),
+            r#"{"name": "CategoricalDistribution", "attributes": {"choices": ["a", 1.5, true]}}"#
+        );
+    }
 
     const BASE: &str = "[env]\nid = \"lunar\"\n\n[tune]\nmetric = \"return_mean\"\n";
 

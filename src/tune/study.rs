@@ -14,13 +14,9 @@ use std::time::Duration;
 
 use serde_json::Value;
 
-use super::db::Location;
 use super::pruner::{Curve, MedianPruner};
 use super::space::{self, Distribution, Param, TuneConfig, TuneFile};
-use super::storage::{
-    distribution_json, same_distribution, Ask, Claimed, Heartbeat, Storage, StoredParam,
-    TrialRecord, TrialState,
-};
+use super::space::{choice_json, distribution_json};
 use super::tpe::{Observation, Seen, TpeSampler};
 use crate::config::Config;
 use crate::error::{Error, Result};
@@ -28,6 +24,9 @@ use crate::eval::EvalSummary;
 use crate::rng::{derive_seed, Rng};
 use crate::run::files::write_atomic;
 use crate::run::{Control, Observer, ProgressRow, Trainer};
+use crate::store::db::Location;
+use crate::store::optuna_json::same_distribution;
+use crate::store::{Ask, Claimed, Heartbeat, Storage, StoredParam, TrialRecord, TrialState};
 
 /// Where and how a study runs.
 #[derive(Clone, Debug)]
@@ -100,7 +99,7 @@ impl Study {
         check_same_space(&opts, &t.params, &runs)?;
         if runs
             .iter()
-            .any(|r| r.system_attrs.contains_key(super::storage::RUN_ATTR))
+            .any(|r| r.system_attrs.contains_key(crate::store::RUN_ATTR))
         {
             return Err(Error::Storage {
                 at: opts.storage.to_string(),
@@ -509,7 +508,7 @@ fn internal_of(d: &Distribution, v: &toml::Value) -> Option<f64> {
 fn internal_of_json(d: &Distribution, v: &Value) -> Option<f64> {
     let x = match d {
         Distribution::Categorical { choices } => choices.iter().position(|c| {
-            super::storage::choice_json(c) == *v || serde_json::to_value(c).ok().as_ref() == Some(v)
+            choice_json(c) == *v || serde_json::to_value(c).ok().as_ref() == Some(v)
         })? as f64,
         _ => v.as_f64()?,
     };

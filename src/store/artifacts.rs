@@ -207,8 +207,8 @@ impl ArtifactStore {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tune::space::Direction;
-    use crate::tune::storage::Storage;
+    use crate::store::Direction;
+    use crate::store::Storage;
 
     fn store(name: &str) -> (std::path::PathBuf, ArtifactStore) {
         let dir = std::env::temp_dir().join(format!("crane-rl-art-{name}-{}", std::process::id()));
