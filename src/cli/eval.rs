@@ -31,7 +31,8 @@ pub struct EvalArgs {
     /// Also retrain the same hyperparameters with this family (the swap test).
     #[arg(long, value_name = "DIST", conflicts_with = "run")]
     pub swap: Option<String>,
-    /// Trainings at once (default: the number of cores).
+    /// Trainings at once (default: the number of cores). With --storage, 0: this host trains
+    /// nothing, it enqueues the runs, waits for the workers and writes the summary.
     #[arg(long)]
     pub jobs: Option<usize>,
     /// Sweep folder (default: sweeps/<config file stem>).
@@ -61,8 +62,7 @@ pub struct EvalArgs {
     /// Where the runs' files go with --storage: `shared-disk` (the default: every worker
     /// writes into the sweep folder, at the same path on every host) or `study` (no shared
     /// disk: workers store finished runs in the study, and this command fetches them into
-    /// the sweep folder before it writes the summary). With `study`, `--jobs 0` trains
-    /// nothing here and waits for the workers.
+    /// the sweep folder before it writes the summary).
     #[arg(
         long,
         value_name = "WHERE",
@@ -112,8 +112,8 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
         )));
     }
     let in_study = artifacts_in_study(&args.artifacts)?;
-    // With the runs' files in the study, this host may only enqueue, wait and collect.
-    let wait_only = in_study && args.jobs == Some(0);
+    // Through a study, this host may only enqueue, wait and collect.
+    let wait_only = args.storage.is_some() && args.jobs == Some(0);
     let jobs = if wait_only {
         1
     } else {
@@ -129,10 +129,16 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
             .transpose()?,
     };
     // A study that cannot take the sweep is refused before the sweep folder is written.
-    let queue = match (&args.storage, &args.study) {
+    let shared = match (&args.storage, &args.study) {
         (Some(at), Some(name)) => {
             let at = Location::parse(at)?;
-            Some((SweepQueue::open(&at, name)?, at, name))
+            Some(Shared {
+                queue: SweepQueue::open(&at, name)?,
+                at,
+                name,
+                in_study,
+                jobs: (!wait_only).then_some(jobs),
+            })
         }
         _ => None,
     };
@@ -140,33 +146,9 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
         Some(config) => plan_sweep(args, config)?,
         None => plan_runs(args)?,
     };
-    let failures = match queue {
-        Some((mut q, at, name)) => {
-            let new = q.enqueue(&dir, &runs, scoring.deterministic, in_study)?;
-            eprintln!(
-                "study `{name}` in {at}: {} runs enqueued, {} already there",
-                new.len(),
-                runs.len() - new.len()
-            );
-            if wait_only {
-                eprintln!("waiting for the workers to take and finish them");
-                q.wait(&dir)?;
-            } else {
-                drop(q);
-                let local = queue::Local {
-                    own: vec![queue::absolute(&dir)?],
-                    ..queue::Local::default()
-                };
-                work_queue(&at, name, jobs, &local)?;
-                q = SweepQueue::open(&at, name)?;
-            }
-            if in_study {
-                let n = q.fetch(&dir, &runs)?;
-                eprintln!("fetched {n} files of the sweep's runs from the study");
-            }
-            q.failures(&dir, &runs)?
-        }
-        _ => train(&runs, jobs, scoring, args)?,
+    let failures = match shared {
+        Some(s) => s.sweep(&dir, &runs, scoring.deterministic)?,
+        None => train(&runs, jobs, scoring, args)?,
     };
     refuse_bad_input(&failures, runs.len())?;
     let written = summary::write_sweep(&dir, &runs)?;
@@ -181,6 +163,65 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
             dir.join("episodes.csv").display()
         ),
     )?;
+    left_out(&failures, runs.len())
+}
+
+/// A sweep through a shared study (`--storage`, `--study`).
+struct Shared<'a> {
+    queue: SweepQueue,
+    at: Location,
+    name: &'a str,
+    /// The runs' files travel through the study (`--artifacts study`).
+    in_study: bool,
+    /// Trainings at once here; `None` (`--jobs 0`): this host trains nothing.
+    jobs: Option<usize>,
+}
+
+impl Shared<'_> {
+    /// Enqueues the runs, works on them here (or waits for the workers) until none is left,
+    /// fetches their files from the study if they travel through it, and returns the runs
+    /// that failed.
+    fn sweep(
+        mut self,
+        dir: &Path,
+        runs: &[RunJob],
+        deterministic: Option<Deterministic>,
+    ) -> Result<Vec<sweep::Failure>> {
+        let (at, name) = (&self.at, self.name);
+        let new = self
+            .queue
+            .enqueue(dir, runs, deterministic, self.in_study)?;
+        eprintln!(
+            "study `{name}` in {at}: {} runs enqueued, {} already there",
+            new.len(),
+            runs.len() - new.len()
+        );
+        let mut q = match self.jobs {
+            None => {
+                eprintln!("waiting for the workers to take and finish them");
+                self.queue.wait(dir)?;
+                self.queue
+            }
+            Some(jobs) => {
+                drop(self.queue);
+                let local = queue::Local {
+                    own: vec![queue::absolute(dir)?],
+                    ..queue::Local::default()
+                };
+                work_queue(at, name, jobs, &local)?;
+                SweepQueue::open(at, name)?
+            }
+        };
+        if self.in_study {
+            let n = q.fetch(dir, runs)?;
+            eprintln!("fetched {n} files of the sweep's runs from the study");
+        }
+        q.failures(dir, runs)
+    }
+}
+
+/// The runs that failed at run time, left out of the summary, as the command's error.
+fn left_out(failures: &[sweep::Failure], runs: usize) -> Result<()> {
     if failures.is_empty() {
         return Ok(());
     }
@@ -189,9 +230,8 @@ pub fn run(args: &EvalArgs, out: &mut dyn Write) -> Result<()> {
         .map(|f| format!("{} ({})", f.dir.display(), f.error))
         .collect();
     Err(Error::Runtime(format!(
-        "{} of {} runs failed and are left out of the summary: {}",
+        "{} of {runs} runs failed and are left out of the summary: {}",
         failures.len(),
-        runs.len(),
         names.join("; ")
     )))
 }
