@@ -54,6 +54,149 @@ struct Episode {
     engines: [f64; 2],
 }
 
+impl Episode {
+    /// Gymnasium's wind and turbulence, applied while no leg touches: a force on the hull and
+    /// a torque for one step, each `tanh(sin(0.02 k) + sin(0.01 π k))` of its own clock `k`.
+    fn blow(&mut self, config: &LunarConfig) {
+        // tanh(sin(2kx) + sin(πkx)) with k = 0.01 never repeats.
+        let wave = |k: i64| {
+            let k = k as f64;
+            ((0.02 * k).sin() + (std::f64::consts::PI * 0.01 * k).sin()).tanh()
+        };
+        let wind = wave(self.wind_idx) * config.wind_power;
+        self.wind_idx += 1;
+        self.world
+            .hull_force_for_one_step(Vec2::new(wind as f32, 0.0));
+        let torque = wave(self.torque_idx) * config.turbulence_power;
+        self.torque_idx += 1;
+        self.world.hull_torque_for_one_step(torque as f32);
+    }
+
+    /// The engines' impulses for the clipped action `a` (each with its dispersion draws);
+    /// the main and side engines' powers, which the fuel cost reads.
+    fn fire_engines(&mut self, a: [f64; 2], draws: &mut Draws) -> Result<(f64, f64), EnvError> {
+        let pos = self.world.hull_state().position;
+        let angle = self.angle_rad;
+        let (x, y) = (pos.x as f64, pos.y as f64);
+        let tip = (angle.sin(), angle.cos());
+        let side = (-tip.1, tip.0);
+        let d0 = draws.uniform(-1.0, 1.0)? / SCALE;
+        let d1 = draws.uniform(-1.0, 1.0)? / SCALE;
+
+        self.engines = [0.0; 2];
+        let mut m_power = 0.0;
+        if a[0] > 0.0 {
+            m_power = (a[0].clamp(0.0, 1.0) + 1.0) * 0.5;
+            self.engines[0] = m_power;
+            let reach = MAIN_ENGINE_Y_LOCATION_PX / SCALE + 2.0 * d0;
+            let ox = tip.0 * reach + side.0 * d1;
+            let oy = -tip.1 * reach - side.1 * d1;
+            let k = MAIN_ENGINE_POWER * m_power;
+            self.world.hull_impulse_at(
+                Vec2::new((-ox * k) as f32, (-oy * k) as f32),
+                Vec2::new((x + ox) as f32, (y + oy) as f32),
+            );
+        }
+        let mut s_power = 0.0;
+        if a[1].abs() > 0.5 {
+            let direction = a[1].signum();
+            s_power = a[1].abs().clamp(0.5, 1.0);
+            self.engines[1] = direction * s_power;
+            let lever = 3.0 * d1 + direction * SIDE_ENGINE_AWAY_PX / SCALE;
+            let ox = tip.0 * d0 + side.0 * lever;
+            let oy = -tip.1 * d0 - side.1 * lever;
+            let k = SIDE_ENGINE_POWER * s_power;
+            self.world.hull_impulse_at(
+                Vec2::new((-ox * k) as f32, (-oy * k) as f32),
+                Vec2::new(
+                    (x + ox - tip.0 * SIDE_ENGINE_X_PX / SCALE) as f32,
+                    (y + oy + tip.1 * SIDE_ENGINE_HEIGHT_PX / SCALE) as f32,
+                ),
+            );
+        }
+        Ok((m_power, s_power))
+    }
+
+    /// After the physics step: the contacts, the unwrapped angle, and Gymnasium's 8
+    /// observations; whether the lander has come to rest.
+    fn observe(&mut self) -> ([f64; 8], bool) {
+        if self.world.hull_touching() {
+            self.game_over = true;
+        }
+        for (i, c) in self.leg_contact.iter_mut().enumerate() {
+            *c = self.world.leg_touching(i);
+        }
+        let asleep = self.world.asleep();
+        let hull = self.world.hull_state();
+        let wrapped = hull.wrapped_angle_rad;
+        let mut turn = wrapped - self.wrapped_angle_rad;
+        if turn > std::f32::consts::PI {
+            turn -= 2.0 * std::f32::consts::PI;
+        } else if turn < -std::f32::consts::PI {
+            turn += 2.0 * std::f32::consts::PI;
+        }
+        self.wrapped_angle_rad = wrapped;
+        self.angle_rad += turn as f64;
+        // Box2D zeroes the velocities of bodies it puts to sleep.
+        let (vel, angvel) = if asleep {
+            (Vec2::ZERO, 0.0)
+        } else {
+            (hull.velocity, hull.angular_velocity_rad_s)
+        };
+        let pos = hull.position;
+        let state = [
+            (pos.x as f64 - W / 2.0) / OBS_X_SCALE,
+            (pos.y as f64 - OBS_Y_OFFSET) / OBS_Y_SCALE,
+            vel.x as f64 * (W / 2.0) / FPS,
+            vel.y as f64 * (H / 2.0) / FPS,
+            self.angle_rad,
+            20.0 * angvel as f64 / FPS,
+            if self.leg_contact[0] { 1.0 } else { 0.0 },
+            if self.leg_contact[1] { 1.0 } else { 0.0 },
+        ];
+        (state, asleep)
+    }
+
+    /// Gymnasium's reward: the change of the shaping term, the fuel cost of the engines'
+    /// `powers`, and the terminal ±100; the episode's outcome if it ended.
+    fn score(
+        &mut self,
+        state: &[f64; 8],
+        powers: (f64, f64),
+        asleep: bool,
+    ) -> (f64, Option<Outcome>) {
+        let shaping = -100.0 * (state[0] * state[0] + state[1] * state[1]).sqrt()
+            - 100.0 * (state[2] * state[2] + state[3] * state[3]).sqrt()
+            - 100.0 * state[4].abs()
+            + 10.0 * state[6]
+            + 10.0 * state[7];
+        let mut reward = match self.prev_shaping {
+            Some(prev) => shaping - prev,
+            None => 0.0,
+        };
+        self.prev_shaping = Some(shaping);
+        reward -= powers.0 * 0.30;
+        reward -= powers.1 * 0.03;
+
+        // Gymnasium's order: a crash or leaving the screen pays -100, then coming to rest
+        // pays +100 and wins.
+        let mut outcome = None;
+        if self.game_over || state[0].abs() >= 1.0 {
+            reward = -100.0;
+            outcome = Some(if self.game_over {
+                Outcome::Crashed
+            } else {
+                Outcome::OutOfBounds
+            });
+        }
+        if asleep {
+            reward = 100.0;
+            outcome = Some(Outcome::Landed);
+        }
+        (reward, outcome)
+    }
+}
+
 /// What the current episode looks like: the bodies as the world holds them, for drawing.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LanderView {
@@ -187,132 +330,18 @@ impl LunarLander {
 
     /// One control step on the current episode; `action` already checked. Returns the step
     /// (truncation not yet decided) and the terminal outcome, if any.
+    /// One step, in Gymnasium's order: wind, engines, physics, observe, score.
     fn advance(&mut self, action: [f64; 2]) -> Result<(Step, Option<Outcome>), EnvError> {
-        let config = &self.config;
-        let draws = &mut self.draws;
         let Some(e) = self.episode.as_mut() else {
             return Err(EnvError::NotReset);
         };
-        if config.enable_wind && !(e.leg_contact[0] || e.leg_contact[1]) {
-            // tanh(sin(2kx) + sin(πkx)) with k = 0.01 never repeats.
-            let wave = |k: i64| {
-                let k = k as f64;
-                ((0.02 * k).sin() + (std::f64::consts::PI * 0.01 * k).sin()).tanh()
-            };
-            let wind = wave(e.wind_idx) * config.wind_power;
-            e.wind_idx += 1;
-            e.world.hull_force_for_one_step(Vec2::new(wind as f32, 0.0));
-            let torque = wave(e.torque_idx) * config.turbulence_power;
-            e.torque_idx += 1;
-            e.world.hull_torque_for_one_step(torque as f32);
+        if self.config.enable_wind && !(e.leg_contact[0] || e.leg_contact[1]) {
+            e.blow(&self.config);
         }
-
-        let a = action.map(|v| v.clamp(-1.0, 1.0));
-        let pos = e.world.hull_state().position;
-        let angle = e.angle_rad;
-        let (x, y) = (pos.x as f64, pos.y as f64);
-        let tip = (angle.sin(), angle.cos());
-        let side = (-tip.1, tip.0);
-        let d0 = draws.uniform(-1.0, 1.0)? / SCALE;
-        let d1 = draws.uniform(-1.0, 1.0)? / SCALE;
-
-        e.engines = [0.0; 2];
-        let mut m_power = 0.0;
-        if a[0] > 0.0 {
-            m_power = (a[0].clamp(0.0, 1.0) + 1.0) * 0.5;
-            e.engines[0] = m_power;
-            let reach = MAIN_ENGINE_Y_LOCATION_PX / SCALE + 2.0 * d0;
-            let ox = tip.0 * reach + side.0 * d1;
-            let oy = -tip.1 * reach - side.1 * d1;
-            let k = MAIN_ENGINE_POWER * m_power;
-            e.world.hull_impulse_at(
-                Vec2::new((-ox * k) as f32, (-oy * k) as f32),
-                Vec2::new((x + ox) as f32, (y + oy) as f32),
-            );
-        }
-        let mut s_power = 0.0;
-        if a[1].abs() > 0.5 {
-            let direction = a[1].signum();
-            s_power = a[1].abs().clamp(0.5, 1.0);
-            e.engines[1] = direction * s_power;
-            let lever = 3.0 * d1 + direction * SIDE_ENGINE_AWAY_PX / SCALE;
-            let ox = tip.0 * d0 + side.0 * lever;
-            let oy = -tip.1 * d0 - side.1 * lever;
-            let k = SIDE_ENGINE_POWER * s_power;
-            e.world.hull_impulse_at(
-                Vec2::new((-ox * k) as f32, (-oy * k) as f32),
-                Vec2::new(
-                    (x + ox - tip.0 * SIDE_ENGINE_X_PX / SCALE) as f32,
-                    (y + oy + tip.1 * SIDE_ENGINE_HEIGHT_PX / SCALE) as f32,
-                ),
-            );
-        }
-
+        let powers = e.fire_engines(action.map(|v| v.clamp(-1.0, 1.0)), &mut self.draws)?;
         e.world.step();
-        if e.world.hull_touching() {
-            e.game_over = true;
-        }
-        for (i, c) in e.leg_contact.iter_mut().enumerate() {
-            *c = e.world.leg_touching(i);
-        }
-        let asleep = e.world.asleep();
-
-        let hull = e.world.hull_state();
-        let wrapped = hull.wrapped_angle_rad;
-        let mut turn = wrapped - e.wrapped_angle_rad;
-        if turn > std::f32::consts::PI {
-            turn -= 2.0 * std::f32::consts::PI;
-        } else if turn < -std::f32::consts::PI {
-            turn += 2.0 * std::f32::consts::PI;
-        }
-        e.wrapped_angle_rad = wrapped;
-        e.angle_rad += turn as f64;
-        // Box2D zeroes the velocities of bodies it puts to sleep.
-        let (vel, angvel) = if asleep {
-            (Vec2::ZERO, 0.0)
-        } else {
-            (hull.velocity, hull.angular_velocity_rad_s)
-        };
-        let pos = hull.position;
-        let state = [
-            (pos.x as f64 - W / 2.0) / OBS_X_SCALE,
-            (pos.y as f64 - OBS_Y_OFFSET) / OBS_Y_SCALE,
-            vel.x as f64 * (W / 2.0) / FPS,
-            vel.y as f64 * (H / 2.0) / FPS,
-            e.angle_rad,
-            20.0 * angvel as f64 / FPS,
-            if e.leg_contact[0] { 1.0 } else { 0.0 },
-            if e.leg_contact[1] { 1.0 } else { 0.0 },
-        ];
-
-        let shaping = -100.0 * (state[0] * state[0] + state[1] * state[1]).sqrt()
-            - 100.0 * (state[2] * state[2] + state[3] * state[3]).sqrt()
-            - 100.0 * state[4].abs()
-            + 10.0 * state[6]
-            + 10.0 * state[7];
-        let mut reward = match e.prev_shaping {
-            Some(prev) => shaping - prev,
-            None => 0.0,
-        };
-        e.prev_shaping = Some(shaping);
-        reward -= m_power * 0.30;
-        reward -= s_power * 0.03;
-
-        // Gymnasium's order: a crash or leaving the screen pays -100, then coming to rest
-        // pays +100 and wins.
-        let mut outcome = None;
-        if e.game_over || state[0].abs() >= 1.0 {
-            reward = -100.0;
-            outcome = Some(if e.game_over {
-                Outcome::Crashed
-            } else {
-                Outcome::OutOfBounds
-            });
-        }
-        if asleep {
-            reward = 100.0;
-            outcome = Some(Outcome::Landed);
-        }
+        let (state, asleep) = e.observe();
+        let (reward, outcome) = e.score(&state, powers, asleep);
         let step = Step {
             obs: state.iter().map(|&v| v as f32).collect(),
             reward,
