@@ -221,141 +221,19 @@ impl LunarWorld {
     /// Builds the scene for one episode; `smooth_y` are the terrain heights at the 11 chunk
     /// x positions (m).
     pub fn new(gravity_m_s2: f32, smooth_y: &[f64; CHUNKS], physics: &LunarPhysics) -> Self {
-        let mut w = PhysicsWorld::new();
-        // The scene has 14 colliders, 3 of them moving: rapier's default broad phase rebuilt
-        // its tree's subtrees on every step the lander moved (parry's `rebuild_range_binned`
-        // and refits: 4.4% of a one-thread RL-zoo run in perf; without them the environment
-        // ran 1.12-1.15x faster in paired runs). Tree quality cannot matter at this size: the
-        // pairs found are the same, only the order of simultaneous new contacts can differ
-        // (one random-action episode in 100 ends with a return 6.4 apart, at the same step).
-        w.broad_phase = BroadPhaseBvh::with_optimization_strategy(BvhOptimizationStrategy::None);
-        w.gravity = Vec2::new(0.0, gravity_m_s2);
-        let p = &mut w.integration_parameters;
-        p.dt = DT_S;
-        p.num_solver_iterations = physics.solver_iterations;
-        p.num_internal_pgs_iterations = physics.pgs_iterations;
-        p.num_internal_stabilization_iterations = physics.stabilization_iterations;
-        // rapier's default contact with a fixed body (60 Hz, damping ratio 10) is made for
-        // 60 Hz games; at 50 Hz with the hull's load on the light legs it keeps a landed
-        // lander rocking on its legs (measured: heuristic episodes 271 steps long against
-        // Box2D's 207, the 5 cm set-down test asleep after 115 steps). The softness and skin
-        // are fitted on recorded Gymnasium episodes (`CONTACT_HZ`).
-        p.static_contact_softness =
-            SpringCoefficients::new(physics.contact_hz, physics.contact_damping_ratio);
-        p.warmstart_coefficient = physics.warmstart;
-        p.normalized_allowed_linear_error = physics.allowed_linear_error_m;
-        p.normalized_max_corrective_velocity = physics.max_corrective_velocity_m_s;
-        // Touching points are read up to TOUCH_DISTANCE_M, so the narrow phase must make
-        // them that far out.
-        p.normalized_prediction_distance = physics.prediction_m;
-        // Recycled manifolds keep stale distances; the touching test needs fresh ones.
-        p.contact_recycling = false;
-
-        let moon = w.bodies.insert(RigidBodyBuilder::fixed());
-        let moon_groups = InteractionGroups::new(MOON, LANDER, InteractionTestMode::And);
-        let edge = |a: Vec2, b: Vec2, friction: f32| {
-            ColliderBuilder::segment(a, b)
-                .friction(friction)
-                .friction_combine_rule(CoefficientCombineRule::GeometricMean)
-                .restitution(0.0)
-                .collision_groups(moon_groups)
-        };
-        // Box2D's default fixture friction (0.2) on the bottom edge.
-        w.colliders.insert_with_parent(
-            edge(Vec2::ZERO, Vec2::new(W as f32, 0.0), 0.2),
-            moon,
-            &mut w.bodies,
-        );
-        let chunk_x = |i: usize| (W / (CHUNKS - 1) as f64 * i as f64) as f32;
-        for i in 0..CHUNKS - 1 {
-            let a = Vec2::new(chunk_x(i), smooth_y[i] as f32);
-            let b = Vec2::new(chunk_x(i + 1), smooth_y[i + 1] as f32);
-            w.colliders
-                .insert_with_parent(edge(a, b, 0.1), moon, &mut w.bodies);
-        }
-
-        let lander_groups = InteractionGroups::new(LANDER, MOON, InteractionTestMode::And);
+        let mut w = physics_world(gravity_m_s2, physics);
+        add_moon(&mut w, smooth_y);
         // The legs rest `leg_slack_rad` past Gymnasium's inner limit.
         let rest: [f32; 2] =
             std::array::from_fn(|i| LEG_REST_ANGLE_RAD[i] + LEG_SIDE[i] * physics.leg_slack_rad);
-        let hull_origin = hull_start() + snap_shift(&rest);
-        let lander = w.bodies.insert(
-            RigidBodyBuilder::dynamic()
-                .translation(hull_origin)
-                // Box2D's sleep rule is emulated in `step`; rapier's thresholds differ.
-                .can_sleep(false),
-        );
-        let hull_collider = w.colliders.insert_with_parent(
-            hull_shape()
-                .density(5.0)
-                .contact_skin(physics.skin_m)
-                .friction(0.1)
-                .friction_combine_rule(CoefficientCombineRule::GeometricMean)
-                .restitution(0.0)
-                .collision_groups(lander_groups),
-            lander,
-            &mut w.bodies,
-        );
+        let (lander, hull_collider) = add_hull(&mut w, &rest, physics);
         let mut legs = [lander; 2];
         let mut leg_colliders = [hull_collider; 2];
         let mut leg_joints = [MultibodyJointHandle::invalid(); 2];
         for i in 0..2 {
-            legs[i] = w.bodies.insert(
-                RigidBodyBuilder::dynamic()
-                    .pose(Pose::new(hull_origin + leg_offset(i, &rest), rest[i]))
-                    .can_sleep(false),
-            );
-            leg_colliders[i] = w.colliders.insert_with_parent(
-                leg_shape()
-                    .density(1.0)
-                    .contact_skin(physics.skin_m)
-                    .friction(0.2)
-                    .friction_combine_rule(CoefficientCombineRule::GeometricMean)
-                    .restitution(0.0)
-                    .collision_groups(lander_groups),
-                legs[i],
-                &mut w.bodies,
-            );
-            let joint = RevoluteJointBuilder::new()
-                .local_anchor1(Vec2::ZERO)
-                .local_anchor2(leg_anchor_on_leg(i))
-                .limits(if i == 0 {
-                    [rest[0], LEG_LIMITS_RAD[0][1]]
-                } else {
-                    [LEG_LIMITS_RAD[1][0], rest[1]]
-                })
-                .motor_model(MotorModel::ForceBased)
-                .motor_velocity(
-                    LEG_MOTOR_SPEED_RAD_S * LEG_SIDE[i],
-                    physics.leg_motor_factor,
-                )
-                .motor_max_force(LEG_SPRING_TORQUE_NM)
-                .softness(SpringCoefficients::new(
-                    physics.joint_hz,
-                    physics.joint_damping_ratio,
-                ))
-                .contacts_enabled(false);
-            leg_joints[i] = match w.multibody_joints.insert(lander, legs[i], joint, true) {
-                Some(h) => h,
-                None => unreachable!("two legs on a fresh hull form no loop"),
-            };
+            (legs[i], leg_colliders[i], leg_joints[i]) = add_leg(&mut w, lander, i, &rest, physics);
         }
-        // rapier adds a stabilising damping of 0.1 N·m·s/rad to every angular coordinate,
-        // the hull's free rotation included; Box2D has none.
-        if let Some((mb, _)) = w.multibody_joints.get_mut(leg_joints[0]) {
-            mb.damping_mut().fill(0.0);
-        }
-        // A new multibody joint starts at coordinate 0 (legs straight down, outside the
-        // limits, which then kick them in at ~15 rad/s); start them at the rest angle.
-        for (i, &h) in leg_joints.iter().enumerate() {
-            if let Some((mb, link)) = w.multibody_joints.get_mut(h) {
-                if let Some(l) = mb.link_mut(link) {
-                    l.joint.apply_displacement(&[rest[i]]);
-                }
-                mb.forward_kinematics(&w.bodies, true);
-                mb.update_rigid_bodies(&mut w.bodies, true);
-            }
-        }
+        settle_legs(&mut w, &leg_joints, &rest);
         LunarWorld {
             w,
             lander,
@@ -545,6 +423,170 @@ impl LunarWorld {
 
 /// See [`LunarWorld::initial_push`].
 const SNAP_TURN_GAIN: f32 = 1.8444;
+
+/// The physics world with Box2D-like integration at 50 Hz, and the contact softness and skin
+/// fitted on recorded Gymnasium episodes.
+fn physics_world(gravity_m_s2: f32, physics: &LunarPhysics) -> PhysicsWorld {
+    let mut w = PhysicsWorld::new();
+    // The scene has 14 colliders, 3 of them moving: rapier's default broad phase rebuilt
+    // its tree's subtrees on every step the lander moved (parry's `rebuild_range_binned`
+    // and refits: 4.4% of a one-thread RL-zoo run in perf; without them the environment
+    // ran 1.12-1.15x faster in paired runs). Tree quality cannot matter at this size: the
+    // pairs found are the same, only the order of simultaneous new contacts can differ
+    // (one random-action episode in 100 ends with a return 6.4 apart, at the same step).
+    w.broad_phase = BroadPhaseBvh::with_optimization_strategy(BvhOptimizationStrategy::None);
+    w.gravity = Vec2::new(0.0, gravity_m_s2);
+    let p = &mut w.integration_parameters;
+    p.dt = DT_S;
+    p.num_solver_iterations = physics.solver_iterations;
+    p.num_internal_pgs_iterations = physics.pgs_iterations;
+    p.num_internal_stabilization_iterations = physics.stabilization_iterations;
+    // rapier's default contact with a fixed body (60 Hz, damping ratio 10) is made for
+    // 60 Hz games; at 50 Hz with the hull's load on the light legs it keeps a landed
+    // lander rocking on its legs (measured: heuristic episodes 271 steps long against
+    // Box2D's 207, the 5 cm set-down test asleep after 115 steps). The softness and skin
+    // are fitted on recorded Gymnasium episodes (`CONTACT_HZ`).
+    p.static_contact_softness =
+        SpringCoefficients::new(physics.contact_hz, physics.contact_damping_ratio);
+    p.warmstart_coefficient = physics.warmstart;
+    p.normalized_allowed_linear_error = physics.allowed_linear_error_m;
+    p.normalized_max_corrective_velocity = physics.max_corrective_velocity_m_s;
+    // Touching points are read up to TOUCH_DISTANCE_M, so the narrow phase must make
+    // them that far out.
+    p.normalized_prediction_distance = physics.prediction_m;
+    // Recycled manifolds keep stale distances; the touching test needs fresh ones.
+    p.contact_recycling = false;
+    w
+}
+
+/// The moon: Gymnasium's bottom edge and its ten terrain edges, each its own collider.
+fn add_moon(w: &mut PhysicsWorld, smooth_y: &[f64; CHUNKS]) {
+    let moon = w.bodies.insert(RigidBodyBuilder::fixed());
+    let moon_groups = InteractionGroups::new(MOON, LANDER, InteractionTestMode::And);
+    let edge = |a: Vec2, b: Vec2, friction: f32| {
+        ColliderBuilder::segment(a, b)
+            .friction(friction)
+            .friction_combine_rule(CoefficientCombineRule::GeometricMean)
+            .restitution(0.0)
+            .collision_groups(moon_groups)
+    };
+    // Box2D's default fixture friction (0.2) on the bottom edge.
+    w.colliders.insert_with_parent(
+        edge(Vec2::ZERO, Vec2::new(W as f32, 0.0), 0.2),
+        moon,
+        &mut w.bodies,
+    );
+    let chunk_x = |i: usize| (W / (CHUNKS - 1) as f64 * i as f64) as f32;
+    for i in 0..CHUNKS - 1 {
+        let a = Vec2::new(chunk_x(i), smooth_y[i] as f32);
+        let b = Vec2::new(chunk_x(i + 1), smooth_y[i + 1] as f32);
+        w.colliders
+            .insert_with_parent(edge(a, b, 0.1), moon, &mut w.bodies);
+    }
+}
+
+/// Collision groups of the hull and the legs: the moon only.
+fn lander_groups() -> InteractionGroups {
+    InteractionGroups::new(LANDER, MOON, InteractionTestMode::And)
+}
+
+/// The hull at Gymnasium's start (snapped for legs at `rest`): its body and collider.
+fn add_hull(
+    w: &mut PhysicsWorld,
+    rest: &[f32; 2],
+    physics: &LunarPhysics,
+) -> (RigidBodyHandle, ColliderHandle) {
+    let hull_origin = hull_start() + snap_shift(rest);
+    let lander = w.bodies.insert(
+        RigidBodyBuilder::dynamic()
+            .translation(hull_origin)
+            // Box2D's sleep rule is emulated in `step`; rapier's thresholds differ.
+            .can_sleep(false),
+    );
+    let hull_collider = w.colliders.insert_with_parent(
+        hull_shape()
+            .density(5.0)
+            .contact_skin(physics.skin_m)
+            .friction(0.1)
+            .friction_combine_rule(CoefficientCombineRule::GeometricMean)
+            .restitution(0.0)
+            .collision_groups(lander_groups()),
+        lander,
+        &mut w.bodies,
+    );
+    (lander, hull_collider)
+}
+
+/// Leg `i` at its rest angle, on a motored revolute joint with the hull.
+fn add_leg(
+    w: &mut PhysicsWorld,
+    lander: RigidBodyHandle,
+    i: usize,
+    rest: &[f32; 2],
+    physics: &LunarPhysics,
+) -> (RigidBodyHandle, ColliderHandle, MultibodyJointHandle) {
+    let hull_origin = hull_start() + snap_shift(rest);
+    let leg = w.bodies.insert(
+        RigidBodyBuilder::dynamic()
+            .pose(Pose::new(hull_origin + leg_offset(i, rest), rest[i]))
+            .can_sleep(false),
+    );
+    let collider = w.colliders.insert_with_parent(
+        leg_shape()
+            .density(1.0)
+            .contact_skin(physics.skin_m)
+            .friction(0.2)
+            .friction_combine_rule(CoefficientCombineRule::GeometricMean)
+            .restitution(0.0)
+            .collision_groups(lander_groups()),
+        leg,
+        &mut w.bodies,
+    );
+    let joint = RevoluteJointBuilder::new()
+        .local_anchor1(Vec2::ZERO)
+        .local_anchor2(leg_anchor_on_leg(i))
+        .limits(if i == 0 {
+            [rest[0], LEG_LIMITS_RAD[0][1]]
+        } else {
+            [LEG_LIMITS_RAD[1][0], rest[1]]
+        })
+        .motor_model(MotorModel::ForceBased)
+        .motor_velocity(
+            LEG_MOTOR_SPEED_RAD_S * LEG_SIDE[i],
+            physics.leg_motor_factor,
+        )
+        .motor_max_force(LEG_SPRING_TORQUE_NM)
+        .softness(SpringCoefficients::new(
+            physics.joint_hz,
+            physics.joint_damping_ratio,
+        ))
+        .contacts_enabled(false);
+    let joint = match w.multibody_joints.insert(lander, leg, joint, true) {
+        Some(h) => h,
+        None => unreachable!("two legs on a fresh hull form no loop"),
+    };
+    (leg, collider, joint)
+}
+
+/// The legs' multibody as Box2D has it: no added damping, and the joints at the rest angle.
+fn settle_legs(w: &mut PhysicsWorld, leg_joints: &[MultibodyJointHandle; 2], rest: &[f32; 2]) {
+    // rapier adds a stabilising damping of 0.1 N·m·s/rad to every angular coordinate,
+    // the hull's free rotation included; Box2D has none.
+    if let Some((mb, _)) = w.multibody_joints.get_mut(leg_joints[0]) {
+        mb.damping_mut().fill(0.0);
+    }
+    // A new multibody joint starts at coordinate 0 (legs straight down, outside the
+    // limits, which then kick them in at ~15 rad/s); start them at the rest angle.
+    for (i, &h) in leg_joints.iter().enumerate() {
+        if let Some((mb, link)) = w.multibody_joints.get_mut(h) {
+            if let Some(l) = mb.link_mut(link) {
+                l.joint.apply_displacement(&[rest[i]]);
+            }
+            mb.forward_kinematics(&w.bodies, true);
+            mb.update_rigid_bodies(&mut w.bodies, true);
+        }
+    }
+}
 
 fn hull_shape() -> ColliderBuilder {
     let poly: Vec<Vec2> = LANDER_POLY_PX
