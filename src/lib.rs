@@ -25,3 +25,8 @@ pub mod sweep;
 pub mod tune;
 
 pub use error::Error;
+
+// Test support shared with the end-to-end tests (tests/common/fixture.rs) names the crate
+// `crane_rl`, as they do.
+#[cfg(test)]
+extern crate self as crane_rl;

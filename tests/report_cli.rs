@@ -4,7 +4,7 @@
 mod common;
 use common::{bin, stderr, tmp};
 
-use crane_rl::report::fixture::{write_sweep, Spec};
+use common::fixture::{write_sweep, Spec};
 
 fn sweep(dir: &std::path::Path, env: &str, base: &str, swap: &str) {
     write_sweep(

@@ -22,7 +22,9 @@ use crate::run::files::write_atomic;
 pub mod data;
 pub mod episodes;
 pub mod figures;
-pub mod fixture;
+#[cfg(test)]
+#[path = "../../tests/common/fixture.rs"]
+mod fixture;
 pub mod histograms;
 mod index;
 mod plots;

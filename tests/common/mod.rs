@@ -2,6 +2,8 @@
 // Each test file uses the part it needs.
 #![allow(dead_code)]
 
+pub mod fixture;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 

@@ -1,5 +1,7 @@
 //! A tiny synthetic sweep in the layout `crane-rl eval` writes (no training: plausible numbers
-//! drawn from a seeded [`Rng`]), for the report's tests and for trying `crane-rl report`.
+//! drawn from a seeded [`Rng`]), for the report's tests: test support, not part of the
+//! library. The end-to-end tests reach it as `common::fixture`; the report's unit tests
+//! include this file too (`src/report/mod.rs`), where `crane_rl` names the crate itself.
 //!
 //! runs.csv is derived from episodes.csv and eval.csv as the layout defines it, and
 //! summary.csv from runs.csv with [`stats::summarize`], so a report on the fixture can be
@@ -8,11 +10,11 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::error::{Error, Result};
-use crate::eval::stats;
-use crate::rng::Rng;
+use crane_rl::error::{Error, Result};
+use crane_rl::eval::stats;
+use crane_rl::rng::Rng;
 
-use super::data::RUN_METRICS;
+use crane_rl::report::data::RUN_METRICS;
 
 /// What to generate.
 pub struct Spec<'a> {
