@@ -9,7 +9,7 @@
 //! loses only the updates since that run's last checkpoint. With the files in the study
 //! (`eval --artifacts study`) no disk is shared: the study holds the sweep's `sweep.toml`, a
 //! worker trains a run in a folder of its own (`--workdir`) and stores the finished run's
-//! files in the study ([`crate::tune::artifacts`]), and the sweeper fetches them into the
+//! files in the study ([`crate::store::artifacts`]), and the sweeper fetches them into the
 //! sweep folder before it writes the summary. The trials are ordinary Optuna trials
 //! (enqueued, no parameters; the value is the final model's mean deterministic test return),
 //! so optuna-dashboard follows a sweep as it follows a tune.
@@ -40,7 +40,8 @@ pub const GRACE_S: u64 = 60;
 /// One sweep run as a trial describes it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct QueuedRun {
-    /// The sweep folder on the host that enqueued it; with `artifacts`, only its name.
+    /// The sweep folder on the host that enqueued it (absolute); with `artifacts`, the name
+    /// of the sweep's files in the study, and of the worker's own folder for it.
     pub dir: PathBuf,
     pub variant: String,
     pub seed: u64,
@@ -61,11 +62,6 @@ impl QueuedRun {
             v["artifacts"] = Value::Bool(true);
         }
         v
-    }
-
-    /// The run's folder within its sweep folder, as the study names its files.
-    fn rel(&self) -> String {
-        format!("{}/seed{}", self.variant, self.seed)
     }
 
     fn of(t: &TrialRecord) -> Option<QueuedRun> {
@@ -98,6 +94,12 @@ pub const RUN_FILES: [&str; 8] = [
     "test_episodes.csv",
     "test_actions.csv",
 ];
+
+/// File `name` of the run of `variant` and `seed`, as the study names it: its path within
+/// the sweep folder.
+fn run_file(variant: &str, seed: u64, name: &str) -> String {
+    format!("{variant}/seed{seed}/{name}")
+}
 
 /// Files a finished run cannot be without.
 const REQUIRED_FILES: [&str; 4] = [
@@ -217,12 +219,11 @@ impl SweepQueue {
     }
 
     fn store(&mut self) -> Result<&mut ArtifactStore> {
-        if self.store.is_none() {
-            self.store = Some(ArtifactStore::open(&self.at, self.study)?);
-        }
-        self.store
-            .as_mut()
-            .ok_or_else(|| Error::Runtime("the artifact store did not open".into()))
+        let store = match self.store.take() {
+            Some(s) => s,
+            None => ArtifactStore::open(&self.at, self.study)?,
+        };
+        Ok(self.store.insert(store))
     }
 
     /// Enqueues every job of the sweep in `dir` that no trial already holds (waiting, running
@@ -345,7 +346,7 @@ impl SweepQueue {
         for name in RUN_FILES {
             let path = run_dir.join(name);
             match std::fs::read(&path) {
-                Ok(bytes) => files.push((format!("{}/{name}", run.rel()), bytes)),
+                Ok(bytes) => files.push((run_file(&run.variant, run.seed, name), bytes)),
                 Err(_) if !REQUIRED_FILES.contains(&name) => {}
                 Err(e) => return Err(Error::io(&path, e)),
             }
@@ -362,7 +363,7 @@ impl SweepQueue {
         let mut written = 0;
         for job in runs {
             for name in RUN_FILES {
-                let rel = format!("{}/seed{}/{name}", job.variant, job.seed);
+                let rel = run_file(&job.variant, job.seed, name);
                 let Some(f) = stored.iter().find(|f| f.path == rel) else {
                     continue;
                 };

@@ -226,12 +226,14 @@ impl LunarWorld {
         // The legs rest `leg_slack_rad` past Gymnasium's inner limit.
         let rest: [f32; 2] =
             std::array::from_fn(|i| LEG_REST_ANGLE_RAD[i] + LEG_SIDE[i] * physics.leg_slack_rad);
-        let (lander, hull_collider) = add_hull(&mut w, &rest, physics);
+        let hull_origin = hull_start() + snap_shift(&rest);
+        let (lander, hull_collider) = add_hull(&mut w, hull_origin, physics);
         let mut legs = [lander; 2];
         let mut leg_colliders = [hull_collider; 2];
         let mut leg_joints = [MultibodyJointHandle::invalid(); 2];
         for i in 0..2 {
-            (legs[i], leg_colliders[i], leg_joints[i]) = add_leg(&mut w, lander, i, &rest, physics);
+            (legs[i], leg_colliders[i], leg_joints[i]) =
+                add_leg(&mut w, (lander, hull_origin), i, &rest, physics);
         }
         settle_legs(&mut w, &leg_joints, &rest);
         LunarWorld {
@@ -490,13 +492,13 @@ fn lander_groups() -> InteractionGroups {
     InteractionGroups::new(LANDER, MOON, InteractionTestMode::And)
 }
 
-/// The hull at Gymnasium's start (snapped for legs at `rest`): its body and collider.
+/// The hull at `hull_origin` (Gymnasium's start, snapped for the legs' rest): its body and
+/// collider.
 fn add_hull(
     w: &mut PhysicsWorld,
-    rest: &[f32; 2],
+    hull_origin: Vec2,
     physics: &LunarPhysics,
 ) -> (RigidBodyHandle, ColliderHandle) {
-    let hull_origin = hull_start() + snap_shift(rest);
     let lander = w.bodies.insert(
         RigidBodyBuilder::dynamic()
             .translation(hull_origin)
@@ -517,15 +519,15 @@ fn add_hull(
     (lander, hull_collider)
 }
 
-/// Leg `i` at its rest angle, on a motored revolute joint with the hull.
+/// Leg `i` at its rest angle, on a motored revolute joint with the hull (its body and
+/// origin).
 fn add_leg(
     w: &mut PhysicsWorld,
-    lander: RigidBodyHandle,
+    (lander, hull_origin): (RigidBodyHandle, Vec2),
     i: usize,
     rest: &[f32; 2],
     physics: &LunarPhysics,
 ) -> (RigidBodyHandle, ColliderHandle, MultibodyJointHandle) {
-    let hull_origin = hull_start() + snap_shift(rest);
     let leg = w.bodies.insert(
         RigidBodyBuilder::dynamic()
             .pose(Pose::new(hull_origin + leg_offset(i, rest), rest[i]))
