@@ -40,6 +40,8 @@ struct Episode {
     prev_shaping: Option<f64>,
     /// Latched at the hull's first touch, as Gymnasium's `game_over`.
     game_over: bool,
+    /// Gymnasium's latched `ground_contact` flags ([`LunarWorld::leg_touching`]), as of the
+    /// last step: what the observation, the leg reward and the wind's test read.
     leg_contact: [bool; 2],
     /// Box2D's angle is unwrapped; rapier's rotation is not, so the turns are counted here.
     angle_rad: f64,
@@ -468,12 +470,17 @@ mod tests {
         golden_file("lunar_golden.json")
     }
 
+    /// One recorded file of `tests/data/`, parsed.
+    fn recorded(name: &str) -> serde_json::Value {
+        let path = format!("{}/tests/data/{name}", env!("CARGO_MANIFEST_DIR"));
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
+    }
+
     /// The episodes of one recorded file in `tests/data/`, with the wind and torque indices
     /// among the draws when the file has them (wind on).
     fn golden_file(name: &str) -> Vec<GoldenEpisode> {
-        let path = format!("{}/tests/data/{name}", env!("CARGO_MANIFEST_DIR"));
-        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
-        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let v = recorded(name);
         let nums = |x: &serde_json::Value| -> Vec<f64> {
             x.as_array()
                 .unwrap()
@@ -815,6 +822,99 @@ mod tests {
         );
     }
 
+    /// The heuristic with wind against Gymnasium 1.4.0 / Box2D's (wind_power 15,
+    /// turbulence_power 1.5), recorded on seeds 0..499 with numpy's draws in
+    /// `tests/data/lunar_wind_heuristic_gymnasium.json`: mean 200.6 (std 138.4), 80.0% above
+    /// 200, mean length 351.7 (std 189.6; 13 of 500 run to the time limit), and 208 of the
+    /// 429 landings come to rest with a leg flag down (Gymnasium's latched `ground_contact`).
+    /// The port's seeds 0..99 are a different sample of the same distribution, so each figure
+    /// must lie within two standard errors of Gymnasium's for a sample of that size. Before
+    /// the flags latched as Gymnasium's: mean length 280.1, no landing with a flag down.
+    #[test]
+    fn lunar_wind_heuristic_scores_like_gymnasium() {
+        let v = recorded("lunar_wind_heuristic_gymnasium.json");
+        let recorded = v["episodes"].as_array().unwrap();
+        let field =
+            |k: &str| -> Vec<f64> { recorded.iter().map(|e| e[k].as_f64().unwrap()).collect() };
+        let mean_sd = |xs: &[f64]| {
+            let n = xs.len() as f64;
+            let m = xs.iter().sum::<f64>() / n;
+            let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
+            (m, var.sqrt())
+        };
+        let box2d_returns = field("return");
+        let (box2d_mean, box2d_sd) = mean_sd(&box2d_returns);
+        let (box2d_len, box2d_len_sd) = mean_sd(&field("length"));
+        let box2d_above = box2d_returns.iter().filter(|&&r| r > 200.0).count() as f64
+            / box2d_returns.len() as f64;
+        let box2d_landed: Vec<&serde_json::Value> = recorded
+            .iter()
+            .filter(|e| e["outcome"] == "landed")
+            .collect();
+        let box2d_flag_down = box2d_landed
+            .iter()
+            .filter(|e| e["final_legs"].as_array().unwrap().iter().any(|f| f == 0))
+            .count() as f64
+            / box2d_landed.len() as f64;
+
+        let config = LunarConfig {
+            enable_wind: true,
+            ..LunarConfig::default()
+        };
+        let mut env = LunarLander::new(config).unwrap();
+        let (mut returns, mut lengths) = (Vec::new(), Vec::new());
+        let (mut landed, mut flag_down) = (0u32, 0u32);
+        for seed in 0..100 {
+            let mut obs = reset(&mut env, seed);
+            let (mut ret, mut len) = (0.0, 0.0);
+            loop {
+                let s = env.step(&heuristic(&obs)).unwrap();
+                ret += s.reward;
+                len += 1.0;
+                let done = s.done();
+                obs = s.obs;
+                if done {
+                    break;
+                }
+            }
+            if env.outcome() == Some(Outcome::Landed) {
+                landed += 1;
+                flag_down += u32::from(obs[6] == 0.0 || obs[7] == 0.0);
+            }
+            returns.push(ret);
+            lengths.push(len);
+        }
+        let k = returns.len() as f64;
+        let mean = returns.iter().sum::<f64>() / k;
+        let above = returns.iter().filter(|&&r| r > 200.0).count() as f64 / k;
+        let mean_len = lengths.iter().sum::<f64>() / k;
+        let share = f64::from(flag_down) / f64::from(landed.max(1));
+        eprintln!(
+            "wind heuristic: mean {mean:.1} (Box2D {box2d_mean:.1}), above 200 {above:.2} \
+             ({box2d_above:.2}), mean length {mean_len:.1} ({box2d_len:.1}), landings with a \
+             flag down {flag_down} of {landed} ({box2d_flag_down:.2})"
+        );
+        let se = |sd: f64, n: f64| 2.0 * sd / n.sqrt();
+        assert!(
+            (mean - box2d_mean).abs() <= se(box2d_sd, k),
+            "mean {mean:.1} against Box2D's {box2d_mean:.1}"
+        );
+        let p = box2d_above;
+        assert!(
+            (above - p).abs() <= se((p * (1.0 - p)).sqrt(), k),
+            "share above 200 {above:.2} against Box2D's {p:.2}"
+        );
+        assert!(
+            (mean_len - box2d_len).abs() <= se(box2d_len_sd, k),
+            "mean length {mean_len:.1} against Box2D's {box2d_len:.1}"
+        );
+        let p = box2d_flag_down;
+        assert!(
+            (share - p).abs() <= se((p * (1.0 - p)).sqrt(), f64::from(landed)),
+            "landings with a flag down {share:.2} against Box2D's {p:.2}"
+        );
+    }
+
     /// Runs `policy` (`heuristic`, `random` or `zero`; random from a generator seeded with
     /// the episode's seed) on seeds 0..100 and returns the outcomes and the mean length.
     fn outcomes(policy: &str) -> (std::collections::BTreeMap<&'static str, u32>, f64) {
@@ -898,12 +998,7 @@ mod tests {
     /// most 4; before the fits 6.33 and 12.8, at most 19).
     #[test]
     fn lunar_golden_returns_and_sleep_steps() {
-        let text = std::fs::read_to_string(format!(
-            "{}/tests/data/lunar_golden.json",
-            env!("CARGO_MANIFEST_DIR")
-        ))
-        .unwrap();
-        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let v = recorded("lunar_golden.json");
         let episodes = v["episodes"].as_array().unwrap();
         // [fit half, test half]
         let mut crash_diffs = [Vec::new(), Vec::new()];

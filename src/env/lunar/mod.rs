@@ -28,7 +28,10 @@ pub use world::{LunarPhysics, LunarProbe};
 /// 2: contact softness, skin and the time-of-impact touching rule fitted on the recorded
 /// Gymnasium episodes.
 /// 3: 12 stabilisation passes and a 0.01 m skin, refitted on the same episodes.
-pub const REPLAY_VERSION: u32 = 3;
+/// 4: the legs' contact flags latch as Gymnasium's (any EndContact clears a leg's flag), so
+/// a leg crossing from one terrain edge to the next reads "no contact" and the wind applies;
+/// the surface is one oriented polyline, so a sliding foot crosses the edges' joints.
+pub const REPLAY_VERSION: u32 = 4;
 
 /// The action components in order, as Gymnasium's LunarLanderContinuous reads them: the main and the lateral engine.
 pub const ACTION_NAMES: [&str; 2] = ["main", "lateral"];

@@ -179,6 +179,11 @@ pub(crate) struct LunarWorld {
     sleep_time_s: f32,
     snap_turn_gain: f32,
     touch_by_impulse: bool,
+    /// Gymnasium's `legs[i].ground_contact`: see [`LunarWorld::leg_touching`].
+    leg_flags: [bool; 2],
+    /// The terrain edges (collider, Gymnasium's edge index) each leg touched after the previous
+    /// step.
+    leg_touches: [Vec<(ColliderHandle, u32)>; 2],
 }
 
 /// Where Box2D starts the hull origin (before the snap).
@@ -246,6 +251,8 @@ impl LunarWorld {
             sleep_time_s: 0.0,
             snap_turn_gain: physics.snap_turn_gain,
             touch_by_impulse: physics.touch_by_impulse,
+            leg_flags: [false; 2],
+            leg_touches: [Vec::new(), Vec::new()],
         }
     }
 
@@ -380,14 +387,29 @@ impl LunarWorld {
         self.w.bodies[self.lander].add_torque(torque, true);
     }
 
-    /// One 1/50 s step (the one-step forces then cleared), then Box2D's sleep bookkeeping:
-    /// the island sleeps once every body (hull, both legs) has stayed under the thresholds
-    /// for 0.5 s.
+    /// One 1/50 s step (the one-step forces then cleared), then the legs' contact events
+    /// (see [`LunarWorld::leg_touching`]) and Box2D's sleep bookkeeping: the island sleeps
+    /// once every body (hull, both legs) has stayed under the thresholds for 0.5 s.
     pub fn step(&mut self) {
         self.w.step();
         let hull = &mut self.w.bodies[self.lander];
         hull.reset_forces(false);
         hull.reset_torques(false);
+        for i in 0..2 {
+            let now = self.touched_by(self.leg_colliders[i]);
+            let before = &self.leg_touches[i];
+            let began = now.iter().any(|c| !before.contains(c));
+            let ended = before.iter().any(|c| !now.contains(c));
+            // Box2D reports a step's events newest contact first, and a leg's contact with
+            // the edge it moves onto is newer than the one with the edge it leaves: an
+            // EndContact in the same step as a BeginContact has the last word.
+            if ended {
+                self.leg_flags[i] = false;
+            } else if began {
+                self.leg_flags[i] = true;
+            }
+            self.leg_touches[i] = now;
+        }
         let lin = SLEEP_LINEAR_M_S * SLEEP_LINEAR_M_S;
         let ang = SLEEP_ANGULAR_RAD_S * SLEEP_ANGULAR_RAD_S;
         let still = self
@@ -408,18 +430,62 @@ impl LunarWorld {
         self.touching(self.hull_collider)
     }
 
+    /// Gymnasium's leg flag (`legs[i].ground_contact`), which is what the observation, the
+    /// +10 leg reward, the wind's "no leg touches" test and the heuristic read. Gymnasium's
+    /// `ContactDetector` keeps one boolean per leg, not a count: any `BeginContact` of the leg
+    /// sets it, any `EndContact` clears it. The terrain is 10 separate edges (and the pad
+    /// two of them, meeting at x = 10 m), so a leg that slides or rocks from one edge onto the
+    /// next while touching both reports no contact although it stands on the ground, until it
+    /// next begins a contact. On the ground with the flags down, Gymnasium applies the wind
+    /// again and its heuristic flies again: about 70 of 100 heuristic episodes with wind
+    /// (2 of 100 calm) pass through that state.
     pub fn leg_touching(&self, i: usize) -> bool {
-        self.touching(self.leg_colliders[i])
+        self.leg_flags[i]
+    }
+
+    /// Whether leg `i` touches the moon now (some terrain edge), whatever its flag says.
+    #[cfg(test)]
+    pub fn leg_on_ground(&self, i: usize) -> bool {
+        !self.leg_touches[i].is_empty()
     }
 
     fn touching(&self, c: ColliderHandle) -> bool {
-        self.w.narrow_phase.contact_pairs_with(c).any(|pair| {
-            pair.manifolds().iter().any(|m| {
-                m.points.iter().any(|p| {
-                    p.dist <= TOUCH_DISTANCE_M || (self.touch_by_impulse && p.data.impulse > 0.0)
-                })
+        self.touch_points(c).next().is_some()
+    }
+
+    /// The moon's edges `c` touches, as Gymnasium has them: (collider, index of the 2 m terrain
+    /// edge under the contact point), contacts as of the start of the last step.
+    fn touched_by(&self, c: ColliderHandle) -> Vec<(ColliderHandle, u32)> {
+        let mut out = Vec::new();
+        for (other, x) in self.touch_points(c) {
+            let edge = (other, gymnasium_edge(x));
+            if !out.contains(&edge) {
+                out.push(edge);
+            }
+        }
+        out
+    }
+
+    /// The contact points of `c` that touch (within 0.02 m, or pushed on by the solver): the
+    /// moon collider and the point's x (the moon is fixed at the origin, so its local points
+    /// are world points).
+    fn touch_points(&self, c: ColliderHandle) -> impl Iterator<Item = (ColliderHandle, f32)> + '_ {
+        self.w
+            .narrow_phase
+            .contact_pairs_with(c)
+            .flat_map(move |pair| {
+                let mine = pair.collider1 == c;
+                let other = if mine { pair.collider2 } else { pair.collider1 };
+                pair.manifolds()
+                    .iter()
+                    .flat_map(|m| &m.points)
+                    .filter_map(move |p| {
+                        let touching = p.dist <= TOUCH_DISTANCE_M
+                            || (self.touch_by_impulse && p.data.impulse > 0.0);
+                        let x = if mine { p.local_p2.x } else { p.local_p1.x };
+                        touching.then_some((other, x))
+                    })
             })
-        })
     }
 }
 
@@ -461,30 +527,55 @@ fn physics_world(gravity_m_s2: f32, physics: &LunarPhysics) -> PhysicsWorld {
     w
 }
 
-/// The moon: Gymnasium's bottom edge and its ten terrain edges, each its own collider.
+/// The moon: Gymnasium's bottom edge, and its terrain as one polyline ([`surface`]).
 fn add_moon(w: &mut PhysicsWorld, smooth_y: &[f64; CHUNKS]) {
     let moon = w.bodies.insert(RigidBodyBuilder::fixed());
     let moon_groups = InteractionGroups::new(MOON, LANDER, InteractionTestMode::And);
-    let edge = |a: Vec2, b: Vec2, friction: f32| {
-        ColliderBuilder::segment(a, b)
+    let part = |shape: ColliderBuilder, friction: f32| {
+        shape
             .friction(friction)
             .friction_combine_rule(CoefficientCombineRule::GeometricMean)
             .restitution(0.0)
             .collision_groups(moon_groups)
     };
-    // Box2D's default fixture friction (0.2) on the bottom edge.
-    w.colliders.insert_with_parent(
-        edge(Vec2::ZERO, Vec2::new(W as f32, 0.0), 0.2),
-        moon,
-        &mut w.bodies,
-    );
-    let chunk_x = |i: usize| (W / (CHUNKS - 1) as f64 * i as f64) as f32;
-    for i in 0..CHUNKS - 1 {
-        let a = Vec2::new(chunk_x(i), smooth_y[i] as f32);
-        let b = Vec2::new(chunk_x(i + 1), smooth_y[i + 1] as f32);
-        w.colliders
-            .insert_with_parent(edge(a, b, 0.1), moon, &mut w.bodies);
+    // Box2D's default fixture friction (0.2) on the bottom edge; Gymnasium's 0.1 on the terrain.
+    let bottom = ColliderBuilder::segment(Vec2::ZERO, Vec2::new(W as f32, 0.0));
+    let terrain = ColliderBuilder::oriented_polyline(surface(smooth_y), None);
+    for shape in [part(bottom, 0.2), part(terrain, 0.1)] {
+        w.colliders.insert_with_parent(shape, moon, &mut w.bodies);
     }
+}
+
+/// The moon's surface as one polyline. Gymnasium's is ten separate 2 m edges, and Box2D's
+/// polygon-edge contact keeps to the edge's own normal, so a foot slides across their joints.
+/// Separate segments in rapier stop a sliding foot at the next segment's end point (the
+/// contact normal there points sideways: the foot sinks a few centimetres into the soft
+/// contact, deeper than it overlaps the next segment), so the surface is one oriented
+/// polyline: wound right to left, its outward side up, its vertex normals keep contact
+/// normals on that side. Interior vertices of a flat run (the pad) are dropped, since the
+/// foot would rock on them; [`LunarWorld::leg_touching`] still tells Gymnasium's edges
+/// apart by where the contact is.
+fn surface(smooth_y: &[f64; CHUNKS]) -> Vec<Vec2> {
+    let chunk_x = |i: usize| (W / (CHUNKS - 1) as f64 * i as f64) as f32;
+    let mut v: Vec<Vec2> = (0..CHUNKS)
+        .rev()
+        .map(|i| Vec2::new(chunk_x(i), smooth_y[i] as f32))
+        .collect();
+    let mut k = 1;
+    while k + 1 < v.len() {
+        if v[k - 1].y == v[k].y && v[k].y == v[k + 1].y {
+            v.remove(k);
+        } else {
+            k += 1;
+        }
+    }
+    v
+}
+
+/// The index of Gymnasium's terrain edge (0 to 9, each 2 m wide) that holds `x`.
+fn gymnasium_edge(x: f32) -> u32 {
+    let chunk_w = (W / (CHUNKS - 1) as f64) as f32;
+    ((x / chunk_w).floor().max(0.0) as u32).min(CHUNKS as u32 - 2)
 }
 
 /// Collision groups of the hull and the legs: the moon only.
@@ -680,6 +771,49 @@ mod tests {
         // Box2D needs 0.5 s of stillness (25 steps) after the drop settles.
         let k = slept_at.expect("the lander never fell asleep");
         assert!((25..60).contains(&k), "asleep after {k} steps");
+    }
+
+    #[test]
+    fn lunar_leg_flag_drops_like_gymnasium_when_a_leg_crosses_a_terrain_joint() {
+        // Gymnasium's ContactDetector: a leg's BeginContact sets its flag, any EndContact
+        // clears it. The flat moon is 10 edges 2 m long and the feet span about 2 m (their
+        // bottom faces reach 0.89 to 1.01 m either side of the hull origin). Set the lander
+        // down at x = 8.7 m, leg 0's foot on the edge [8, 10], leg 1's on [6, 8], and slide
+        // it right with 15 N (the legs' friction holds about 0.14 of 50 N). In Box2D
+        // (Gymnasium 1.4's world, the same scene) leg 1's foot touches [8, 10], leaves
+        // [6, 8] 23 steps in, and its flag stays down while it stands on [8, 10] (60 steps
+        // to the next joint); leg 0's drops at each joint it crosses too.
+        let mut w = LunarWorld::new(-10.0, &flat(), &LunarPhysics::default());
+        let b = &mut w.w.bodies[w.lander];
+        b.set_translation(Vec2::new(8.7, HELIPAD_Y as f32 + 0.615), true);
+        for _ in 0..60 {
+            w.step();
+        }
+        assert!(w.leg_touching(0) && w.leg_touching(1));
+        let mut dropped_on_ground = None;
+        for k in 0..100 {
+            w.hull_force_for_one_step(Vec2::new(15.0, 0.0));
+            w.step();
+            assert!(!w.hull_touching(), "hull touched at step {k}");
+            if let Some(i) = (0..2).find(|&i| !w.leg_touching(i) && w.leg_on_ground(i)) {
+                dropped_on_ground = Some((i, k));
+                break;
+            }
+        }
+        let (i, k) = dropped_on_ground.expect("no leg's flag dropped while it stood on the moon");
+        // Down it stays while the leg stands on the edge it moved onto.
+        for j in 0..5 {
+            w.hull_force_for_one_step(Vec2::new(15.0, 0.0));
+            w.step();
+            assert!(
+                w.leg_on_ground(i),
+                "leg {i} left the moon {j} steps after step {k}"
+            );
+            assert!(
+                !w.leg_touching(i),
+                "leg {i}'s flag came back {j} steps after step {k}"
+            );
+        }
     }
 
     #[test]
