@@ -70,3 +70,63 @@ fn artifacts_need_a_study_and_a_known_place() {
     assert!(text(&o).contains("--artifacts nfs"), "{}", text(&o));
     assert!(!dir.join("x").exists() && !dir.join("s.db").exists());
 }
+
+/// A worker started on a sweep study that exists but holds no run yet (its sweeper has made it
+/// and not yet enqueued, or, here, Optuna made it) waits for the runs instead of finding
+/// nothing to do and leaving the sweeper waiting forever.
+#[test]
+fn a_worker_on_a_study_not_yet_filled_waits_for_its_runs() {
+    let Ok(py) = std::env::var("CRANE_RL_OPTUNA_PYTHON") else {
+        eprintln!("skipped: set CRANE_RL_OPTUNA_PYTHON (Optuna makes the empty study)");
+        return;
+    };
+    let dir = tmp("early-worker");
+    let study = dir.join("study.db");
+    let o = std::process::Command::new(py)
+        .args([
+            "-c",
+            "import optuna, sys; optuna.create_study(study_name='early', storage='sqlite:///' + sys.argv[1], direction='maximize')",
+        ])
+        .arg(&study)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        "[env]\nid = \"lunar\"\n\n[policy]\ndistribution = \"gaussian\"\nactor_hidden = [16, 16]\n\
+         critic_hidden = [16, 16]\n\n[ppo]\nn_envs = 4\nn_steps = 128\nbatch_size = 128\nn_epochs = 1\n\n\
+         [train]\ntotal_timesteps = 1024\neval_freq = 0\nfinal_eval_episodes = 2\n",
+    )
+    .unwrap();
+    let home = dir.join("w");
+    std::fs::create_dir_all(&home).unwrap();
+    let mut worker = bin()
+        .current_dir(&home)
+        .args(["worker", "--study", "early", "--jobs", "1", "--storage"])
+        .arg(&study)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    assert!(
+        worker.try_wait().unwrap().is_none(),
+        "the worker left an empty study at once"
+    );
+    let host = bin()
+        .args(["eval", "--no-progress", "--episodes", "2", "--seeds", "2"])
+        .args(["--study", "early", "--artifacts", "study", "--jobs", "0"])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.join("host"))
+        .arg("--storage")
+        .arg(&study)
+        .output()
+        .unwrap();
+    assert!(host.status.success(), "{}", text(&host));
+    let w = worker.wait_with_output().unwrap();
+    assert!(w.status.success(), "{}", String::from_utf8_lossy(&w.stderr));
+    assert!(dir.join("host").join("runs.csv").is_file());
+}

@@ -271,15 +271,25 @@ impl SweepQueue {
             })
     }
 
-    /// Runs queued runs until none is waiting or running, calling `on_done` after each.
+    /// Runs queued runs until none is waiting or running, calling `on_done` after each. A
+    /// study that holds no trial yet is one whose sweeper has created it and not yet enqueued
+    /// (two steps: a worker started beside its sweeper can fall between them): that is
+    /// waited for, up to [`GRACE_S`], before the queue counts as done.
     pub fn work(&mut self, progress: &SweepProgress, on_done: &mut dyn FnMut(&Done)) -> Result<()> {
         let mut waits = 0u64;
+        let started = std::time::Instant::now();
         loop {
             self.storage.fail_stale(self.study, GRACE_S)?;
             let (ask, rec) = self
                 .storage
                 .claim_waiting(self.study, |t| QueuedRun::of(t).is_some())?;
+            let empty = |q: &mut Self| -> Result<bool> {
+                Ok(started.elapsed().as_secs() < GRACE_S && q.storage.trials(q.study)?.is_empty())
+            };
             match (ask, rec.as_ref().and_then(QueuedRun::of)) {
+                (Ask::Done, _) if empty(self)? => {
+                    std::thread::sleep(Duration::from_millis(250));
+                }
                 (Ask::Done, _) => return Ok(()),
                 (Ask::Run(c), Some(run)) => {
                     waits = 0;
