@@ -70,11 +70,7 @@ fn a_short_training_beats_the_random_policy_clearly() {
         ])
         .output()
         .unwrap();
-    let rows: Vec<f64> = String::from_utf8_lossy(&rnd.stdout)
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
-        .collect();
+    let rows = column(&String::from_utf8_lossy(&rnd.stdout), "return");
     let random = rows.iter().sum::<f64>() / rows.len() as f64;
     assert!(
         trained > random + 100.0,
@@ -112,16 +108,10 @@ fn a_short_training_beats_the_random_policy_clearly() {
         .output()
         .unwrap();
     assert!(play.status.success(), "{}", text(&play));
-    let returns = |csv: &str, col: usize| -> Vec<f64> {
-        csv.lines()
-            .skip(1)
-            .map(|l| l.split(',').nth(col).unwrap().parse::<f64>().unwrap())
-            .collect()
-    };
-    let played = returns(&String::from_utf8_lossy(&play.stdout), 1);
-    let evaluated = returns(
+    let played = column(&String::from_utf8_lossy(&play.stdout), "return");
+    let evaluated = column(
         &std::fs::read_to_string(dir.join("run/final_episodes.csv")).unwrap(),
-        1,
+        "return",
     );
     assert_eq!(played.len(), evaluated.len());
     for (p, e) in played.iter().zip(&evaluated) {
@@ -516,6 +506,19 @@ fn a_diverging_run_stops_naming_the_update_and_keeps_its_checkpoint() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The numbers of the column `name` of CSV text (its header the first line).
+fn column(csv: &str, name: &str) -> Vec<f64> {
+    let mut lines = csv.lines();
+    let head = lines.next().expect("a header");
+    let col = head
+        .split(',')
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name} in {head}"));
+    lines
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect()
+}
+
 /// A CSV file without the columns that measure time.
 fn csv_values(path: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(path).unwrap();
@@ -851,23 +854,13 @@ fn a_linear_schedule_scales_each_update_by_the_budget_left() {
         .unwrap();
     assert!(o.status.success(), "{}", text(&o));
     let text = std::fs::read_to_string(run.join("progress.csv")).unwrap();
-    let mut lines = text.lines();
-    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
-    let rows: Vec<Vec<f64>> = lines
-        .map(|l| {
-            l.split(',')
-                .map(|v| v.parse().unwrap_or(f64::NAN))
-                .collect()
-        })
-        .collect();
-    assert_eq!(rows.len(), 4, "{text}");
-    for (k, r) in rows.iter().enumerate() {
-        let t = r[col("timesteps")];
+    let steps = column(&text, "timesteps");
+    assert_eq!(steps.len(), 4, "{text}");
+    for (k, &t) in steps.iter().enumerate() {
         assert_eq!(t, 512.0 * (k + 1) as f64);
         let left = 1.0 - t / 2048.0;
         for (name, lr) in [("actor_lr", 0.001), ("critic_lr", 0.0005)] {
-            let got = r[col(name)];
+            let got = column(&text, name)[k];
             assert!(
                 (got - lr * left).abs() <= 1e-15,
                 "update {}: {name} {got}",

@@ -10,8 +10,9 @@
 //! precision at the ends of [-1, 1] (in f32, tanh(9.1) is exactly 1).
 //!
 //! Adding a family is one file implementing the trait (with, if it wants one, its fused
-//! [`Kernel`](fused::Kernel)) plus its line in [`REGISTRY`]; configs, `crane-rl dist`'s
-//! messages, the runs and the tests all look families up there. The math is in
+//! [`Kernel`](fused::Kernel)) plus its entry in [`REGISTRY`]; configs, `crane-rl dist`'s
+//! messages, the runs (whether the actor has ln σ), the report (titles, symbols, colours, the
+//! density figure) and the tests all look families up there. The math is in
 //! docs/distributions.md; the special functions are in [`crate::nn::ops`]. This module depends
 //! only on [`crate::rng`] and [`crate::nn::ops`]; the networks that emit the heads are in
 //! [`crate::nn`].
@@ -155,23 +156,58 @@ pub trait ActionDistribution: Send + Sync {
     fn deterministic(&self, p0: &[f64], p1: &[f64], kind: Deterministic, action: &mut [f64]);
 }
 
-/// A registered family: the name configs use, and how to make one.
+/// A registered family: the name configs use, how to make one, and what the rest of the
+/// program asks of a family without naming it (the network's ln σ, the report's labels,
+/// colour and density panel).
 pub struct Family {
     pub name: &'static str,
     pub make: fn() -> Box<dyn ActionDistribution>,
+    /// How tables title it ("Gaussian").
+    pub title: &'static str,
+    /// Its natural parameters' symbols, as `heads_of` takes them: ("μ", "σ") of u for the
+    /// squashed Gaussian, ("α", "β") for the shapes on [0, 1].
+    pub natural: [&'static str; 2],
+    /// Whether the actor carries a ln σ (state-independent or a head) instead of a second
+    /// parameter head.
+    pub has_log_std: bool,
+    /// Natural parameters the report's density figure draws.
+    pub examples: [(f64, f64); 4],
+    /// Its hue in every figure (RGB).
+    pub colour: (u8, u8, u8),
 }
 
-impl Family {
-    pub const fn new(name: &'static str, make: fn() -> Box<dyn ActionDistribution>) -> Self {
-        Family { name, make }
-    }
-}
+/// The shapes the bounded families' density panels share.
+const SHAPE_EXAMPLES: [(f64, f64); 4] = [(1.5, 1.5), (2.0, 5.0), (5.0, 2.0), (5.0, 5.0)];
 
-/// Every family a config may name, in the order messages list them: one line per family.
+/// Every family a config may name, in the order messages, tables and figures list them.
 pub const REGISTRY: &[Family] = &[
-    Family::new("gaussian", || Box::new(SquashedGaussian)),
-    Family::new("kumaraswamy", || Box::new(Kumaraswamy)),
-    Family::new("beta", || Box::new(Beta)),
+    Family {
+        name: "gaussian",
+        make: || Box::new(SquashedGaussian),
+        title: "Gaussian",
+        natural: ["μ", "σ"],
+        has_log_std: true,
+        examples: [(0.0, 0.3), (0.0, 1.0), (0.8, 0.5), (0.0, 2.0)],
+        colour: (31, 119, 180),
+    },
+    Family {
+        name: "kumaraswamy",
+        make: || Box::new(Kumaraswamy),
+        title: "Kumaraswamy",
+        natural: ["α", "β"],
+        has_log_std: false,
+        examples: SHAPE_EXAMPLES,
+        colour: (214, 95, 14),
+    },
+    Family {
+        name: "beta",
+        make: || Box::new(Beta),
+        title: "Beta",
+        natural: ["α", "β"],
+        has_log_std: false,
+        examples: SHAPE_EXAMPLES,
+        colour: (44, 150, 44),
+    },
 ];
 
 /// The registered names, read off [`REGISTRY`] at compile time.
@@ -190,13 +226,17 @@ pub const FAMILIES: [&str; REGISTRY.len()] = {
 #[error("unknown distribution `{0}` (known: {known})", known = FAMILIES.join(", "))]
 pub struct UnknownFamily(pub String);
 
-/// Makes the family a config names.
-pub fn by_name(name: &str) -> std::result::Result<Box<dyn ActionDistribution>, UnknownFamily> {
+/// The registered family of that name.
+pub fn family(name: &str) -> std::result::Result<&'static Family, UnknownFamily> {
     REGISTRY
         .iter()
         .find(|f| f.name == name)
-        .map(|f| (f.make)())
         .ok_or_else(|| UnknownFamily(name.to_string()))
+}
+
+/// Makes the family a config names.
+pub fn by_name(name: &str) -> std::result::Result<Box<dyn ActionDistribution>, UnknownFamily> {
+    family(name).map(|f| (f.make)())
 }
 
 /// Log-probabilities and entropies of one-dimensional samples (element i has heads `p0[i]`,
@@ -277,8 +317,24 @@ mod tests {
         for (i, f) in REGISTRY.iter().enumerate() {
             assert_eq!((f.make)().name(), f.name);
             assert_eq!(FAMILIES[i], f.name);
-            assert!(REGISTRY[..i].iter().all(|g| g.name != f.name));
+            assert!(REGISTRY[..i]
+                .iter()
+                .all(|g| g.name != f.name && g.title != f.title));
+            assert_eq!(family(f.name).unwrap().title, f.title);
+            // The density figure's examples are parameters the family takes.
+            let d = (f.make)();
+            for &(p, q) in &f.examples {
+                assert!(d.heads_of(p, q).iter().all(|h| h.is_finite()), "{}", f.name);
+            }
         }
+        assert_eq!(
+            REGISTRY
+                .iter()
+                .filter(|f| f.has_log_std)
+                .map(|f| f.name)
+                .collect::<Vec<_>>(),
+            ["gaussian"]
+        );
         let e = by_name("cauchy").err().unwrap();
         assert_eq!(
             e.to_string(),

@@ -217,20 +217,15 @@ fn same_dir(a: &Path, b: &Path) -> bool {
 }
 
 fn title(family: &str) -> String {
-    match family {
-        "gaussian" => "Gaussian".into(),
-        "kumaraswamy" => "Kumaraswamy".into(),
-        "beta" => "Beta".into(),
-        other => other.to_string(),
-    }
+    crate::policy::family(family).map_or_else(|_| family.to_string(), |f| f.title.to_string())
 }
 
 /// Rows by family in the paper's order (ranks keep their order within a family).
 fn family_order(label: &str) -> usize {
-    ["Gaussian", "Kumaraswamy", "Beta"]
-        .iter()
-        .position(|f| label.starts_with(f))
-        .unwrap_or(3)
+    let reg = crate::policy::REGISTRY;
+    reg.iter()
+        .position(|f| label.starts_with(f.title))
+        .unwrap_or(reg.len())
 }
 
 /// What the paper reported for a family's rank (Tables 5 and 6; the crane's ranges span its

@@ -694,16 +694,6 @@ pub fn env_figures(env: &EnvReport) -> Result<Vec<Figure>> {
     ])
 }
 
-/// Parameter sets shown per family: (μ, σ) of u for the squashed Gaussian, (α, β) otherwise.
-pub const DENSITY_PARAMS: [(&str, [(f64, f64); 4]); 3] = [
-    ("gaussian", [(0.0, 0.3), (0.0, 1.0), (0.8, 0.5), (0.0, 2.0)]),
-    (
-        "kumaraswamy",
-        [(1.5, 1.5), (2.0, 5.0), (5.0, 2.0), (5.0, 5.0)],
-    ),
-    ("beta", [(1.5, 1.5), (2.0, 5.0), (5.0, 2.0), (5.0, 5.0)]),
-];
-
 /// Colours of the parameter sets within a panel of Fig. 5.
 const PARAM_COLOURS: [RGBColor; 4] = [
     RGBColor(0, 0, 0),
@@ -731,15 +721,12 @@ pub fn action_density(family: &str, p: f64, q: f64, actions: &[f64]) -> Result<V
 pub fn density_figure() -> Result<Figure> {
     let grid: Vec<f64> = (1..400).map(|i| -1.0 + 2.0 * i as f64 / 400.0).collect();
     let mut panels = Vec::new();
-    for (family, params) in DENSITY_PARAMS {
+    for f in policy::REGISTRY {
+        let (family, [n0, n1]) = (f.name, f.natural);
         let mut series = Vec::new();
-        for ((p, q), colour) in params.iter().zip(PARAM_COLOURS) {
+        for ((p, q), colour) in f.examples.iter().zip(PARAM_COLOURS) {
             let dens = action_density(family, *p, *q, &grid)?;
-            let label = if family == "gaussian" {
-                format!("μ = {p}, σ = {q}")
-            } else {
-                format!("α = {p}, β = {q}")
-            };
+            let label = format!("{n0} = {p}, {n1} = {q}");
             let points = grid
                 .iter()
                 .zip(dens)

@@ -163,7 +163,9 @@ fn net_spec(cfg: &Config, obs_dim: usize, act_dim: usize) -> NetSpec {
         actor_hidden: p.actor_hidden.clone(),
         critic_hidden: p.critic_hidden.clone(),
         activation: p.activation,
-        log_std: (p.distribution == "gaussian").then_some((p.log_std, p.log_std_init)),
+        log_std: crate::policy::family(&p.distribution)
+            .is_ok_and(|f| f.has_log_std)
+            .then_some((p.log_std, p.log_std_init)),
     }
 }
 
