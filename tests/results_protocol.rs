@@ -56,15 +56,18 @@ fn the_committed_report_is_what_the_committed_data_gives() {
         .collect();
     assert!(checked.iter().any(|f| f == Path::new("index.md")));
     for f in &checked {
-        let (a, b) = (
-            std::fs::read(want.join(f)).unwrap(),
-            std::fs::read(got.join(f)),
-        );
-        assert_eq!(
-            Some(&a),
-            b.as_ref().ok(),
-            "{} differs from a fresh report",
-            f.display()
-        );
+        let a = std::fs::read_to_string(want.join(f)).unwrap();
+        let b = std::fs::read_to_string(got.join(f)).unwrap_or_default();
+        if a != b {
+            let line = a.lines().zip(b.lines()).position(|(x, y)| x != y);
+            let at = line.unwrap_or(a.lines().count().min(b.lines().count()));
+            panic!(
+                "{} differs from a fresh report at line {}:\ncommitted: {:?}\nfresh:     {:?}",
+                f.display(),
+                at + 1,
+                a.lines().nth(at),
+                b.lines().nth(at)
+            );
+        }
     }
 }

@@ -145,6 +145,10 @@ fn cond(t: &Table, line: usize, row: &[String]) -> Result<Cond> {
     Ok(Cond { model, mode })
 }
 
+/// The metric derived from runs.csv's `episode_wall_s` and `length_mean`: milliseconds per
+/// 1,000 test steps.
+pub const ACTING_MS: &str = "acting_ms_per_1000_steps";
+
 fn read_runs(path: &Path) -> Result<Vec<RunRow>> {
     let t = Table::read(path)?;
     let mut out = Vec::new();
@@ -153,6 +157,10 @@ fn read_runs(path: &Path) -> Result<Vec<RunRow>> {
         for m in RUN_METRICS {
             metrics.insert(m, t.num(*line, row, m)?);
         }
+        // The acting cost: test-episode wall time per step (the policy's forward pass, its
+        // draw and the env's step), per 1,000 steps in ms.
+        let per_step = metrics["episode_wall_s"] / metrics["length_mean"];
+        metrics.insert(ACTING_MS, per_step * 1e6);
         out.push(RunRow {
             variant: t.word(*line, row, "variant")?,
             distribution: t.word(*line, row, "distribution")?,

@@ -1,6 +1,9 @@
-//! Rendered test episodes: for each group, the seed with the best headline score (final model,
-//! deterministic actions) and the seed at the median, each replaying its first test episode
-//! as an animated GIF, so a report shows how each distribution drives the task.
+//! Rendered test episodes: for each family and variant (the base runs of a distribution, or a
+//! swap), the group with the best mean headline score (final model, deterministic actions),
+//! and in it the seed with the best score and the seed at the median, each replaying its first
+//! test episode as an animated GIF, so a report shows how each distribution drives the task.
+//! One group per family and variant keeps a protocol's report (three ranks per family) small
+//! enough for git.
 //!
 //! The episode is played again from the run's `model.safetensors` on test seed 2·10⁹ (the
 //! first test episode `eval` scored), acting with the config's deterministic action, and drawn
@@ -61,6 +64,39 @@ pub fn chosen_seeds(g: &Group, metric: &str) -> Vec<(&'static str, u64, f64)> {
     out
 }
 
+/// The groups whose episodes are shown, with their index in `groups`: for each (distribution,
+/// variant), the one with the highest mean `metric` over its seeds (final model, deterministic
+/// actions; the first in order among equals), in the order of `groups`.
+pub fn shown_groups<'g, 'a>(groups: &'g [Group<'a>], metric: &str) -> Vec<(usize, &'g Group<'a>)> {
+    let cond = Cond {
+        model: "final".into(),
+        mode: "deterministic".into(),
+    };
+    let mean = |g: &Group| {
+        let v: Vec<f64> = g.runs(&cond).iter().map(|r| r.metric(metric)).collect();
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        if m.is_finite() {
+            m
+        } else {
+            f64::NEG_INFINITY
+        }
+    };
+    let scores: Vec<f64> = groups.iter().map(mean).collect();
+    let best_of_kind = |i: usize| {
+        let g = &groups[i];
+        groups.iter().enumerate().all(|(j, h)| {
+            h.distribution != g.distribution
+                || h.variant != g.variant
+                || scores[j] < scores[i]
+                || (scores[j] == scores[i] && j >= i)
+        })
+    };
+    (0..groups.len())
+        .filter(|&i| best_of_kind(i))
+        .map(|i| (i, &groups[i]))
+        .collect()
+}
+
 /// Plays test episode 0 of the model at `path` with a recording.
 fn record(path: &Path) -> Result<(Recording, String)> {
     let policy = TrainedPolicy::load(path)?;
@@ -109,7 +145,7 @@ pub fn env_episodes(env: &EnvReport, every: usize) -> Result<(Vec<Output>, Episo
     let metric = super::plots::test_metric(&env.env).0;
     let mut out = Vec::new();
     let mut section = EpisodeSection::default();
-    for (gi, g) in env.groups.iter().enumerate() {
+    for (gi, g) in shown_groups(&env.groups, metric) {
         for (which, seed, score) in chosen_seeds(g, metric) {
             let model = g
                 .sweep

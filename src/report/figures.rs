@@ -108,6 +108,11 @@ fn encode_png(rgb: &[u8], w: u32, h: u32) -> std::result::Result<Vec<u8>, png::E
         let mut enc = png::Encoder::new(&mut bytes, w, h);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
+        // Plots are flat colour: no filter and the strongest deflate make them about a tenth
+        // of the default encoding's size (1400 × 6500: 7.9 MB → 0.63 MB), which matters for a
+        // report kept in git.
+        enc.set_compression(png::Compression::Best);
+        enc.set_filter(png::FilterType::NoFilter);
         let mut writer = enc.write_header()?;
         writer.write_image_data(rgb)?;
     }
@@ -116,11 +121,9 @@ fn encode_png(rgb: &[u8], w: u32, h: u32) -> std::result::Result<Vec<u8>, png::E
 
 /// The base hue of a distribution family (the same in every figure).
 pub fn family_colour(distribution: &str) -> RGBColor {
-    match distribution {
-        "gaussian" => RGBColor(31, 119, 180),
-        "kumaraswamy" => RGBColor(214, 95, 14),
-        "beta" => RGBColor(44, 150, 44),
-        _ => RGBColor(148, 103, 189),
+    match crate::policy::family(distribution) {
+        Ok(f) => RGBColor(f.colour.0, f.colour.1, f.colour.2),
+        Err(_) => RGBColor(148, 103, 189),
     }
 }
 

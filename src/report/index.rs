@@ -90,7 +90,13 @@ impl Page {
         let _ = write!(
             t,
             "\n### Training diagnostics and wall time\n\n\
-             [CSV](tables/{}-diagnostics.csv)\n\n{diagnostics}",
+             [CSV](tables/{}-diagnostics.csv)\n\n{diagnostics}\n\
+             The wall time per 1,000 test steps is the acting cost: the policy's forward pass, \
+             its draw and the environment's step, timed while the test episodes ran (on a \
+             shared machine, so noisy). Networks differ between configs; a swap row and the \
+             row of the config it swaps share theirs, so their ratio is the two families' \
+             cost alone. `cargo bench --bench family_cost` times every family with one \
+             network.\n",
             env.env
         );
         if compared == 0 {
@@ -122,6 +128,10 @@ impl Page {
     pub fn episodes(&mut self, section: &EpisodeSection) {
         let t = &mut self.text;
         t.push_str("\n### Test episodes, best and median seed\n");
+        t.push_str(
+            "\nOne group per distribution and variant: the one with the best mean score (final \
+             model, deterministic actions); in it the best and the median seed.\n",
+        );
         if section.shown.is_empty() && section.missing.is_empty() {
             t.push_str("\nNo run has a final deterministic score to choose seeds by.\n");
         }

@@ -264,5 +264,22 @@ pub fn write_sweeps(sweeps: &[Sweep], out: &Path, opts: &Options) -> Result<Vec<
         write_atomic(&path, &f.bytes)?;
         written.push(path);
     }
+    remove_stale_episodes(&out.join("episodes"), &written)?;
     Ok(written)
+}
+
+/// The report owns its `episodes/` folder: GIFs an earlier report wrote there for seeds or
+/// groups this one does not show are removed, so the folder matches index.md.
+fn remove_stale_episodes(dir: &Path, written: &[PathBuf]) -> Result<()> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for e in entries {
+        let path = e.map_err(|e| Error::io(dir, e))?.path();
+        let gif = path.extension().is_some_and(|x| x == "gif");
+        if gif && path.is_file() && !written.contains(&path) {
+            std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+        }
+    }
+    Ok(())
 }

@@ -49,12 +49,19 @@ pub const TABLE6: [Column; 5] = [
 ];
 
 /// What the paper reports beside its tables: KL, gradient variance, wall times.
-pub const DIAGNOSTICS: [Column; 6] = [
+pub const DIAGNOSTICS: [Column; 7] = [
     col("approx_kl_mean", "Approx KL per update, mean", 4, false),
     col("approx_kl_max", "Approx KL per update, max", 4, false),
     col("grad_var_mean", "Gradient variance, mean", 4, false),
     col("length_mean", "Test episode length (steps)", 1, false),
     col("episode_wall_s", "Wall time per episode (s)", 4, false),
+    // A swap row and its base row share the network: their ratio is the families' cost.
+    col(
+        super::data::ACTING_MS,
+        "Wall time per 1,000 test steps (ms)",
+        2,
+        false,
+    ),
     col("train_wall_s", "Wall time per run (s)", 0, false),
 ];
 

@@ -11,6 +11,12 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn lunar(dir: &Path) {
+    lunar_drawn(dir, 11);
+}
+
+/// A LunarLander sweep (Gaussian base, Kumaraswamy swap, seeds 0–2) with the fixture's scores
+/// drawn from `seed`.
+fn lunar_drawn(dir: &Path, seed: u64) {
     write_sweep(
         dir,
         &Spec {
@@ -19,7 +25,7 @@ fn lunar(dir: &Path) {
             swap: Some("kumaraswamy"),
             seeds: &[0, 1, 2],
             episodes: 4,
-            seed: 11,
+            seed,
         },
     )
     .unwrap();
@@ -230,11 +236,23 @@ fn episodes_show_the_best_and_the_median_seed() {
             );
         }
     }
-    // No model files in the fixture: the index says so instead of failing.
+    // No model files in the fixture: the index says so instead of failing. A GIF an earlier
+    // report left in episodes/ goes; other files there stay.
     let out = root.join("out");
+    std::fs::create_dir_all(out.join("episodes")).unwrap();
+    std::fs::write(
+        out.join("episodes/lunar-0-gaussian-base-seed9.gif"),
+        b"GIF89a",
+    )
+    .unwrap();
+    std::fs::write(out.join("episodes/notes.txt"), b"mine").unwrap();
     write_report(std::slice::from_ref(&c), &out, &Options::default()).unwrap();
     let index = std::fs::read_to_string(out.join("index.md")).unwrap();
     assert!(index.contains("Not rendered (no model file)"), "{index}");
+    assert!(!out
+        .join("episodes/lunar-0-gaussian-base-seed9.gif")
+        .exists());
+    assert!(out.join("episodes/notes.txt").exists());
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -439,4 +457,38 @@ fn densities_are_the_families_pdfs_in_action_space() {
         let want: f64 = n.pdf(f64::atanh(*ai)) / (1.0 - ai * ai);
         assert!((g - want).abs() < 1e-10 * want.max(1.0), "gaussian at {ai}");
     }
+}
+
+/// Of two sweeps with the same families and variants, episodes are shown for one group per
+/// (distribution, variant): the one with the higher mean final deterministic score.
+#[test]
+fn episodes_show_one_group_per_family_and_variant() {
+    let root = tmp("shown-groups");
+    let (a, b) = (root.join("lunar-a"), root.join("lunar-b"));
+    lunar(&a);
+    lunar_drawn(&b, 21);
+    let sweeps = read_sweeps(&[a, b]).unwrap();
+    let envs = by_env(&sweeps);
+    let groups = &envs[0].groups;
+    assert_eq!(groups.len(), 4);
+    let cond = data::Cond {
+        model: "final".into(),
+        mode: "deterministic".into(),
+    };
+    let mean = |g: &Group| {
+        let r = g.runs(&cond);
+        r.iter().map(|r| r.metric("return_mean")).sum::<f64>() / r.len() as f64
+    };
+    let shown = episodes::shown_groups(groups, "return_mean");
+    assert_eq!(shown.len(), 2);
+    for (i, g) in &shown {
+        assert!(std::ptr::eq(*g, &groups[*i]));
+        let other = groups
+            .iter()
+            .find(|h| h.variant == g.variant && h.sweep.name != g.sweep.name)
+            .unwrap();
+        assert!(mean(g) > mean(other), "{} not the better group", g.label());
+    }
+    assert_ne!(shown[0].1.variant, shown[1].1.variant);
+    let _ = std::fs::remove_dir_all(&root);
 }
