@@ -7,10 +7,7 @@ use std::io::Write;
 use super::emit;
 use crate::error::{Error, Result};
 use crate::json;
-use crate::nn::ops::LN_2;
-use crate::policy::{
-    self, beta, gaussian, kumaraswamy, ActionDistribution, Beta, Kumaraswamy, SquashedGaussian,
-};
+use crate::policy::{self, ActionDistribution};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DistFormat {
@@ -42,11 +39,13 @@ pub struct DistArgs {
     pub format: DistFormat,
 }
 
-/// A distribution with its natural parameters, checked.
-enum Family {
-    Kumaraswamy { a: f64, b: f64 },
-    Beta { a: f64, b: f64 },
-    Gaussian { mu: f64, sigma: f64 },
+/// A registered family with its natural parameters, checked.
+struct Chosen {
+    family: &'static policy::Family,
+    dist: Box<dyn ActionDistribution>,
+    /// (α, β) or (μ, σ): the family's natural parameters, in `Family::params` order.
+    p: f64,
+    q: f64,
 }
 
 /// What `dist` prints.
@@ -57,120 +56,67 @@ struct Shape {
     mode: f64,
 }
 
-fn require(v: Option<f64>, flag: &str, family: &str) -> Result<f64> {
-    let v = v.ok_or_else(|| Error::usage(format!("--family {family} needs {flag}")))?;
-    if !v.is_finite() {
-        return Err(Error::usage(format!("{flag} {v} is not a finite number")));
-    }
-    Ok(v)
+/// The flags that take a natural parameter, each the name a family gives its parameter
+/// (`Family::params`).
+pub(super) const PARAM_FLAGS: [&str; 4] = ["alpha", "beta", "mu", "sigma"];
+
+/// Every parameter flag with its value.
+fn flags(args: &DistArgs) -> [(&'static str, Option<f64>); 4] {
+    let values = [args.alpha, args.beta, args.mu, args.sigma];
+    std::array::from_fn(|i| (PARAM_FLAGS[i], values[i]))
 }
 
-fn refuse(v: Option<f64>, flag: &str, family: &str) -> Result<()> {
-    match v {
-        Some(_) => Err(Error::usage(format!(
-            "{flag} does not apply to --family {family}"
-        ))),
-        None => Ok(()),
-    }
-}
-
-/// The largest α or β `dist` evaluates.
-const MAX_SHAPE: f64 = 1e6;
-
-fn parse_family(args: &DistArgs) -> Result<Family> {
+/// The family `--family` names, with the flags of its two natural parameters (each given and
+/// finite, in the family's range) and no other parameter flag.
+fn parse_family(args: &DistArgs) -> Result<Chosen> {
     let name = args.family.as_str();
-    match name {
-        "kumaraswamy" | "beta" => {
-            refuse(args.mu, "--mu", name)?;
-            refuse(args.sigma, "--sigma", name)?;
-            let a = require(args.alpha, "--alpha", name)?;
-            let b = require(args.beta, "--beta", name)?;
-            for (flag, v) in [("--alpha", a), ("--beta", b)] {
-                if v < 1.0 {
-                    return Err(Error::usage(format!(
-                        "{flag} {v} is below 1: the policies use α, β = 1 + softplus(head) ≥ 1"
-                    )));
-                }
-                // Beyond it the moments lose their digits (a Kumaraswamy mean above 1 at
-                // α = β = 1e10); the kernels are tested for heads up to 1e6.
-                if v.is_nan() || v > MAX_SHAPE {
-                    return Err(Error::usage(format!(
-                        "{flag} {v} is above {MAX_SHAPE:e}, where the moments are no longer accurate"
-                    )));
-                }
-            }
-            Ok(if name == "beta" {
-                Family::Beta { a, b }
-            } else {
-                Family::Kumaraswamy { a, b }
-            })
-        }
-        "gaussian" => {
-            refuse(args.alpha, "--alpha", name)?;
-            refuse(args.beta, "--beta", name)?;
-            let mu = require(args.mu, "--mu", name)?;
-            let sigma = require(args.sigma, "--sigma", name)?;
-            if sigma <= 0.0 {
-                return Err(Error::usage(format!("--sigma {sigma} must be positive")));
-            }
-            let (lo, hi) = (gaussian::LOG_STD_MIN, gaussian::LOG_STD_MAX);
-            if !(lo..=hi).contains(&sigma.ln()) {
-                return Err(Error::usage(format!(
-                    "--sigma {sigma} is outside [e^{lo}, e^{hi}]: the policies clamp ln σ to [{lo}, {hi}]"
-                )));
-            }
-            Ok(Family::Gaussian { mu, sigma })
-        }
-        other => Err(Error::usage(format!(
-            "--family: unknown family `{other}` (known: {})",
-            crate::policy::FAMILIES.join(", ")
-        ))),
+    let family = policy::family(name).map_err(|_| {
+        Error::usage(format!(
+            "--family: unknown family `{name}` (known: {})",
+            policy::FAMILIES.join(", ")
+        ))
+    })?;
+    let given = flags(args);
+    if let Some((flag, _)) = given
+        .iter()
+        .find(|(flag, v)| v.is_some() && !family.params.contains(flag))
+    {
+        return Err(Error::usage(format!(
+            "--{flag} does not apply to --family {name}"
+        )));
     }
-}
-
-impl Family {
-    fn distribution(&self) -> Box<dyn ActionDistribution> {
-        match self {
-            Family::Kumaraswamy { .. } => Box::new(Kumaraswamy),
-            Family::Beta { .. } => Box::new(Beta),
-            Family::Gaussian { .. } => Box::new(SquashedGaussian),
+    let mut values = [0.0; 2];
+    for (value, param) in values.iter_mut().zip(family.params) {
+        let v = given
+            .iter()
+            .find(|(flag, _)| *flag == param)
+            .and_then(|f| f.1);
+        let v = v.ok_or_else(|| Error::usage(format!("--family {name} needs --{param}")))?;
+        if !v.is_finite() {
+            return Err(Error::usage(format!(
+                "--{param} {v} is not a finite number"
+            )));
         }
+        *value = v;
     }
-
-    /// (α, β) or (μ, σ).
-    fn params(&self) -> (f64, f64) {
-        match *self {
-            Family::Kumaraswamy { a, b } | Family::Beta { a, b } => (a, b),
-            Family::Gaussian { mu, sigma } => (mu, sigma),
-        }
+    let dist = (family.make)();
+    let [p, q] = values;
+    if let Some((i, why)) = dist.natural_problem(p, q) {
+        return Err(Error::usage(format!(
+            "--{} {} {why}",
+            family.params[i], values[i]
+        )));
     }
-}
-
-/// The log-density at act = ±1: the limit of the formula (the training path never sees it: a
-/// sample's latent is always inside). Kumaraswamy and Beta are finite at -1 only when α = 1
-/// (then ln β - ln 2) and at +1 only when β = 1 (then ln α - ln 2).
-fn boundary_log_prob(f: &Family, action: f64) -> f64 {
-    match *f {
-        Family::Kumaraswamy { a, b } | Family::Beta { a, b } => {
-            let (edge_param, other) = if action < 0.0 { (a, b) } else { (b, a) };
-            if edge_param == 1.0 {
-                other.ln() - LN_2
-            } else {
-                f64::NEG_INFINITY
-            }
-        }
-        Family::Gaussian { .. } => f64::NEG_INFINITY,
-    }
+    Ok(Chosen { family, dist, p, q })
 }
 
 /// Log-densities at the interior actions and the entropy, through the code PPO's loss runs
 /// ([`policy::evaluate`]: the family's `log_prob_and_entropy`, its fused kernel if it has one)
 /// at the raw heads that give the parameters. The squashed Gaussian's training entropy is that
 /// of u, so its action-space entropy is integrated instead.
-fn training_path(f: &Family, interior: &[f64]) -> Result<(Vec<f64>, f64)> {
-    let d = f.distribution();
-    let (p, q) = f.params();
-    let [h0, h1] = d.heads_of(p, q);
+fn training_path(c: &Chosen, interior: &[f64]) -> Result<(Vec<f64>, f64)> {
+    let d = &*c.dist;
+    let [h0, h1] = d.heads_of(c.p, c.q);
     // The centre is appended for the entropy, which does not depend on the action.
     let latents: Vec<f64> = interior
         .iter()
@@ -178,16 +124,12 @@ fn training_path(f: &Family, interior: &[f64]) -> Result<(Vec<f64>, f64)> {
         .map(|&x| d.latent_of_action(x))
         .collect();
     let n = latents.len();
-    let (mut lp, en) = policy::evaluate(&*d, &vec![h0; n], &vec![h1; n], &latents)?;
+    let (mut lp, en) = policy::evaluate(d, &vec![h0; n], &vec![h1; n], &latents)?;
     lp.truncate(n - 1);
-    let entropy = match *f {
-        Family::Gaussian { mu, sigma } => gaussian::action_entropy(mu, sigma),
-        _ => en[n - 1],
-    };
-    Ok((lp, entropy))
+    Ok((lp, d.action_entropy(c.p, c.q, en[n - 1])))
 }
 
-fn shape(f: &Family, at: &[f64]) -> Result<Shape> {
+fn shape(c: &Chosen, at: &[f64]) -> Result<Shape> {
     for (i, &x) in at.iter().enumerate() {
         if !(-1.0..=1.0).contains(&x) {
             return Err(Error::usage(format!(
@@ -197,7 +139,7 @@ fn shape(f: &Family, at: &[f64]) -> Result<Shape> {
         }
     }
     let interior: Vec<f64> = at.iter().copied().filter(|x| x.abs() < 1.0).collect();
-    let (inner, entropy) = training_path(f, &interior)?;
+    let (inner, entropy) = training_path(c, &interior)?;
     let mut inner = inner.into_iter();
     let log_prob = at
         .iter()
@@ -205,23 +147,12 @@ fn shape(f: &Family, at: &[f64]) -> Result<Shape> {
             let lp = if x.abs() < 1.0 {
                 inner.next().unwrap_or(f64::NAN)
             } else {
-                boundary_log_prob(f, x)
+                c.dist.boundary_log_prob(c.p, c.q, x)
             };
             (x, lp)
         })
         .collect();
-    let to_action = |x: f64| 2.0 * x - 1.0;
-    let (mean, mode) = match *f {
-        Family::Kumaraswamy { a, b } => (
-            to_action(kumaraswamy::mean_x(a, b)),
-            to_action(kumaraswamy::mode_x(a, b)),
-        ),
-        Family::Beta { a, b } => (to_action(beta::mean_x(a, b)), to_action(beta::mode_x(a, b))),
-        Family::Gaussian { mu, sigma } => (
-            gaussian::action_mean(mu, sigma),
-            gaussian::action_mode_u(mu, sigma).tanh(),
-        ),
-    };
+    let (mean, mode) = c.dist.action_mean_mode(c.p, c.q);
     Ok(Shape {
         log_prob,
         entropy,
@@ -231,8 +162,8 @@ fn shape(f: &Family, at: &[f64]) -> Result<Shape> {
 }
 
 pub fn run(args: &DistArgs, out: &mut dyn Write) -> Result<()> {
-    let family = parse_family(args)?;
-    let s = shape(&family, &args.at)?;
+    let chosen = parse_family(args)?;
+    let s = shape(&chosen, &args.at)?;
     let text = match args.format {
         DistFormat::Csv => {
             let mut t = String::from("quantity,action,value\n");
@@ -246,12 +177,8 @@ pub fn run(args: &DistArgs, out: &mut dyn Write) -> Result<()> {
             t
         }
         DistFormat::Json => {
-            let params = match family {
-                Family::Kumaraswamy { a, b } | Family::Beta { a, b } => {
-                    serde_json::json!({"alpha": a, "beta": b})
-                }
-                Family::Gaussian { mu, sigma } => serde_json::json!({"mu": mu, "sigma": sigma}),
-            };
+            let [n0, n1] = chosen.family.params;
+            let params = serde_json::json!({n0: chosen.p, n1: chosen.q});
             let lp: Vec<_> = s
                 .log_prob
                 .iter()

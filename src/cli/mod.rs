@@ -10,6 +10,8 @@ use crate::error::{Error, Result};
 
 mod dist;
 mod eval;
+#[cfg(test)]
+mod new_family;
 mod play;
 mod protocol;
 mod report;

@@ -156,6 +156,29 @@ impl ActionDistribution for SquashedGaussian {
         [mu, sigma.ln()]
     }
 
+    fn natural_problem(&self, _mu: f64, sigma: f64) -> Option<(usize, String)> {
+        let (lo, hi) = (LOG_STD_MIN, LOG_STD_MAX);
+        if sigma <= 0.0 || sigma.is_nan() {
+            Some((1, "must be positive".into()))
+        } else if !(lo..=hi).contains(&sigma.ln()) {
+            Some((
+                1,
+                format!("is outside [e^{lo}, e^{hi}]: the policies clamp ln σ to [{lo}, {hi}]"),
+            ))
+        } else {
+            None
+        }
+    }
+
+    fn action_mean_mode(&self, mu: f64, sigma: f64) -> (f64, f64) {
+        (action_mean(mu, sigma), action_mode_u(mu, sigma).tanh())
+    }
+
+    /// The training path's entropy is u's; the action's is integrated.
+    fn action_entropy(&self, mu: f64, sigma: f64, _training: f64) -> f64 {
+        action_entropy(mu, sigma)
+    }
+
     fn log_prob_per_dim(&self, mu: &Tensor, log_std: &Tensor, u: &Tensor) -> Result<Tensor> {
         let log_std = &clamp_log_std_tensor(log_std)?;
         let inv_var = (log_std * -2.0)?.exp()?;

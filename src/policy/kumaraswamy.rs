@@ -119,6 +119,18 @@ impl ActionDistribution for Kumaraswamy {
         [scalar::softplus_inv(a - 1.0), scalar::softplus_inv(b - 1.0)]
     }
 
+    fn natural_problem(&self, a: f64, b: f64) -> Option<(usize, String)> {
+        super::shape_problem(a, b)
+    }
+
+    fn action_mean_mode(&self, a: f64, b: f64) -> (f64, f64) {
+        (2.0 * mean_x(a, b) - 1.0, 2.0 * mode_x(a, b) - 1.0)
+    }
+
+    fn boundary_log_prob(&self, a: f64, b: f64, action: f64) -> f64 {
+        super::shape_boundary_log_prob(a, b, action)
+    }
+
     fn log_prob_per_dim(&self, za: &Tensor, zb: &Tensor, lx: &Tensor) -> Result<Tensor> {
         log_pdf_x(&ops::softplus(za)?, &ops::softplus(zb)?, lx)? - LN_2
     }

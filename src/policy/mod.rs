@@ -23,6 +23,8 @@ use crate::nn::ops;
 use crate::rng::Rng;
 
 pub mod beta;
+#[cfg(test)]
+pub mod dummy;
 pub mod fused;
 pub mod gaussian;
 pub mod kumaraswamy;
@@ -132,6 +134,28 @@ pub trait ActionDistribution: Send + Sync {
     /// reach the training formulas from the numbers a reader knows.
     fn heads_of(&self, p: f64, q: f64) -> [f64; 2];
 
+    /// What is wrong with natural parameters `(p, q)` for this family's policies, as the
+    /// index of the parameter (0 or 1) and the reason, or `None` when they are fine.
+    fn natural_problem(&self, p: f64, q: f64) -> Option<(usize, String)>;
+
+    /// The mean and the mode of the action at natural parameters `(p, q)`.
+    fn action_mean_mode(&self, p: f64, q: f64) -> (f64, f64);
+
+    /// The action's entropy at natural parameters, given `training`, the entropy the training
+    /// path computes there: the same, unless the family trains on a latent's entropy (the
+    /// squashed Gaussian's u).
+    fn action_entropy(&self, p: f64, q: f64, training: f64) -> f64 {
+        let _ = (p, q);
+        training
+    }
+
+    /// ln π at an action of ±1 exactly, the limit of the density (a sample's latent is always
+    /// inside, so training never sees it): -∞ unless the family says otherwise.
+    fn boundary_log_prob(&self, p: f64, q: f64, action: f64) -> f64 {
+        let _ = (p, q, action);
+        f64::NEG_INFINITY
+    }
+
     /// ln π(action) of stored latents, summed over the action dimensions: shape `[batch]`.
     fn log_prob(&self, p0: &Tensor, p1: &Tensor, latent: &Tensor) -> Result<Tensor>;
 
@@ -167,6 +191,8 @@ pub struct Family {
     /// Its natural parameters' symbols, as `heads_of` takes them: ("μ", "σ") of u for the
     /// squashed Gaussian, ("α", "β") for the shapes on [0, 1].
     pub natural: [&'static str; 2],
+    /// The same parameters spelled in ASCII, as `crane-rl dist`'s flags and JSON name them.
+    pub params: [&'static str; 2],
     /// Whether the actor carries a ln σ (state-independent or a head) instead of a second
     /// parameter head.
     pub has_log_std: bool,
@@ -179,36 +205,50 @@ pub struct Family {
 /// The shapes the bounded families' density panels share.
 const SHAPE_EXAMPLES: [(f64, f64); 4] = [(1.5, 1.5), (2.0, 5.0), (5.0, 2.0), (5.0, 5.0)];
 
+/// The squashed Gaussian: tanh of a normal u, with ln σ.
+pub const GAUSSIAN: Family = Family {
+    name: "gaussian",
+    make: || Box::new(SquashedGaussian),
+    title: "Gaussian",
+    natural: ["μ", "σ"],
+    params: ["mu", "sigma"],
+    has_log_std: true,
+    examples: [(0.0, 0.3), (0.0, 1.0), (0.8, 0.5), (0.0, 2.0)],
+    colour: (31, 119, 180),
+};
+
+/// The Kumaraswamy on [0, 1], mapped to [-1, 1].
+pub const KUMARASWAMY: Family = Family {
+    name: "kumaraswamy",
+    make: || Box::new(Kumaraswamy),
+    title: "Kumaraswamy",
+    natural: ["α", "β"],
+    params: ["alpha", "beta"],
+    has_log_std: false,
+    examples: SHAPE_EXAMPLES,
+    colour: (214, 95, 14),
+};
+
+/// The Beta on [0, 1], mapped to [-1, 1].
+pub const BETA: Family = Family {
+    name: "beta",
+    make: || Box::new(Beta),
+    title: "Beta",
+    natural: ["α", "β"],
+    params: ["alpha", "beta"],
+    has_log_std: false,
+    examples: SHAPE_EXAMPLES,
+    colour: (44, 150, 44),
+};
+
 /// Every family a config may name, in the order messages, tables and figures list them.
-pub const REGISTRY: &[Family] = &[
-    Family {
-        name: "gaussian",
-        make: || Box::new(SquashedGaussian),
-        title: "Gaussian",
-        natural: ["μ", "σ"],
-        has_log_std: true,
-        examples: [(0.0, 0.3), (0.0, 1.0), (0.8, 0.5), (0.0, 2.0)],
-        colour: (31, 119, 180),
-    },
-    Family {
-        name: "kumaraswamy",
-        make: || Box::new(Kumaraswamy),
-        title: "Kumaraswamy",
-        natural: ["α", "β"],
-        has_log_std: false,
-        examples: SHAPE_EXAMPLES,
-        colour: (214, 95, 14),
-    },
-    Family {
-        name: "beta",
-        make: || Box::new(Beta),
-        title: "Beta",
-        natural: ["α", "β"],
-        has_log_std: false,
-        examples: SHAPE_EXAMPLES,
-        colour: (44, 150, 44),
-    },
-];
+#[cfg(not(test))]
+pub const REGISTRY: &[Family] = &[GAUSSIAN, KUMARASWAMY, BETA];
+
+/// Test builds add [`dummy::DUMMY`], which `cli::new_family` follows through `dist`, training,
+/// a sweep and the report.
+#[cfg(test)]
+pub const REGISTRY: &[Family] = &[GAUSSIAN, KUMARASWAMY, BETA, dummy::DUMMY];
 
 /// The registered names, read off [`REGISTRY`] at compile time.
 pub const FAMILIES: [&str; REGISTRY.len()] = {
@@ -237,6 +277,42 @@ pub fn family(name: &str) -> std::result::Result<&'static Family, UnknownFamily>
 /// Makes the family a config names.
 pub fn by_name(name: &str) -> std::result::Result<Box<dyn ActionDistribution>, UnknownFamily> {
     family(name).map(|f| (f.make)())
+}
+
+/// The largest α or β the shape families' moments are evaluated at: beyond it they lose their
+/// digits (a Kumaraswamy mean above 1 at α = β = 1e10); the kernels are tested for heads up to
+/// 1e6.
+pub const MAX_SHAPE: f64 = 1e6;
+
+/// [`ActionDistribution::natural_problem`] of the families with shapes α, β = 1 + softplus(head).
+fn shape_problem(a: f64, b: f64) -> Option<(usize, String)> {
+    [a, b].into_iter().enumerate().find_map(|(i, v)| {
+        if v < 1.0 {
+            Some((
+                i,
+                "is below 1: the policies use α, β = 1 + softplus(head) ≥ 1".into(),
+            ))
+        } else if v.is_nan() || v > MAX_SHAPE {
+            Some((
+                i,
+                format!("is above {MAX_SHAPE:e}, where the moments are no longer accurate"),
+            ))
+        } else {
+            None
+        }
+    })
+}
+
+/// [`ActionDistribution::boundary_log_prob`] of a density on [0, 1] mapped to [-1, 1] with
+/// shapes α, β: finite at -1 only when α = 1 (then ln β - ln 2) and at +1 only when β = 1
+/// (then ln α - ln 2).
+fn shape_boundary_log_prob(a: f64, b: f64, action: f64) -> f64 {
+    let (edge, other) = if action < 0.0 { (a, b) } else { (b, a) };
+    if edge == 1.0 {
+        other.ln() - ops::LN_2
+    } else {
+        f64::NEG_INFINITY
+    }
 }
 
 /// Log-probabilities and entropies of one-dimensional samples (element i has heads `p0[i]`,
@@ -338,7 +414,7 @@ mod tests {
         let e = by_name("cauchy").err().unwrap();
         assert_eq!(
             e.to_string(),
-            "unknown distribution `cauchy` (known: gaussian, kumaraswamy, beta)"
+            "unknown distribution `cauchy` (known: gaussian, kumaraswamy, beta, dummy)"
         );
     }
 
