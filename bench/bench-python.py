@@ -10,7 +10,7 @@ Rows (microseconds per env-step, median of --rounds rounds taken in turn):
           for the lander only (Box2D, the environment the port follows).
 The figure the binding is held to is python / rust (target: at most 2). Run it on an idle
 machine (nothing else on the cores):
-    ~/.venvs/crane-rl-py/bin/python scripts/bench-python.py [--steps 2000] [--rounds 7]
+    ~/.venvs/crane-rl-py/bin/python bench/bench-python.py [--steps 2000] [--rounds 7]
 """
 
 import argparse

@@ -14,7 +14,7 @@ step counts (docs/protocol.md):
   swap     10 seeds x 1.2 M, for the Gaussian and Kumaraswamy configs only
 
 Run on an idle machine:
-  python3 scripts/project-protocol.py --bin target/release/crane-rl [--steps 98304]
+  python3 bench/project-protocol.py --bin target/release/crane-rl [--steps 98304]
       [--study-dir runs/tune-crane-beta-1h] [--jobs 2]
 Only the standard library is needed. The run folders go to a temporary folder, removed after.
 """

@@ -1,12 +1,12 @@
 #!/bin/sh
 # Whole-process PPO throughput of crane-rl and Stable-Baselines3 (one torch thread) on the same
 # LunarLanderContinuous settings; run on an idle machine.
-#   scripts/vs-sb3.sh [--paired] PYTHON [STEPS] [CRANE_RL_BINARY]
+#   bench/vs-sb3.sh [--paired] PYTHON [STEPS] [CRANE_RL_BINARY]
 # STEPS (default 65536) should be a multiple of 16384, one rollout of either setting, so that
 # both tools train exactly STEPS steps.
 # PYTHON is a virtual environment's python with stable-baselines3 and gymnasium[box2d]
-# (docs/benchmarks.md). Settings: RL-zoo's (configs/bench/lunar-zoo.toml, the script's default)
-# and the paper's larger crane learner (configs/bench/lunar-big.toml, the script's --big).
+# (docs/benchmarks.md). Settings: RL-zoo's (bench/lunar-zoo.toml, the script's default)
+# and the paper's larger crane learner (bench/lunar-big.toml, the script's --big).
 #
 # Default (a lone run, as a user runs crane-rl): crane-rl, then SB3, then crane-rl again, one
 # after the other; crane-rl's figure is the mean of its two runs, which bracket SB3's, so a
@@ -22,7 +22,7 @@
 set -eu
 paired=0
 if [ "${1:-}" = --paired ]; then paired=1; shift; fi
-py=${1:?usage: scripts/vs-sb3.sh [--paired] PYTHON [STEPS] [CRANE_RL_BINARY]}
+py=${1:?usage: bench/vs-sb3.sh [--paired] PYTHON [STEPS] [CRANE_RL_BINARY]}
 steps=${2:-65536}
 bin=${3:-target/release/crane-rl}
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -43,7 +43,7 @@ train() { # setting out [train flags...]: one crane-rl training, pinned as $pin 
   # "steps whole-process-seconds training-loop-seconds"
   setting=$1; out=$2; shift 2
   t0=$(now)
-  if ! RAYON_NUM_THREADS=1 $pin "$bin" train --config "$here/configs/bench/lunar-$setting.toml" \
+  if ! RAYON_NUM_THREADS=1 $pin "$bin" train --config "$here/bench/lunar-$setting.toml" \
     --no-progress --set train.total_timesteps="$steps" --out "$out" "$@" > "$out.log" 2>&1; then
     cat "$out.log" >&2
     return 1

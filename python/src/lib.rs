@@ -459,7 +459,7 @@ impl NativeVecEnv {
 }
 
 /// Seconds the Rust [`VecEnv`] alone takes for `steps` batched steps of `n` envs with uniform
-/// random actions drawn beforehand: the floor `scripts/bench-python.py` compares the Python
+/// random actions drawn beforehand: the floor `bench/bench-python.py` compares the Python
 /// stepping with (the same loop as `CraneRLVecEnv.step`, without Python in it).
 #[pyfunction]
 #[pyo3(signature = (id, n, steps, seed=0, settings=None))]

@@ -992,7 +992,7 @@ mod tests {
     /// Box2D's return (the recorded rewards) and ours for every recorded zero and random
     /// episode, and Box2D's and our length of every recorded heuristic episode (it ends when
     /// the lander falls asleep), replayed with the recorded draws and actions. The contact
-    /// and solver constants were fitted on seeds 100..=104 (`examples/fit_lunar_contact.rs`);
+    /// and solver constants were fitted on seeds 100..=104 (`tools/fit_lunar_contact.rs`);
     /// the bounds are the targets, on the other half, 105..=109: mean |return diff| < 5 and
     /// the sleep step within 3 on average (measured 4.86, and 2.2 steps late on average, at
     /// most 4; before the fits 6.33 and 12.8, at most 19).

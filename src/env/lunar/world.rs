@@ -77,7 +77,7 @@ const LANDER: Group = Group::GROUP_2;
 
 /// The solver and contact settings of the rapier scene: what Box2D does not define and the
 /// port chooses. `Default` is the port's; other values exist for the calibration example
-/// (`examples/fit_lunar_contact.rs`), which replays Gymnasium's recorded episodes under them.
+/// (`tools/fit_lunar_contact.rs`), which replays Gymnasium's recorded episodes under them.
 #[doc(hidden)]
 #[derive(Clone, Debug, PartialEq)]
 pub struct LunarPhysics {
