@@ -24,5 +24,5 @@ mod tests;
 pub use adam::Adam;
 pub use buffer::RolloutBuffer;
 pub use learner::{Ppo, UpdateError, UpdateStats};
-pub use normalize::{ObsNormalizer, RewardScaler, RunningMeanStd};
+pub use normalize::{Normalizers, ObsNormalizer, RewardScaler, RunningMeanStd};
 pub use rollout::{collect_rollout, RolloutStats};

@@ -110,6 +110,14 @@ impl RewardScaler {
     }
 }
 
+/// What a run normalises with, carried from rollout to rollout: the observations' running
+/// statistics and the rewards' scaler.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Normalizers {
+    pub obs: ObsNormalizer,
+    pub reward: RewardScaler,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

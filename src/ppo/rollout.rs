@@ -1,8 +1,8 @@
 //! Collecting one rollout of `n_steps` × `n_envs` transitions from a [`VecEnv`].
 
 use super::buffer::RolloutBuffer;
-use super::learner::Ppo;
-use super::normalize::{ObsNormalizer, RewardScaler};
+use super::learner::{Acted, Ppo};
+use super::normalize::{Normalizers, ObsNormalizer};
 use crate::env::{EpisodeEnd, VecEnv};
 use crate::error::{Error, Result};
 use crate::rng::Rng;
@@ -56,85 +56,39 @@ pub struct RolloutStats {
 }
 
 /// Fills `buf` with one rollout and computes its advantages.
-#[allow(clippy::too_many_arguments)]
 pub fn collect_rollout(
     ppo: &Ppo,
     venv: &mut VecEnv,
     state: &mut RolloutState,
     buf: &mut RolloutBuffer,
-    obs_norm: &mut ObsNormalizer,
-    rew_scale: &mut RewardScaler,
+    norm: &mut Normalizers,
     rng: &mut Rng,
 ) -> Result<RolloutStats> {
     let n = venv.num_envs();
-    let od = venv.obs_dim();
-    let gamma = ppo.hyper.gamma;
     let mut stats = RolloutStats::default();
-    let mut next = vec![0.0f32; n * od];
+    let mut next = vec![0.0f32; n * venv.obs_dim()];
     let (mut rewards, mut term, mut trunc) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
     let mut dones = vec![false; n];
     let mut ends = Vec::new();
     buf.clear();
     for _ in 0..buf.n_steps {
         let t0 = std::time::Instant::now();
-        let acted = if ppo.hyper.noise_hold > 1 {
-            state.refresh_noise(ppo, n, venv.act_dim(), rng);
-            ppo.act_with_noise(&state.obs, n, &state.noise)?
-        } else {
-            ppo.act(&state.obs, n, rng)?
-        };
-        if let Some(i) = acted.values.iter().position(|v| !v.is_finite()) {
-            return Err(Error::Runtime(format!(
-                "non-finite value {} from the critic (env {i})",
-                acted.values[i]
-            )));
-        }
-        if let Some(i) = acted.actions.iter().position(|a| !a.is_finite()) {
-            return Err(Error::Runtime(format!(
-                "non-finite action from the actor (component {i})"
-            )));
-        }
+        let acted = act(ppo, state, n, venv.act_dim(), rng)?;
         let t1 = std::time::Instant::now();
         ends.clear();
-        venv.step(
-            &acted.actions,
-            &mut next,
-            &mut rewards,
-            &mut term,
-            &mut trunc,
-            &mut ends,
-        )?;
+        let (r, tm, tr) = (&mut rewards, &mut term, &mut trunc);
+        venv.step(&acted.actions, &mut next, r, tm, tr, &mut ends)?;
         let t2 = std::time::Instant::now();
         for i in 0..n {
             dones[i] = term[i] || trunc[i];
         }
         state.age_noise(&dones);
-        rew_scale.apply(&mut rewards, &dones);
+        norm.reward.apply(&mut rewards, &dones);
         // SB3's VecNormalize order: fold the new observations into the statistics, then
         // normalise them and the final observations of the episodes that just ended.
-        obs_norm.apply(&mut next, true);
-        // A time limit is not a terminal state: bootstrap from the final observation.
-        let cut: Vec<&EpisodeEnd> = ends
-            .iter()
-            .filter(|e| e.truncated && !e.terminated)
-            .collect();
-        if !cut.is_empty() {
-            let mut fo: Vec<f32> = cut
-                .iter()
-                .flat_map(|e| e.final_obs.iter().copied())
-                .collect();
-            obs_norm.normalize(&mut fo);
-            let v = ppo.values(&fo, cut.len())?;
-            for (e, v) in cut.iter().zip(v) {
-                rewards[e.env] += (gamma * v as f64) as f32;
-            }
-        }
-        buf.obs.extend_from_slice(&state.obs);
-        buf.latents.extend_from_slice(&acted.latents);
-        buf.log_probs.extend_from_slice(&acted.log_probs);
-        buf.values.extend_from_slice(&acted.values);
-        buf.rewards.extend_from_slice(&rewards);
-        buf.dones.extend_from_slice(&dones);
+        norm.obs.apply(&mut next, true);
+        bootstrap_time_limits(ppo, &ends, &norm.obs, &mut rewards)?;
+        buf.push(&state.obs, &acted, &rewards, &dones);
         std::mem::swap(&mut state.obs, &mut next);
         stats.ends.append(&mut ends);
         let t3 = std::time::Instant::now();
@@ -142,11 +96,61 @@ pub fn collect_rollout(
         stats.env_s += (t2 - t1).as_secs_f64();
     }
     let last = ppo.values(&state.obs, n)?;
-    buf.compute_gae(&last, gamma, ppo.hyper.gae_lambda);
+    buf.compute_gae(&last, ppo.hyper.gamma, ppo.hyper.gae_lambda);
     if buf.values.iter().any(|v| !v.is_finite()) {
         return Err(Error::Runtime(
             "the critic produced a non-finite value during the rollout".into(),
         ));
     }
     Ok(stats)
+}
+
+/// One step's actions for every env (from held noise when `ppo.noise_hold` > 1), refused if
+/// the actor or the critic gave a non-finite number.
+fn act(ppo: &Ppo, state: &mut RolloutState, n: usize, ad: usize, rng: &mut Rng) -> Result<Acted> {
+    let acted = if ppo.hyper.noise_hold > 1 {
+        state.refresh_noise(ppo, n, ad, rng);
+        ppo.act_with_noise(&state.obs, n, &state.noise)?
+    } else {
+        ppo.act(&state.obs, n, rng)?
+    };
+    if let Some(i) = acted.values.iter().position(|v| !v.is_finite()) {
+        return Err(Error::Runtime(format!(
+            "non-finite value {} from the critic (env {i})",
+            acted.values[i]
+        )));
+    }
+    if let Some(i) = acted.actions.iter().position(|a| !a.is_finite()) {
+        return Err(Error::Runtime(format!(
+            "non-finite action from the actor (component {i})"
+        )));
+    }
+    Ok(acted)
+}
+
+/// A time limit is not a terminal state: an episode cut by it gets `γ V(final observation)`
+/// added to its last reward, as SB3 does.
+fn bootstrap_time_limits(
+    ppo: &Ppo,
+    ends: &[EpisodeEnd],
+    obs_norm: &ObsNormalizer,
+    rewards: &mut [f32],
+) -> Result<()> {
+    let cut: Vec<&EpisodeEnd> = ends
+        .iter()
+        .filter(|e| e.truncated && !e.terminated)
+        .collect();
+    if cut.is_empty() {
+        return Ok(());
+    }
+    let mut fo: Vec<f32> = cut
+        .iter()
+        .flat_map(|e| e.final_obs.iter().copied())
+        .collect();
+    obs_norm.normalize(&mut fo);
+    let v = ppo.values(&fo, cut.len())?;
+    for (e, v) in cut.iter().zip(v) {
+        rewards[e.env] += (ppo.hyper.gamma * v as f64) as f32;
+    }
+    Ok(())
 }

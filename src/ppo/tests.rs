@@ -4,7 +4,7 @@
 
 use candle_core::{Device, Tensor};
 
-use super::normalize::{ObsNormalizer, RewardScaler};
+use super::normalize::{Normalizers, ObsNormalizer, RewardScaler};
 use super::rollout::{collect_rollout, RolloutState};
 use super::{Ppo, RolloutBuffer};
 use crate::config::PpoConfig;
@@ -109,8 +109,10 @@ fn a_time_limit_is_bootstrapped_and_a_terminal_state_is_not() {
         &mut venv,
         &mut state,
         &mut buf,
-        &mut ObsNormalizer::new(false, 1),
-        &mut RewardScaler::new(false, 2, 0.5),
+        &mut Normalizers {
+            obs: ObsNormalizer::new(false, 1),
+            reward: RewardScaler::new(false, 2, 0.5),
+        },
         &mut Rng::seed_from(2),
     )
     .unwrap();
@@ -268,8 +270,10 @@ fn held_noise_lasts_its_steps_and_ends_with_the_episode() {
                 &mut venv,
                 &mut state,
                 &mut buf,
-                &mut ObsNormalizer::new(false, 1),
-                &mut RewardScaler::new(false, 1, 0.5),
+                &mut Normalizers {
+                    obs: ObsNormalizer::new(false, 1),
+                    reward: RewardScaler::new(false, 1, 0.5),
+                },
                 &mut rng,
             )
             .unwrap();

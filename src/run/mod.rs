@@ -41,7 +41,9 @@ use crate::error::{Error, Result};
 use crate::eval::{self, EvalSummary};
 use crate::nn::network::NetSpec;
 use crate::ppo::rollout::RolloutState;
-use crate::ppo::{collect_rollout, ObsNormalizer, Ppo, RewardScaler, RolloutBuffer, UpdateError};
+use crate::ppo::{
+    collect_rollout, Normalizers, ObsNormalizer, Ppo, RewardScaler, RolloutBuffer, UpdateError,
+};
 use crate::rng::{derive_seed, Rng};
 
 /// Trainings this process runs at once (the sweeper's and tuner's `--jobs`); a run's
@@ -107,8 +109,7 @@ pub struct Trainer {
     /// One environment per evaluation episode run at once (up to [`EVAL_BATCH`]).
     eval_envs: Vec<Box<dyn Env>>,
     state: RolloutState,
-    obs_norm: ObsNormalizer,
-    rew_scale: RewardScaler,
+    norm: Normalizers,
     rng: Rng,
     buf: RolloutBuffer,
     updates: u64,
@@ -189,8 +190,10 @@ impl Trainer {
             eval_envs: (0..eval_batch(&cfg.train))
                 .map(|_| cfg.env.make())
                 .collect::<std::result::Result<Vec<_>, _>>()?,
-            obs_norm: ObsNormalizer::new(o.normalize_obs, od),
-            rew_scale: RewardScaler::new(o.normalize_reward, o.n_envs, o.gamma),
+            norm: Normalizers {
+                obs: ObsNormalizer::new(o.normalize_obs, od),
+                reward: RewardScaler::new(o.normalize_reward, o.n_envs, o.gamma),
+            },
             buf: RolloutBuffer::new(o.n_steps, o.n_envs, od, ad),
             state: RolloutState::new(vec![0.0; o.n_envs * od]),
             ppo,
@@ -246,7 +249,7 @@ impl Trainer {
         let mut t = Self::build(cfg, dir.to_path_buf(), progress, evals)?;
         let mut raw = vec![0.0; t.state.obs.len()];
         t.venv.reset(&mut raw)?;
-        t.obs_norm.apply(&mut raw, true);
+        t.norm.obs.apply(&mut raw, true);
         t.state.obs = raw;
         Ok(t)
     }
@@ -276,7 +279,7 @@ impl Trainer {
         let eps = eval::run_episodes_batched(
             &self.ppo,
             &mut self.eval_envs,
-            &self.obs_norm,
+            &self.norm.obs,
             mode,
             eval::SeedSet::Validation,
             (0, episodes),
@@ -415,8 +418,7 @@ impl Trainer {
             &mut self.venv,
             &mut self.state,
             &mut self.buf,
-            &mut self.obs_norm,
-            &mut self.rew_scale,
+            &mut self.norm,
             &mut self.rng,
         )
         .map_err(|e| match e {
@@ -479,7 +481,7 @@ impl Trainer {
     fn save_weights(&self, file: &str, scored: Option<&EvalSummary>) -> Result<()> {
         weights::save(
             &self.ppo,
-            &self.obs_norm,
+            &self.norm.obs,
             &self.cfg,
             self.timesteps,
             scored,

@@ -223,13 +223,13 @@ impl Trainer {
                 }
             };
         let mut meta = serde_json::Map::new();
-        rms("obs_rms", &self.obs_norm.rms, &mut meta);
-        rms("ret_rms", &self.rew_scale.rms, &mut meta);
+        rms("obs_rms", &self.norm.obs.rms, &mut meta);
+        rms("ret_rms", &self.norm.reward.rms, &mut meta);
         a.insert(
             "rew.returns".into(),
             Array::F64(
-                vec![self.rew_scale.returns.len()],
-                self.rew_scale.returns.clone(),
+                vec![self.norm.reward.returns.len()],
+                self.norm.reward.returns.clone(),
             ),
         );
         // A held noise (`ppo.noise_hold` > 1) is rollout state: its values and ages.
@@ -338,8 +338,8 @@ impl Trainer {
         }
         self.ppo.adam.t = ck.u64_meta(path, "adam_t")?;
         for (prefix, r) in [
-            ("obs_rms", &mut self.obs_norm.rms),
-            ("ret_rms", &mut self.rew_scale.rms),
+            ("obs_rms", &mut self.norm.obs.rms),
+            ("ret_rms", &mut self.norm.reward.rms),
         ] {
             if let Some(r) = r {
                 r.mean = ck.f64s(path, &format!("{prefix}.mean"))?.to_vec();
@@ -349,7 +349,7 @@ impl Trainer {
                     .ok_or_else(|| bad(format!("metadata lacks {prefix}.count")))?;
             }
         }
-        self.rew_scale.returns = ck.f64s(path, "rew.returns")?.to_vec();
+        self.norm.reward.returns = ck.f64s(path, "rew.returns")?.to_vec();
         Ok(())
     }
 
@@ -379,7 +379,7 @@ impl Trainer {
         self.venv
             .restore(&cursors, &mut raw)
             .map_err(|e| bad(format!("cannot replay the environments: {e}")))?;
-        self.obs_norm.normalize(&mut raw);
+        self.norm.obs.normalize(&mut raw);
         self.state.obs = raw;
         // Absent before the first rollout of a run that holds its noise, and always without.
         if let (Ok(noise), Ok(ages)) = (ck.f64s(path, "noise.values"), ck.f64s(path, "noise.age")) {

@@ -556,42 +556,68 @@ impl Env for Crane {
         let motions: [JointMotion; 4] = std::array::from_fn(|i| {
             JointMotion::step(joints[i], self.q[i], self.v[i], f64::from(action[i]), dt)
         });
-        // The swing first (it does not depend on the checks), then the checks along it.
-        let swing = self.swing(&motions);
+        let collided = self.advance(&motions);
+        let previous = self.distance;
+        self.distance = kinematics::distance(&self.pose.hook, &self.goal);
+        self.steps += 1;
+        let (reward, success, events) = self.score(previous, &motions, collided);
+        let terminated = collided || success;
+        let truncated = !terminated && self.steps >= self.cfg.max_steps;
+        if terminated || truncated {
+            self.phase = Phase::Done;
+        }
+        Ok(Step {
+            obs: self.observation(),
+            reward,
+            terminated,
+            truncated,
+            info: self.info(success, collided, events),
+        })
+    }
+}
+
+impl Crane {
+    /// Moves the joints by one step's motions, checking for contacts along the way (the swing
+    /// first, as it does not depend on the checks, then the checks along it). A crane that
+    /// touches something stops where it first touched, at rest; whether it did is returned.
+    fn advance(&mut self, motions: &[JointMotion; 4]) -> bool {
+        let swing = self.swing(motions);
         let n = match &swing {
-            Some((_, fastest)) => self.checks(&motions, *fastest),
-            None => self.substeps(&motions),
+            Some((_, fastest)) => self.checks(motions, *fastest),
+            None => self.substeps(motions),
         };
         self.checks = n;
-        let mut collided = false;
         for k in 1..=n {
-            let q = self.joints_at(&motions, k, n);
+            let q = self.joints_at(motions, k, n);
             self.pose = forward(&self.cfg, &q);
             if let Some((swing, _)) = &swing {
                 self.pose.hook = swing_hook(swing, &self.pose.tip, k, n);
             }
             if self.contacts_at_pose() {
-                // The crane stops where it first touched.
                 self.q = q;
                 self.v = [0.0; 4];
-                collided = true;
-                break;
+                return true;
             }
         }
-        if !collided {
-            self.q = motions.map(|m| m.q_new);
-            self.v = motions.map(|m| m.v_new);
-        }
+        self.q = motions.map(|m| m.q_new);
+        self.v = motions.map(|m| m.v_new);
+        false
+    }
 
-        let previous = self.distance;
-        self.distance = kinematics::distance(&self.pose.hook, &self.goal);
-        self.steps += 1;
+    /// The step's reward (Table 4's structure: progress, the goal bonus, the collision and
+    /// joint-limit penalties), whether it reached the goal, and its events, given the distance
+    /// before the step.
+    fn score(
+        &mut self,
+        previous: f64,
+        motions: &[JointMotion; 4],
+        collided: bool,
+    ) -> (f64, bool, Vec<String>) {
         let r = &self.cfg.reward;
         let mut reward = r.c3 * (previous - self.distance);
         let mut events = Vec::new();
         // A crane stopped by a collision did not reach the positions where a joint would clamp.
-        let clamped = !collided && motions.iter().any(|m| m.clamped);
-        if clamped {
+        if !collided && motions.iter().any(|m| m.clamped) {
             reward += r.c6;
             self.limit_hits += 1;
             for (i, m) in motions.iter().enumerate() {
@@ -613,17 +639,6 @@ impl Env for Crane {
             reward += r.c4;
             events.push("success".into());
         }
-        let terminated = collided || success;
-        let truncated = !terminated && self.steps >= self.cfg.max_steps;
-        if terminated || truncated {
-            self.phase = Phase::Done;
-        }
-        Ok(Step {
-            obs: self.observation(),
-            reward,
-            terminated,
-            truncated,
-            info: self.info(success, collided, events),
-        })
+        (reward, success, events)
     }
 }
