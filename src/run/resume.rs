@@ -22,7 +22,6 @@ use super::{Trainer, Window};
 use crate::config::{Config, EnvConfig};
 use crate::env::vec_env::EnvCursor;
 use crate::error::{Error, Result};
-use crate::ppo::RunningMeanStd;
 use crate::rng::Rng;
 
 /// The one key `--set` may change on resume.
@@ -187,113 +186,91 @@ impl Trainer {
     }
 
     /// Everything the run needs to continue exactly: see the module's doc and
-    /// [`Trainer::restore`].
+    /// [`Trainer::restore`], whose three parts these mirror.
     pub(super) fn checkpoint(&self) -> Result<Checkpoint> {
         let mut ck = Checkpoint::default();
-        let a = &mut ck.arrays;
+        self.save_learner(&mut ck)?;
+        self.save_envs(&mut ck);
+        self.save_counters(&mut ck)?;
+        Ok(ck)
+    }
+
+    /// Weights, Adam's moments and the normalisers.
+    fn save_learner(&self, ck: &mut Checkpoint) -> Result<()> {
         for (k, (name, var)) in self.ppo.net.params.vars.iter().enumerate() {
             let shape = var.dims().to_vec();
-            a.insert(
-                format!("param.{name}"),
-                Array::F32(shape.clone(), var.flatten_all()?.to_vec1::<f32>()?),
-            );
-            a.insert(
+            let weights = var.flatten_all()?.to_vec1::<f32>()?;
+            let adam = &self.ppo.adam;
+            ck.put(format!("param.{name}"), Array::F32(shape.clone(), weights));
+            ck.put(
                 format!("adam.m.{name}"),
-                Array::F32(shape.clone(), self.ppo.adam.m[k].clone()),
+                Array::F32(shape.clone(), adam.m[k].clone()),
             );
-            a.insert(
+            ck.put(
                 format!("adam.v.{name}"),
-                Array::F32(shape, self.ppo.adam.v[k].clone()),
+                Array::F32(shape, adam.v[k].clone()),
             );
         }
-        let mut rms =
-            |prefix: &str,
-             r: &Option<RunningMeanStd>,
-             meta: &mut serde_json::Map<String, serde_json::Value>| {
-                if let Some(r) = r {
-                    a.insert(
-                        format!("{prefix}.mean"),
-                        Array::F64(vec![r.mean.len()], r.mean.clone()),
-                    );
-                    a.insert(
-                        format!("{prefix}.var"),
-                        Array::F64(vec![r.var.len()], r.var.clone()),
-                    );
-                    meta.insert(format!("{prefix}.count"), crate::json::number(r.count));
-                }
-            };
-        let mut meta = serde_json::Map::new();
-        rms("obs_rms", &self.norm.obs.rms, &mut meta);
-        rms("ret_rms", &self.norm.reward.rms, &mut meta);
-        a.insert(
-            "rew.returns".into(),
-            Array::F64(
-                vec![self.norm.reward.returns.len()],
-                self.norm.reward.returns.clone(),
-            ),
-        );
-        // A held noise (`ppo.noise_hold` > 1) is rollout state: its values and ages.
-        if !self.state.noise.is_empty() {
-            let ages = self.state.noise_age.iter().map(|&n| n as f64).collect();
-            a.insert(
-                "noise.values".into(),
-                Array::F64(vec![self.state.noise.len()], self.state.noise.clone()),
-            );
-            a.insert(
-                "noise.age".into(),
-                Array::F64(vec![self.state.noise_age.len()], ages),
-            );
+        ck.set_u64("adam_t", self.ppo.adam.t);
+        for (prefix, r) in [
+            ("obs_rms", &self.norm.obs.rms),
+            ("ret_rms", &self.norm.reward.rms),
+        ] {
+            if let Some(r) = r {
+                ck.put_f64s(format!("{prefix}.mean"), &r.mean);
+                ck.put_f64s(format!("{prefix}.var"), &r.var);
+                ck.set_f64(&format!("{prefix}.count"), r.count);
+            }
         }
+        ck.put_f64s("rew.returns".into(), &self.norm.reward.returns);
+        Ok(())
+    }
+
+    /// Where each environment is (its episode and the actions taken in it) and the rollout's
+    /// held noise, if any (`ppo.noise_hold` > 1: its values and ages).
+    fn save_envs(&self, ck: &mut Checkpoint) {
         let cursors = self.venv.snapshot();
         for (i, c) in cursors.iter().enumerate() {
-            a.insert(
-                format!("env.{i}.actions"),
-                Array::F32(vec![c.actions.len()], c.actions.clone()),
-            );
+            let actions = Array::F32(vec![c.actions.len()], c.actions.clone());
+            ck.put(format!("env.{i}.actions"), actions);
         }
+        let episodes: Vec<String> = cursors.iter().map(|c| c.episode.to_string()).collect();
+        ck.meta.insert("env_episodes".into(), episodes.into());
+        if !self.state.noise.is_empty() {
+            let ages: Vec<f64> = self.state.noise_age.iter().map(|&n| n as f64).collect();
+            ck.put_f64s("noise.values".into(), &self.state.noise);
+            ck.put_f64s("noise.age".into(), &ages);
+        }
+    }
+
+    /// The RNG, the counters, the evaluations so far, the episode window and the config.
+    fn save_counters(&self, ck: &mut Checkpoint) -> Result<()> {
         for (name, q) in [
             ("returns", &self.window.returns),
             ("lengths", &self.window.lengths),
             ("success", &self.window.success),
         ] {
-            a.insert(
+            ck.put_f64s(
                 format!("window.{name}"),
-                Array::F64(vec![q.len()], q.iter().copied().collect()),
+                &q.iter().copied().collect::<Vec<_>>(),
             );
         }
-        ck.meta = meta;
-        ck.meta.insert(
-            "env_episodes".into(),
-            cursors
-                .iter()
-                .map(|c| c.episode.to_string())
-                .collect::<Vec<_>>()
-                .into(),
-        );
-        ck.meta.insert(
-            "rng".into(),
-            self.rng
-                .state()
-                .iter()
-                .map(|w| w.to_string())
-                .collect::<Vec<_>>()
-                .into(),
-        );
+        let rng: Vec<String> = self.rng.state().iter().map(|w| w.to_string()).collect();
+        ck.meta.insert("rng".into(), rng.into());
         ck.meta.insert("config".into(), self.cfg.to_toml()?.into());
-        ck.meta
-            .insert(FINGERPRINT.into(), replay_fingerprint(&self.cfg).into());
+        let fingerprint = replay_fingerprint(&self.cfg);
+        ck.meta.insert(FINGERPRINT.into(), fingerprint.into());
         ck.set_f64("wall_s", self.wall_s());
         ck.set_u64("updates", self.updates);
         ck.set_u64("timesteps", self.timesteps);
         ck.set_u64("episodes", self.episodes);
-        ck.set_u64("adam_t", self.ppo.adam.t);
         if let Some(l) = self.last_eval {
             ck.set_u64("last_eval", l);
         }
         if let Some(b) = self.best_eval {
             ck.set_f64("best_eval", b);
         }
-        Ok(ck)
+        Ok(())
     }
 
     fn restore(&mut self, ck: &Checkpoint, path: &Path) -> Result<()> {

@@ -313,6 +313,14 @@ impl CraneConfig {
         if self.max_steps == 0 {
             return Err(bad("max_steps must be at least 1".into()));
         }
+        self.validate_joints()?;
+        self.validate_geometry()?;
+        self.validate_rewards()?;
+        self.validate_zones()
+    }
+
+    /// Each joint's range, speed and acceleration, and the ranges the kinematics assume.
+    fn validate_joints(&self) -> Result<(), EnvError> {
         for (name, j) in ["slew", "luff", "telescope", "hoist"]
             .iter()
             .zip(self.joints())
@@ -335,6 +343,11 @@ impl CraneConfig {
         if self.hoist.min <= 0.0 {
             return Err(bad("hoist.min must be positive".into()));
         }
+        Ok(())
+    }
+
+    /// The crane's and the scene's dimensions: pen, divider.
+    fn validate_geometry(&self) -> Result<(), EnvError> {
         for (name, x) in [
             ("pivot_height", self.pivot_height),
             ("boom_base_length", self.boom_base_length),
@@ -365,6 +378,11 @@ impl CraneConfig {
             self.divider.radius_min,
             self.divider.radius_max,
         )?;
+        Ok(())
+    }
+
+    /// The reward coefficients: finite and within what f32 rewards hold.
+    fn validate_rewards(&self) -> Result<(), EnvError> {
         for (name, c) in [
             ("reward.c3", self.reward.c3),
             ("reward.c4", self.reward.c4),
@@ -380,6 +398,11 @@ impl CraneConfig {
                 )));
             }
         }
+        Ok(())
+    }
+
+    /// The obstacles, and the start and goal zones.
+    fn validate_zones(&self) -> Result<(), EnvError> {
         for (i, o) in self.obstacles.iter().enumerate() {
             for k in 0..3 {
                 finite(&format!("obstacles[{i}].centre"), o.centre[k])?;

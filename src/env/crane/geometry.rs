@@ -83,13 +83,25 @@ impl World {
             parts: [ColliderHandle::invalid(); 3],
             obstacles: Vec::new(),
         };
-        let ground = w
+        w.add_ground_and_turret(cfg);
+        w.add_pen_and_divider(cfg);
+        for (i, o) in cfg.obstacles.iter().enumerate() {
+            w.add_box(&format!("obstacle_{i}"), o.centre, o.half_extents, o.yaw);
+        }
+        w.add_crane(cfg);
+        w.check_supported()?;
+        Ok(w)
+    }
+
+    /// The floor (a half-space) and the turret the boom stands on.
+    fn add_ground_and_turret(&mut self, cfg: &CraneConfig) {
+        let ground = self
             .colliders
             .insert(ColliderBuilder::new(SharedShape::halfspace(Vector::Z)));
         // The half-space's own AABB is all of space; the tight one (z ≤ 0) lets the reject
         // skip the ground whenever everything is off the floor.
         let far = f32::MAX * 0.25;
-        w.obstacles.push(Obstacle {
+        self.obstacles.push(Obstacle {
             handle: ground,
             name: "ground".into(),
             aabb: Aabb::new(Vector::splat(-far), Vector::new(far, far, 0.0)),
@@ -99,7 +111,7 @@ impl World {
         });
 
         let th = cfg.turret_height;
-        w.add(
+        self.add(
             "turret",
             ColliderBuilder::cylinder((th / 2.0) as f32, cfg.turret_radius as f32).position(
                 Pose::from_parts(
@@ -111,7 +123,10 @@ impl World {
             [false, true, true],
             (2.0 * cfg.turret_radius).min(th),
         );
+    }
 
+    /// The pen's four walls and, if enabled, the divider.
+    fn add_pen_and_divider(&mut self, cfg: &CraneConfig) {
         let p = &cfg.pen;
         let (t, h) = (p.wall_thickness, p.wall_height);
         let (cx, cy) = ((p.x_min + p.x_max) / 2.0, (p.y_min + p.y_max) / 2.0);
@@ -123,7 +138,7 @@ impl World {
             ("pen_wall_east", [p.x_max + t / 2.0, cy], [t / 2.0, hy]),
             ("pen_wall_west", [p.x_min - t / 2.0, cy], [t / 2.0, hy]),
         ] {
-            w.add_box(
+            self.add_box(
                 name,
                 [centre[0], centre[1], h / 2.0],
                 [half[0], half[1], h / 2.0],
@@ -134,7 +149,7 @@ impl World {
         let d = &cfg.divider;
         if d.enabled {
             let rc = (d.radius_min + d.radius_max) / 2.0;
-            w.add_box(
+            self.add_box(
                 "divider",
                 [rc * d.azimuth.cos(), rc * d.azimuth.sin(), d.height / 2.0],
                 [
@@ -145,38 +160,39 @@ impl World {
                 d.azimuth,
             );
         }
-        for (i, o) in cfg.obstacles.iter().enumerate() {
-            w.add_box(&format!("obstacle_{i}"), o.centre, o.half_extents, o.yaw);
-        }
+    }
 
+    /// The crane's moving parts (boom, rope, hook), placed at each pose, and the boom as an
+    /// obstacle the hook can swing into.
+    fn add_crane(&mut self, cfg: &CraneConfig) {
         let zero = Vector::ZERO;
         let one = Vector::Z;
-        w.parts = [
-            w.colliders.insert(ColliderBuilder::capsule_from_endpoints(
-                zero,
-                one,
-                cfg.boom_radius as f32,
-            )),
-            w.colliders.insert(ColliderBuilder::capsule_from_endpoints(
-                zero,
-                one,
-                cfg.rope_radius as f32,
-            )),
-            w.colliders
+        self.parts = [
+            self.colliders
+                .insert(ColliderBuilder::capsule_from_endpoints(
+                    zero,
+                    one,
+                    cfg.boom_radius as f32,
+                )),
+            self.colliders
+                .insert(ColliderBuilder::capsule_from_endpoints(
+                    zero,
+                    one,
+                    cfg.rope_radius as f32,
+                )),
+            self.colliders
                 .insert(ColliderBuilder::ball(cfg.hook_radius as f32)),
         ];
         // The hook can swing into the boom at high luff and short rope (spec: hook–boom
         // contact is a collision); the rope leaving the boom tip is not.
-        w.obstacles.push(Obstacle {
-            handle: w.parts[Part::Boom as usize],
+        self.obstacles.push(Obstacle {
+            handle: self.parts[Part::Boom as usize],
             name: "boom".into(),
             aabb: Aabb::new_invalid(),
             hits: [false, false, true],
             thickness: 2.0 * cfg.boom_radius,
             moving: true,
         });
-        w.check_supported()?;
-        Ok(w)
     }
 
     fn add(&mut self, name: &str, builder: ColliderBuilder, hits: [bool; 3], thickness: f64) {
