@@ -260,9 +260,14 @@ pub enum EnvConfig {
 
 impl EnvConfig {
     pub fn id(&self) -> &'static str {
+        self.kind().id
+    }
+
+    /// What the rest of the program asks of this environment ([`crate::env::kind`]).
+    pub fn kind(&self) -> &'static crate::env::kind::Kind {
         match self {
-            EnvConfig::Lunar(_) => "lunar",
-            EnvConfig::Crane(_) => "crane",
+            EnvConfig::Lunar(_) => &crate::env::kind::LUNAR,
+            EnvConfig::Crane(_) => &crate::env::kind::CRANE,
         }
     }
 

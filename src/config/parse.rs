@@ -13,7 +13,7 @@ use super::rules::{self, shown};
 use super::{Config, EnvConfig, PolicyConfig, PpoConfig, TrainConfig};
 use crate::env::crane::CraneConfig;
 use crate::env::lunar::LunarConfig;
-use crate::env::EnvError;
+use crate::env::{kind, EnvError};
 use crate::error::{Error, Result};
 
 /// Keys that may be switched off with `--set KEY=none` (in a file: leave the key out).
@@ -290,14 +290,14 @@ fn resolve_env(mut table: toml::Table, origin: &Origin) -> Result<EnvConfig> {
     };
     let typed = |e: toml::de::Error| serde_error(origin, "env", &e);
     Ok(match id.as_str() {
-        "lunar" => {
+        id if id == kind::LUNAR.id => {
             let c: LunarConfig = over_defaults(LunarConfig::default(), table)?
                 .try_into()
                 .map_err(typed)?;
             c.validate().map_err(invalid)?;
             EnvConfig::Lunar(c)
         }
-        "crane" => {
+        id if id == kind::CRANE.id => {
             let c: CraneConfig = over_defaults(CraneConfig::default(), table)?
                 .try_into()
                 .map_err(typed)?;
@@ -305,7 +305,8 @@ fn resolve_env(mut table: toml::Table, origin: &Origin) -> Result<EnvConfig> {
             EnvConfig::Crane(c)
         }
         other => {
-            let msg = format!("[env] id: unknown environment `{other}` (allowed: lunar, crane)");
+            let known = kind::ids();
+            let msg = format!("[env] id: unknown environment `{other}` (allowed: {known})");
             return Err(origin.error(Some("env.id"), msg));
         }
     })

@@ -12,6 +12,7 @@ use std::collections::BTreeMap;
 
 pub mod crane;
 mod crew;
+pub mod kind;
 pub mod lunar;
 mod slot;
 pub mod vec_env;

@@ -12,11 +12,7 @@ use crate::error::Result;
 
 /// The names of the environment's action components.
 fn action_names(env: &str) -> &'static [&'static str] {
-    if env == "crane" {
-        &crate::env::crane::ACTION_NAMES
-    } else {
-        &crate::env::lunar::ACTION_NAMES
-    }
+    crate::env::kind::kind(env).map_or(&[], |k| k.action_names)
 }
 
 /// A bin's edges as exact keys (the bins of every run of a sweep are the same numbers).

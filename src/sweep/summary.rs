@@ -26,10 +26,6 @@ fn dt_s(cfg: &Config) -> f64 {
     }
 }
 
-fn is_crane(cfg: &Config) -> bool {
-    matches!(cfg.env, EnvConfig::Crane(_))
-}
-
 fn mean(x: &[f64]) -> f64 {
     stats::mean(x)
 }
@@ -63,7 +59,7 @@ struct TrainingFacts {
 fn training_facts(job: &RunJob) -> Result<TrainingFacts> {
     let ev_path = job.dir.join("eval.csv");
     let ev = Table::read(&ev_path)?;
-    let metric = if is_crane(&job.cfg) {
+    let metric = if job.cfg.env.kind().reports_success {
         "success_rate"
     } else {
         "return_mean"

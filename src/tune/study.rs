@@ -80,9 +80,8 @@ impl Study {
     pub fn open(opts: StudyOptions) -> Result<Self> {
         let (file, base) = space::load(&opts.config, &opts.sets)?;
         let t = &file.tune;
-        if base.env.id() == "lunar" && t.metric.contains("success")
-            || base.env.id() == "lunar" && t.metric.contains("collision")
-        {
+        let rates = t.metric.contains("success") || t.metric.contains("collision");
+        if rates && !base.env.kind().reports_success {
             return Err(Error::BadFile {
                 path: opts.config.clone(),
                 message: format!("[tune] metric {} needs the crane environment", t.metric),

@@ -2,6 +2,7 @@
 //! trained model, or a replay of logged actions.
 
 use crate::env::crane::{CraneConfig, Scripted};
+use crate::env::kind::{self, Kind};
 use crate::env::lunar::heuristic;
 use crate::error::Result;
 use crate::rng::{derive_seed, streams, Rng};
@@ -24,23 +25,19 @@ pub enum Choice {
 
 impl Choice {
     /// A built-in controller by name, if `env` has it.
-    pub fn named(name: &str, env: &str) -> Option<Choice> {
-        match (name, env) {
-            ("scripted", "crane") => Some(Choice::Scripted),
-            ("heuristic", "lunar") => Some(Choice::Heuristic),
-            ("random", _) => Some(Choice::Random),
-            ("zero", _) => Some(Choice::Zero),
-            _ => None,
+    pub fn named(name: &str, env: &Kind) -> Option<Choice> {
+        match name {
+            "random" => Some(Choice::Random),
+            "zero" => Some(Choice::Zero),
+            _ if name != env.controller => None,
+            _ if *env == kind::CRANE => Some(Choice::Scripted),
+            _ => Some(Choice::Heuristic),
         }
     }
 
     /// The names `named` accepts for `env`.
-    pub fn names(env: &str) -> &'static str {
-        if env == "crane" {
-            "scripted, random, zero"
-        } else {
-            "heuristic, random, zero"
-        }
+    pub fn names(env: &Kind) -> String {
+        format!("{}, random, zero", env.controller)
     }
 
     /// The controller for the episode with seed `seed`.

@@ -207,10 +207,11 @@ fn env_config(args: &PlayArgs, model: Option<&crate::run::TrainedPolicy>) -> Res
         return Ok(crate::config::parse(path, &text, &args.set)?.env);
     }
     let env = match args.env.as_deref() {
-        Some(e @ ("lunar" | "crane")) => e,
+        Some(e) if crate::env::kind::kind(e).is_some() => e,
         Some(other) => {
             return Err(Error::usage(format!(
-                "--env: unknown environment `{other}` (known: lunar, crane)"
+                "--env: unknown environment `{other}` (known: {})",
+                crate::env::kind::ids()
             )))
         }
         None => {
@@ -236,45 +237,8 @@ struct Plan {
 }
 
 fn plan(args: &PlayArgs) -> Result<Plan> {
-    if args.episodes == 0 {
-        return Err(Error::usage("--episodes must be at least 1"));
-    }
-    if args.seed.checked_add(args.episodes - 1).is_none() {
-        return Err(Error::usage(format!(
-            "--seed {} with --episodes {}: the last episode's seed would pass {} (episode i uses seed --seed + i)",
-            args.seed,
-            args.episodes,
-            u64::MAX
-        )));
-    }
-    if args.render_every == 0 {
-        return Err(Error::usage("--render-every must be at least 1"));
-    }
-    let shown = args.render_episode.unwrap_or(0);
-    if shown >= args.episodes {
-        return Err(Error::usage(format!(
-            "--render-episode {shown}: there are only {} episodes (0 to {})",
-            args.episodes,
-            args.episodes - 1
-        )));
-    }
-    let picture = match &args.render {
-        Some(path) => {
-            let format = render::Format::from_path(path).ok_or_else(|| {
-                Error::usage(format!(
-                    "--render {}: unknown picture format (known: {})",
-                    path.display(),
-                    render::Format::EXTENSIONS
-                ))
-            })?;
-            check_output("--render", path)?;
-            Some((path.clone(), format))
-        }
-        None => None,
-    };
-    if let Some(path) = &args.trace {
-        check_output("--trace", path)?;
-    }
+    let shown = shown_episode(args)?;
+    let picture = outputs(args)?;
     let model = trained(args)?;
     let env = env_config(args, model.as_ref())?;
     let id = env.id();
@@ -283,34 +247,12 @@ fn plan(args: &PlayArgs) -> Result<Plan> {
             "--env {given}, but the config or model is for --env {id}"
         )));
     }
-    if id == "lunar" && (args.start.is_some() || args.goal.is_some()) {
+    if !env.kind().pins_start_and_goal && (args.start.is_some() || args.goal.is_some()) {
         return Err(Error::usage(
             "--start and --goal pin the crane's start joints and goal; --env lunar has neither",
         ));
     }
-    let choice = match (&args.actions, model) {
-        (Some(path), _) => {
-            let names: &[&str] = if id == "crane" {
-                &crate::env::crane::ACTION_NAMES
-            } else {
-                &crate::env::lunar::ACTION_NAMES
-            };
-            Choice::Replay(actions::read(path, names)?)
-        }
-        (None, Some(m)) => {
-            check_fits("--policy", args.policy.as_deref().unwrap_or(""), &m, &env)?;
-            Choice::Model(Box::new(m))
-        }
-        (None, None) => {
-            let name = args.policy.as_deref().unwrap_or("random");
-            Choice::named(name, id).ok_or_else(|| {
-                Error::usage(format!(
-                    "--policy: unknown {id} policy `{name}` (known: {}, or a model's .safetensors file)",
-                    Choice::names(id)
-                ))
-            })?
-        }
-    };
+    let choice = choice(args, model, &env)?;
     let critic = match &args.critic {
         Some(path) => {
             let m = crate::run::TrainedPolicy::load(path)?;
@@ -333,6 +275,82 @@ fn plan(args: &PlayArgs) -> Result<Plan> {
         shown,
         critic,
         picture,
+    })
+}
+
+/// The episode the trace and the picture show, once the episode count, the seeds and the
+/// render interval are checked.
+fn shown_episode(args: &PlayArgs) -> Result<u64> {
+    if args.episodes == 0 {
+        return Err(Error::usage("--episodes must be at least 1"));
+    }
+    if args.seed.checked_add(args.episodes - 1).is_none() {
+        return Err(Error::usage(format!(
+            "--seed {} with --episodes {}: the last episode's seed would pass {} (episode i uses seed --seed + i)",
+            args.seed,
+            args.episodes,
+            u64::MAX
+        )));
+    }
+    if args.render_every == 0 {
+        return Err(Error::usage("--render-every must be at least 1"));
+    }
+    let shown = args.render_episode.unwrap_or(0);
+    if shown >= args.episodes {
+        return Err(Error::usage(format!(
+            "--render-episode {shown}: there are only {} episodes (0 to {})",
+            args.episodes,
+            args.episodes - 1
+        )));
+    }
+    Ok(shown)
+}
+
+/// The picture to write (`--render`, its format from the extension); it and the trace
+/// (`--trace`) checked to be writable.
+fn outputs(args: &PlayArgs) -> Result<Option<(PathBuf, render::Format)>> {
+    let picture = match &args.render {
+        Some(path) => {
+            let format = render::Format::from_path(path).ok_or_else(|| {
+                Error::usage(format!(
+                    "--render {}: unknown picture format (known: {})",
+                    path.display(),
+                    render::Format::EXTENSIONS
+                ))
+            })?;
+            check_output("--render", path)?;
+            Some((path.clone(), format))
+        }
+        None => None,
+    };
+    if let Some(path) = &args.trace {
+        check_output("--trace", path)?;
+    }
+    Ok(picture)
+}
+
+/// What acts: logged actions (`--actions`), a trained model or a named controller.
+fn choice(
+    args: &PlayArgs,
+    model: Option<crate::run::TrainedPolicy>,
+    env: &EnvConfig,
+) -> Result<Choice> {
+    let id = env.id();
+    Ok(match (&args.actions, model) {
+        (Some(path), _) => Choice::Replay(actions::read(path, env.kind().action_names)?),
+        (None, Some(m)) => {
+            check_fits("--policy", args.policy.as_deref().unwrap_or(""), &m, env)?;
+            Choice::Model(Box::new(m))
+        }
+        (None, None) => {
+            let name = args.policy.as_deref().unwrap_or("random");
+            Choice::named(name, env.kind()).ok_or_else(|| {
+                Error::usage(format!(
+                    "--policy: unknown {id} policy `{name}` (known: {}, or a model's .safetensors file)",
+                    Choice::names(env.kind())
+                ))
+            })?
+        }
     })
 }
 

@@ -481,7 +481,7 @@ fn swing_hook(swing: &Swing, tip: &Point, k: usize, n: usize) -> Point {
 
 impl Env for Crane {
     fn id(&self) -> &'static str {
-        "crane"
+        super::kind::CRANE.id
     }
 
     fn observation_space(&self) -> &BoxSpace {

@@ -357,7 +357,7 @@ impl LunarLander {
 
 impl Env for LunarLander {
     fn id(&self) -> &'static str {
-        "lunar"
+        crate::env::kind::LUNAR.id
     }
 
     fn observation_space(&self) -> &BoxSpace {
