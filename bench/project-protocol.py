@@ -11,7 +11,8 @@ step counts (docs/protocol.md):
            (the median pruner stops some early; --tune-fraction, or measured from a study's
            run folders with --study-dir)
   retrain  the top 3 x 10 seeds x 1.2 M
-  swap     10 seeds x 1.2 M, for the Gaussian and Kumaraswamy configs only
+  swap     the top 3 x 10 seeds x 1.2 M again with the other family, for the Gaussian and
+           Kumaraswamy configs only (the protocol swaps every retrained rank)
 
 Run on an idle machine:
   python3 bench/project-protocol.py --bin target/release/crane-rl [--steps 98304]
@@ -113,7 +114,7 @@ def main():
             rate, share = pair_rate(a.bin, f"configs/{name}.toml", a.steps, a.jobs, tmp)
             tune = 100 * RUN * frac / rate / 3600
             retrain = 3 * 10 * RUN / rate / 3600
-            swap = (10 * RUN / rate / 3600) if not name.endswith("beta") else 0.0
+            swap = (3 * 10 * RUN / rate / 3600) if not name.endswith("beta") else 0.0
             h = tune + retrain + swap
             total += h
             print(f"| {name} | {rate:,.0f} | {share:.1%} | {tune:.1f} | {retrain:.1f} | {swap:.1f} "
