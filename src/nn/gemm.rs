@@ -450,6 +450,10 @@ mod x86 {
 
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn gemm_avx2(a: View, b: View, c: &mut [f32]) {
+        if b.cols == 1 && a.cs == 1 && a.cols > 0 {
+            // SAFETY: AVX2 and FMA are enabled here.
+            return unsafe { column(a, b, c) };
+        }
         if b.cols <= 8 && a.cs == 1 {
             // SAFETY: AVX2 and FMA are enabled here.
             return unsafe { narrow(a, b, c) };
@@ -487,6 +491,47 @@ mod x86 {
         )
     }
 
+    /// An 8 × 8 block transposed in registers (24 shuffles): row j of the result holds element
+    /// j of every input row.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
+        let (t0, t1) = (
+            _mm256_unpacklo_ps(r[0], r[1]),
+            _mm256_unpackhi_ps(r[0], r[1]),
+        );
+        let (t2, t3) = (
+            _mm256_unpacklo_ps(r[2], r[3]),
+            _mm256_unpackhi_ps(r[2], r[3]),
+        );
+        let (t4, t5) = (
+            _mm256_unpacklo_ps(r[4], r[5]),
+            _mm256_unpackhi_ps(r[4], r[5]),
+        );
+        let (t6, t7) = (
+            _mm256_unpacklo_ps(r[6], r[7]),
+            _mm256_unpackhi_ps(r[6], r[7]),
+        );
+        let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+        let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+        let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+        let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+        let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+        let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+        let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+        let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+        [
+            _mm256_permute2f128_ps::<0x20>(u0, u4),
+            _mm256_permute2f128_ps::<0x20>(u1, u5),
+            _mm256_permute2f128_ps::<0x20>(u2, u6),
+            _mm256_permute2f128_ps::<0x20>(u3, u7),
+            _mm256_permute2f128_ps::<0x31>(u0, u4),
+            _mm256_permute2f128_ps::<0x31>(u1, u5),
+            _mm256_permute2f128_ps::<0x31>(u2, u6),
+            _mm256_permute2f128_ps::<0x31>(u3, u7),
+        ]
+    }
+
     /// What the transposes below read and write lies inside `src` and `dst`.
     #[inline(always)]
     fn check_transpose<const W: usize>(src: &[f32], stride: usize, len: usize, dst: &[f32]) {
@@ -508,31 +553,9 @@ mod x86 {
         let whole = len / 8 * 8;
         for j0 in (0..W).step_by(8) {
             for i0 in (0..whole).step_by(8) {
-                let at = |j: usize| _mm256_loadu_ps(src.add((j0 + j) * stride + i0));
-                let (r0, r1, r2, r3) = (at(0), at(1), at(2), at(3));
-                let (r4, r5, r6, r7) = (at(4), at(5), at(6), at(7));
-                let (t0, t1) = (_mm256_unpacklo_ps(r0, r1), _mm256_unpackhi_ps(r0, r1));
-                let (t2, t3) = (_mm256_unpacklo_ps(r2, r3), _mm256_unpackhi_ps(r2, r3));
-                let (t4, t5) = (_mm256_unpacklo_ps(r4, r5), _mm256_unpackhi_ps(r4, r5));
-                let (t6, t7) = (_mm256_unpacklo_ps(r6, r7), _mm256_unpackhi_ps(r6, r7));
-                let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
-                let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
-                let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
-                let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
-                let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
-                let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
-                let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
-                let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
-                let cols = [
-                    _mm256_permute2f128_ps::<0x20>(u0, u4),
-                    _mm256_permute2f128_ps::<0x20>(u1, u5),
-                    _mm256_permute2f128_ps::<0x20>(u2, u6),
-                    _mm256_permute2f128_ps::<0x20>(u3, u7),
-                    _mm256_permute2f128_ps::<0x31>(u0, u4),
-                    _mm256_permute2f128_ps::<0x31>(u1, u5),
-                    _mm256_permute2f128_ps::<0x31>(u2, u6),
-                    _mm256_permute2f128_ps::<0x31>(u3, u7),
-                ];
+                let rows =
+                    std::array::from_fn(|j| _mm256_loadu_ps(src.add((j0 + j) * stride + i0)));
+                let cols = transpose8(rows);
                 for (i, col) in cols.into_iter().enumerate() {
                     _mm256_storeu_ps(dst.add((i0 + i) * W + j0), col);
                 }
@@ -712,6 +735,46 @@ mod x86 {
                 dst.copy_from_slice(&out[r * 8..][..n]);
             }
             i0 += rows;
+        }
+    }
+
+    /// C = A·b for one column b and row-major A (a critic's value head, going forward): eight
+    /// rows of A at a time, each 8 × 8 block of them transposed in registers so that one FMA
+    /// advances eight rows by one step of k; nothing is packed. [`narrow`] padded b to 8
+    /// columns, seven of them zero (64×128×1 ran at 10.7 GFLOP/s where the `gemm` crate ran
+    /// 51.8). Each element of C is the same chain of multiply-adds over k as on the other paths.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn column(a: View, b: View, c: &mut [f32]) {
+        let (m, k) = (a.rows, a.cols);
+        assert!(a.cs == 1 && b.cols == 1 && k > 0 && c.len() == m);
+        assert!(a.data.len() >= (m - 1) * a.rs + k && b.data.len() > (k - 1) * b.rs);
+        let bk = |kk: usize| *b.data.get_unchecked(kk * b.rs);
+        let whole = k / 8 * 8;
+        let mut i0 = 0;
+        while i0 + 8 <= m {
+            let at = a.data[i0 * a.rs..].as_ptr();
+            let mut acc = _mm256_setzero_ps();
+            for k0 in (0..whole).step_by(8) {
+                // SAFETY: rows i0..i0 + 8 of A hold k floats each from `at` (checked above).
+                let rows = std::array::from_fn(|r| _mm256_loadu_ps(at.add(r * a.rs + k0)));
+                for (j, col) in transpose8(rows).into_iter().enumerate() {
+                    acc = _mm256_fmadd_ps(col, _mm256_set1_ps(bk(k0 + j)), acc);
+                }
+            }
+            for kk in whole..k {
+                let col: [f32; 8] = std::array::from_fn(|r| *at.add(r * a.rs + kk));
+                acc = _mm256_fmadd_ps(_mm256_loadu_ps(col.as_ptr()), _mm256_set1_ps(bk(kk)), acc);
+            }
+            _mm256_storeu_ps(c[i0..i0 + 8].as_mut_ptr(), acc);
+            i0 += 8;
+        }
+        for (i, out) in c.iter_mut().enumerate().skip(i0) {
+            let row = &a.data[i * a.rs..][..k];
+            // f32::mul_add is the same fused multiply-add (one rounding) as the lanes'.
+            *out = row
+                .iter()
+                .enumerate()
+                .fold(0.0, |acc, (kk, &x)| x.mul_add(bk(kk), acc));
         }
     }
 

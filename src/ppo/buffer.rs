@@ -58,23 +58,6 @@ impl RolloutBuffer {
         self.dones.clear();
     }
 
-    /// Appends one step of every env: the observations acted on, what the policy made of
-    /// them, and the rewards and ends that followed.
-    pub fn push(
-        &mut self,
-        obs: &[f32],
-        acted: &super::learner::Acted,
-        rewards: &[f32],
-        dones: &[bool],
-    ) {
-        self.obs.extend_from_slice(obs);
-        self.latents.extend_from_slice(&acted.latents);
-        self.log_probs.extend_from_slice(&acted.log_probs);
-        self.values.extend_from_slice(&acted.values);
-        self.rewards.extend_from_slice(rewards);
-        self.dones.extend_from_slice(dones);
-    }
-
     pub fn len(&self) -> usize {
         self.values.len()
     }

@@ -88,7 +88,7 @@ pub fn collect_rollout(
         // normalise them and the final observations of the episodes that just ended.
         norm.obs.apply(&mut next, true);
         bootstrap_time_limits(ppo, &ends, &norm.obs, &mut rewards)?;
-        buf.push(&state.obs, &acted, &rewards, &dones);
+        push(buf, &state.obs, &acted, &rewards, &dones);
         std::mem::swap(&mut state.obs, &mut next);
         stats.ends.append(&mut ends);
         let t3 = std::time::Instant::now();
@@ -126,6 +126,17 @@ fn act(ppo: &Ppo, state: &mut RolloutState, n: usize, ad: usize, rng: &mut Rng) 
         )));
     }
     Ok(acted)
+}
+
+/// Appends one step of every env to the buffer: the observations acted on, what the policy
+/// made of them, and the rewards and ends that followed.
+fn push(buf: &mut RolloutBuffer, obs: &[f32], acted: &Acted, rewards: &[f32], dones: &[bool]) {
+    buf.obs.extend_from_slice(obs);
+    buf.latents.extend_from_slice(&acted.latents);
+    buf.log_probs.extend_from_slice(&acted.log_probs);
+    buf.values.extend_from_slice(&acted.values);
+    buf.rewards.extend_from_slice(rewards);
+    buf.dones.extend_from_slice(dones);
 }
 
 /// A time limit is not a terminal state: an episode cut by it gets `γ V(final observation)`

@@ -481,7 +481,7 @@ fn swing_hook(swing: &Swing, tip: &Point, k: usize, n: usize) -> Point {
 
 impl Env for Crane {
     fn id(&self) -> &'static str {
-        super::kind::CRANE.id
+        "crane"
     }
 
     fn observation_space(&self) -> &BoxSpace {

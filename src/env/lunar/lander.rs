@@ -357,7 +357,7 @@ impl LunarLander {
 
 impl Env for LunarLander {
     fn id(&self) -> &'static str {
-        crate::env::kind::LUNAR.id
+        "lunar"
     }
 
     fn observation_space(&self) -> &BoxSpace {
