@@ -14,9 +14,15 @@ step counts (docs/protocol.md):
   swap     the top 3 x 10 seeds x 1.2 M again with the other family, for the Gaussian and
            Kumaraswamy configs only (the protocol swaps every retrained rank)
 
+The shipped configs run the small networks; the tuner's trials and the retrained ranks run
+the networks and batches it chose, often four times slower. `--tuned results/protocol` times,
+for each pair, the three configs a protocol run's study chose (`tune/PAIR/best-1..3.toml`) and
+projects from their mean speed instead (the shipped config where a study has not finished).
+
 Run on an idle machine:
   python3 bench/project-protocol.py --bin target/release/crane-rl [--steps 98304]
-      [--study-dir runs/tune-crane-beta-1h] [--jobs 2]
+      [--study-dir runs/tune-crane-beta-1h | --tune-fraction 0.64] [--tuned results/protocol]
+      [--jobs 2]
 Only the standard library is needed. The run folders go to a temporary folder, removed after.
 """
 import argparse, csv, os, subprocess, sys, tempfile
@@ -95,6 +101,8 @@ def main():
     ap.add_argument("--study-dir", default=None)
     ap.add_argument("--configs", nargs="*", default=CONFIGS)
     ap.add_argument("--keep", default=None, help="keep the run folders here")
+    ap.add_argument("--tuned", default=None,
+                    help="a protocol folder: time its studies' best-1..3.toml instead")
     a = ap.parse_args()
     if a.study_dir:
         frac, n = tune_fraction(a.study_dir)
@@ -111,7 +119,20 @@ def main():
             os.makedirs(a.keep, exist_ok=False)
             tmp = a.keep
         for name in a.configs:
-            rate, share = pair_rate(a.bin, f"configs/{name}.toml", a.steps, a.jobs, tmp)
+            configs = [f"configs/{name}.toml"]
+            if a.tuned:
+                best = [os.path.join(a.tuned, "tune", name, f"best-{k}.toml") for k in (1, 2, 3)]
+                if all(os.path.exists(b) for b in best):
+                    configs = best
+            rated = []
+            for i, c in enumerate(configs):
+                sub = os.path.join(tmp, f"{name}-{i}")
+                os.makedirs(sub)
+                rated.append(pair_rate(a.bin, c, a.steps, a.jobs, sub))
+            rate = len(rated) / sum(1.0 / r for r, _ in rated)
+            share = sum(sh for _, sh in rated) / len(rated)
+            if a.tuned and len(configs) == 1:
+                name += " (shipped)"
             tune = 100 * RUN * frac / rate / 3600
             retrain = 3 * 10 * RUN / rate / 3600
             swap = (3 * 10 * RUN / rate / 3600) if not name.endswith("beta") else 0.0
