@@ -22,10 +22,21 @@ projects from their mean speed instead (the shipped config where a study has not
 Run on an idle machine:
   python3 bench/project-protocol.py --bin target/release/crane-rl [--steps 98304]
       [--study-dir runs/tune-crane-beta-1h | --tune-fraction 0.64] [--tuned results/protocol]
-      [--jobs 2]
+      [--peak 229.8] [--jobs 2]
+With --peak (one core's GFLOP/s, `cargo bench --bench gemm`) it prints beside each row the
+floor: the FLOPs of those runs' products at the peak (bench/protocol-floor.py counts them).
 Only the standard library is needed. The run folders go to a temporary folder, removed after.
 """
-import argparse, csv, os, subprocess, sys, tempfile
+import argparse, csv, importlib.util, os, subprocess, sys, tempfile, tomllib
+
+
+def floor_module():
+    """bench/protocol-floor.py, whose FLOP count the floor column uses."""
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "protocol-floor.py")
+    spec = importlib.util.spec_from_file_location("protocol_floor", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 CONFIGS = [f"{e}-{d}" for e in ("crane", "lunar") for d in ("gaussian", "kumaraswamy", "beta")]
 RUN = 1_200_000
@@ -101,6 +112,8 @@ def main():
     ap.add_argument("--study-dir", default=None)
     ap.add_argument("--configs", nargs="*", default=CONFIGS)
     ap.add_argument("--keep", default=None, help="keep the run folders here")
+    ap.add_argument("--peak", type=float, default=None,
+                    help="one core's peak in GFLOP/s (cargo bench --bench gemm): adds the floor")
     ap.add_argument("--tuned", default=None,
                     help="a protocol folder: time its studies' best-1..3.toml instead")
     a = ap.parse_args()
@@ -110,10 +123,11 @@ def main():
     else:
         frac, src = (a.tune_fraction if a.tune_fraction is not None else 1.0), "given"
     print(f"tune budget fraction {frac:.3f} ({src})")
+    floor_of = floor_module().training_flops if a.peak else None
     print("| config | steps/s, %d at once | evaluation share | tune h | retrain h | swap h | total h |"
-          % a.jobs)
-    print("|---|---|---|---|---|---|---|")
-    total = 0.0
+          % a.jobs + (" floor h |" if a.peak else ""))
+    print("|---|---|---|---|---|---|---|" + ("---|" if a.peak else ""))
+    total = total_floor = 0.0
     with tempfile.TemporaryDirectory(prefix="crane-rl-projection-") as tmp:
         if a.keep:
             os.makedirs(a.keep, exist_ok=False)
@@ -131,16 +145,26 @@ def main():
                 rated.append(pair_rate(a.bin, c, a.steps, a.jobs, sub))
             rate = len(rated) / sum(1.0 / r for r, _ in rated)
             share = sum(sh for _, sh in rated) / len(rated)
-            if a.tuned and len(configs) == 1:
-                name += " (shipped)"
+            swaps = 0 if name.endswith("beta") else 3 * 10
+            runs = 100 * frac + 3 * 10 + swaps
             tune = 100 * RUN * frac / rate / 3600
             retrain = 3 * 10 * RUN / rate / 3600
-            swap = (3 * 10 * RUN / rate / 3600) if not name.endswith("beta") else 0.0
+            swap = swaps * RUN / rate / 3600
             h = tune + retrain + swap
             total += h
+            floor = ""
+            if a.peak:
+                # The mean over the timed configs of the products of one 1.2 M-step run.
+                flops = sum(floor_of(tomllib.load(open(c, "rb")), RUN) for c in configs)
+                fh = runs * flops / len(configs) / (a.peak * 1e9) / a.jobs / 3600
+                total_floor += fh
+                floor = f" {fh:.2f} |"
+            if a.tuned and len(configs) == 1:
+                name += " (shipped)"
             print(f"| {name} | {rate:,.0f} | {share:.1%} | {tune:.1f} | {retrain:.1f} | {swap:.1f} "
-                  f"| {h:.1f} |", flush=True)
-    print(f"| **protocol** | | | | | | **{total:.1f}** |")
+                  f"| {h:.1f} |{floor}", flush=True)
+    tail = f" **{total_floor:.2f}** (projection / floor {total / total_floor:.1f}) |" if a.peak else ""
+    print(f"| **protocol** | | | | | | **{total:.1f}** |{tail}")
 
 
 if __name__ == "__main__":

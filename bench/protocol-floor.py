@@ -33,7 +33,9 @@ def net_flops(cfg):
     """(forward, forward + backward) FLOPs per sample of the actor and critic together."""
     env, pol = cfg["env"]["id"], cfg["policy"]
     obs, act = OBS[env], ACT[env]
-    one_head = pol["distribution"] == "gaussian" and pol.get("log_std") == "state_independent"
+    # A config that leaves log_std out has the default, a state-independent ln σ.
+    log_std = pol.get("log_std", "state_independent")
+    one_head = pol["distribution"] == "gaussian" and log_std == "state_independent"
     actor = [obs, *pol["actor_hidden"], act if one_head else 2 * act]
     critic = [obs, *pol["critic_hidden"], 1]
     fwd = back = 0
