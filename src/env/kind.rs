@@ -45,6 +45,12 @@ pub fn kind(id: &str) -> Option<&'static Kind> {
     KINDS.iter().find(|k| k.id == id)
 }
 
+/// Whether the environment of that id reports success and collision rates (the crane's
+/// Table 6) rather than a return alone (the lander's Table 5); an unknown id does not.
+pub fn reports_success(id: &str) -> bool {
+    kind(id).is_some_and(|k| k.reports_success)
+}
+
 /// The ids, for messages: "lunar, crane".
 pub fn ids() -> String {
     KINDS.iter().map(|k| k.id).collect::<Vec<_>>().join(", ")

@@ -76,8 +76,14 @@ pub fn collect_rollout(
         let acted = act(ppo, state, n, venv.act_dim(), rng)?;
         let t1 = std::time::Instant::now();
         ends.clear();
-        let (r, tm, tr) = (&mut rewards, &mut term, &mut trunc);
-        venv.step(&acted.actions, &mut next, r, tm, tr, &mut ends)?;
+        venv.step(
+            &acted.actions,
+            &mut next,
+            &mut rewards,
+            &mut term,
+            &mut trunc,
+            &mut ends,
+        )?;
         let t2 = std::time::Instant::now();
         for i in 0..n {
             dones[i] = term[i] || trunc[i];

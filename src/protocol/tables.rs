@@ -113,7 +113,7 @@ fn swap_row<'a>(
 }
 
 fn table(env: &str, rows: &[Row]) -> String {
-    let crane = crate::env::kind::kind(env).is_some_and(|k| k.reports_success);
+    let crane = crate::env::kind::reports_success(env);
     let (metric, what) = if crane {
         ("success_rate", "success")
     } else {

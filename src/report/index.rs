@@ -75,7 +75,7 @@ impl Page {
         figures: &[Figure],
     ) {
         let t = &mut self.text;
-        let which = if super::reports_success(&env.env) {
+        let which = if crate::env::kind::reports_success(&env.env) {
             "Table 6 (crane: success rate, collision rate, completion time)"
         } else {
             "Table 5 (test score)"

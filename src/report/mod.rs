@@ -20,12 +20,6 @@ use crate::error::{Error, Result};
 use crate::run::files::write_atomic;
 
 pub mod data;
-
-/// Whether the environment of that id reports success and collision rates (the crane's
-/// Table 6) rather than a return (the lander's Table 5).
-fn reports_success(env: &str) -> bool {
-    crate::env::kind::kind(env).is_some_and(|k| k.reports_success)
-}
 pub mod episodes;
 pub mod figures;
 #[cfg(test)]

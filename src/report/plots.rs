@@ -418,7 +418,7 @@ fn mean_band(per_seed: &[Vec<(f64, f64)>]) -> Vec<(f64, f64, f64, f64)> {
 
 /// The validation metric of an environment: (eval.csv field index, axis text).
 fn validation_metric(env: &str) -> (usize, &'static str) {
-    if super::reports_success(env) {
+    if crate::env::kind::reports_success(env) {
         (2, "validation success rate (fraction)")
     } else {
         (1, "validation return (mean over episodes)")
@@ -427,7 +427,7 @@ fn validation_metric(env: &str) -> (usize, &'static str) {
 
 /// The test metric of an environment (runs.csv column, axis text).
 pub(super) fn test_metric(env: &str) -> (&'static str, &'static str) {
-    if super::reports_success(env) {
+    if crate::env::kind::reports_success(env) {
         ("success_rate", "test success rate (fraction)")
     } else {
         ("return_mean", "test score (mean return)")

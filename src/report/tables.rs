@@ -67,7 +67,7 @@ pub const DIAGNOSTICS: [Column; 7] = [
 
 /// The main table's columns for an environment.
 pub fn main_columns(env: &str) -> &'static [Column] {
-    if super::reports_success(env) {
+    if crate::env::kind::reports_success(env) {
         &TABLE6
     } else {
         &TABLE5

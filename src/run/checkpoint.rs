@@ -205,14 +205,10 @@ impl Checkpoint {
             })
     }
 
-    /// Stores an array under `name`.
-    pub fn put(&mut self, name: String, array: Array) {
-        self.arrays.insert(name, array);
-    }
-
     /// Stores a one-dimensional f64 array under `name`.
     pub fn put_f64s(&mut self, name: String, v: &[f64]) {
-        self.put(name, Array::F64(vec![v.len()], v.to_vec()));
+        self.arrays
+            .insert(name, Array::F64(vec![v.len()], v.to_vec()));
     }
 
     pub fn set_u64(&mut self, key: &str, v: u64) {

@@ -201,12 +201,13 @@ impl Trainer {
             let shape = var.dims().to_vec();
             let weights = var.flatten_all()?.to_vec1::<f32>()?;
             let adam = &self.ppo.adam;
-            ck.put(format!("param.{name}"), Array::F32(shape.clone(), weights));
-            ck.put(
+            ck.arrays
+                .insert(format!("param.{name}"), Array::F32(shape.clone(), weights));
+            ck.arrays.insert(
                 format!("adam.m.{name}"),
                 Array::F32(shape.clone(), adam.m[k].clone()),
             );
-            ck.put(
+            ck.arrays.insert(
                 format!("adam.v.{name}"),
                 Array::F32(shape, adam.v[k].clone()),
             );
@@ -232,7 +233,7 @@ impl Trainer {
         let cursors = self.venv.snapshot();
         for (i, c) in cursors.iter().enumerate() {
             let actions = Array::F32(vec![c.actions.len()], c.actions.clone());
-            ck.put(format!("env.{i}.actions"), actions);
+            ck.arrays.insert(format!("env.{i}.actions"), actions);
         }
         let episodes: Vec<String> = cursors.iter().map(|c| c.episode.to_string()).collect();
         ck.meta.insert("env_episodes".into(), episodes.into());
