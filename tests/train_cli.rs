@@ -23,6 +23,18 @@ fn small_config(dir: &Path, extra: &str) -> PathBuf {
     p
 }
 
+/// [`small_config`] with some of its lines replaced: (what, by what).
+fn small_config_with(dir: &Path, edits: &[(&str, &str)]) -> PathBuf {
+    let cfg = small_config(dir, "");
+    let mut text_cfg = std::fs::read_to_string(&cfg).unwrap();
+    for (from, to) in edits {
+        assert!(text_cfg.contains(from), "small_config has no {from:?}");
+        text_cfg = text_cfg.replace(from, to);
+    }
+    std::fs::write(&cfg, text_cfg).unwrap();
+    cfg
+}
+
 fn final_return(stdout: &str) -> f64 {
     let line = stdout
         .lines()
@@ -442,11 +454,7 @@ fn a_killed_run_resumes_to_the_same_weights_and_rows() {
 #[test]
 fn a_run_killed_before_its_first_checkpoint_resumes_from_the_start() {
     let dir = tmp("test-early");
-    let cfg = small_config(&dir, "");
-    let text_cfg = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("checkpoint_every = 1", "checkpoint_every = 1000");
-    std::fs::write(&cfg, text_cfg).unwrap();
+    let cfg = small_config_with(&dir, &[("checkpoint_every = 1", "checkpoint_every = 1000")]);
     let whole = dir.join("whole");
     train_ok(&cfg, &whole);
     let cut = dir.join("cut");
@@ -583,18 +591,18 @@ fn final_rows(run: &Path) -> Vec<String> {
 /// held over 3 steps (rollout state a checkpoint must carry): 6 updates,
 /// checkpoints after updates 4 and 6 (the end), evaluations at 1024, 2048 and the final one.
 fn resume_config(dir: &Path) -> PathBuf {
-    let cfg = small_config(dir, "");
-    let text_cfg = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("total_timesteps = 16384", "total_timesteps = 3072")
-        .replace("eval_freq = 4096", "eval_freq = 1024")
-        .replace("checkpoint_every = 1", "checkpoint_every = 4")
-        .replace(
-            "gamma = 0.99\n",
-            "gamma = 0.99\nnormalize_obs = true\nnormalize_reward = true\nlr_schedule = \"linear\"\ntarget_kl = 0.01\nnoise_hold = 3\n",
-        );
-    std::fs::write(&cfg, text_cfg).unwrap();
-    cfg
+    small_config_with(
+        dir,
+        &[
+            ("total_timesteps = 16384", "total_timesteps = 3072"),
+            ("eval_freq = 4096", "eval_freq = 1024"),
+            ("checkpoint_every = 1", "checkpoint_every = 4"),
+            (
+                "gamma = 0.99\n",
+                "gamma = 0.99\nnormalize_obs = true\nnormalize_reward = true\nlr_schedule = \"linear\"\ntarget_kl = 0.01\nnoise_hold = 3\n",
+            ),
+        ],
+    )
 }
 
 #[test]
@@ -666,13 +674,14 @@ fn weights(path: &Path) -> Vec<(String, Vec<f32>)> {
 #[test]
 fn a_finished_run_extends_to_a_larger_total_as_if_it_had_been_set_from_the_start() {
     let dir = tmp("test-extend");
-    let cfg = small_config(&dir, "");
-    let text_cfg = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("total_timesteps = 16384", "total_timesteps = 2048")
-        .replace("eval_freq = 4096", "eval_freq = 1024")
-        .replace("checkpoint_every = 1", "checkpoint_every = 3");
-    std::fs::write(&cfg, text_cfg).unwrap();
+    let cfg = small_config_with(
+        &dir,
+        &[
+            ("total_timesteps = 16384", "total_timesteps = 2048"),
+            ("eval_freq = 4096", "eval_freq = 1024"),
+            ("checkpoint_every = 1", "checkpoint_every = 3"),
+        ],
+    );
     let train = |out: &Path, sets: &[&str]| {
         let mut cmd = train_cmd(&cfg, out);
         for s in sets {
@@ -781,11 +790,7 @@ fn a_finished_run_extends_to_a_larger_total_as_if_it_had_been_set_from_the_start
 fn ctrl_c_stops_after_the_update_with_a_checkpoint_and_resumes_exactly() {
     use std::io::BufRead;
     let dir = tmp("test-ctrl-c");
-    let cfg = small_config(&dir, "");
-    let text_cfg = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("checkpoint_every = 1", "checkpoint_every = 100");
-    std::fs::write(&cfg, text_cfg).unwrap();
+    let cfg = small_config_with(&dir, &[("checkpoint_every = 1", "checkpoint_every = 100")]);
     let whole = dir.join("whole");
     train_ok(&cfg, &whole);
     let cut = dir.join("cut");
@@ -878,12 +883,13 @@ fn a_linear_schedule_scales_each_update_by_the_budget_left() {
 fn resume_refuses_a_checkpoint_of_another_replay_fingerprint() {
     use crane_rl::run::checkpoint::Checkpoint;
     let dir = tmp("test-fingerprint");
-    let cfg = small_config(&dir, "");
-    let text_cfg = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("total_timesteps = 16384", "total_timesteps = 1024")
-        .replace("eval_freq = 4096", "eval_freq = 0");
-    std::fs::write(&cfg, text_cfg).unwrap();
+    let cfg = small_config_with(
+        &dir,
+        &[
+            ("total_timesteps = 16384", "total_timesteps = 1024"),
+            ("eval_freq = 4096", "eval_freq = 0"),
+        ],
+    );
     let run = dir.join("run");
     train_ok(&cfg, &run);
     let ckpt = run.join("checkpoint.safetensors");

@@ -200,16 +200,11 @@ impl Kernel for BetaKernel {
 #[allow(clippy::excessive_precision)]
 mod tests {
     use super::*;
-    use crate::nn::ops::scalar;
     use crate::policy::testutil::*;
     use statrs::distribution::ContinuousCDF;
 
-    fn raw(a: f64, b: f64) -> (f64, f64) {
-        (scalar::softplus_inv(a - 1.0), scalar::softplus_inv(b - 1.0))
-    }
-
     fn log_pdf_scalar(a: f64, b: f64, x: f64) -> f64 {
-        let (za, zb) = raw(a, b);
+        let (za, zb) = shape_heads(a, b);
         let t_ = x.ln() - (-x).ln_1p();
         Beta.log_prob(&t(za), &t(zb), &t(t_))
             .unwrap()
@@ -219,7 +214,7 @@ mod tests {
     }
 
     fn entropy_scalar(a: f64, b: f64) -> f64 {
-        let (za, zb) = raw(a, b);
+        let (za, zb) = shape_heads(a, b);
         Beta.entropy(&t(za), &t(zb))
             .unwrap()
             .to_vec1::<f64>()
@@ -246,109 +241,34 @@ mod tests {
         );
     }
 
-    /// statrs's density: an implementation nobody here wrote.
-    fn reference_ln_pdf(a: f64, b: f64, x: f64) -> f64 {
-        use statrs::distribution::Continuous;
-        statrs::distribution::Beta::new(a, b).unwrap().ln_pdf(x)
-    }
+    /// statrs's density and CDF: an implementation nobody here wrote. Its Lanczos lnΓ is good
+    /// to about 1e-13 relative, i.e. about 1e-9 at lnΓ(2000).
+    const REFERENCE: ShapeReference = ShapeReference {
+        family: &Beta,
+        ln_pdf: |a, b, x| {
+            use statrs::distribution::Continuous;
+            statrs::distribution::Beta::new(a, b).unwrap().ln_pdf(x)
+        },
+        cdf: |a, b, x| statrs::distribution::Beta::new(a, b).unwrap().cdf(x),
+        log_pdf_x,
+        entropy_x,
+        mean_x,
+        mode_x,
+        median_x,
+        ln_pdf_tol: 1e-11,
+        seed: 12,
+    };
 
-    fn natural_entropy(a: f64, b: f64) -> f64 {
-        scalar_of(&entropy_x(&t(a - 1.0), &t(b - 1.0)).unwrap())
+    #[test]
+    fn conforms_to_its_reference() {
+        shape_conformance(&REFERENCE);
     }
 
     #[test]
-    fn log_pdf_matches_statrs_on_the_grid() {
-        for &a in GRID {
-            for &b in GRID {
-                for &x in &[1e-9f64, 0.01, 0.3, 0.7, 0.99, 1.0 - 1e-9] {
-                    let logit = x.ln() - (-x).ln_1p();
-                    let got = scalar_of(&log_pdf_x(&t(a - 1.0), &t(b - 1.0), &t(logit)).unwrap());
-                    // statrs's Lanczos lnΓ is good to ~1e-13 relative, i.e. ~1e-9 at lnΓ(2000).
-                    assert_close(
-                        got,
-                        reference_ln_pdf(a, b, x),
-                        1e-11,
-                        &format!("ln f({a}, {b}; {x})"),
-                    );
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn entropy_and_normalisation_against_quadrature() {
-        for &a in GRID {
-            for &b in GRID {
-                let lnf = |x: f64| reference_ln_pdf(a, b, x);
-                let m = mode_x(a, b);
-                let (mass, h) = mass_and_entropy(lnf, if m.is_nan() { 0.5 } else { m });
-                assert_rel(mass, 1.0, 1e-8);
-                assert_close(natural_entropy(a, b), h, 1e-8, &format!("H({a}, {b})"));
-            }
-        }
-    }
-
-    #[test]
-    fn samples_follow_the_cdf() {
-        for &(a, b) in &[
-            (1.0, 1.0),
-            (2.0, 5.0),
-            (50.0, 1.5),
-            (1.2, 300.0),
-            (1000.0, 1000.0),
-        ] {
-            let (za, zb) = raw(a, b);
-            let xs = draw_x(&Beta, za, zb, 20_000, 12);
-            let reference = statrs::distribution::Beta::new(a, b).unwrap();
-            ks_test(&xs, |x| reference.cdf(x), &format!("Beta({a}, {b})"));
-            let held = draw_x_from_noise(&Beta, za, zb, 20_000, 12);
-            ks_test(
-                &held,
-                |x| reference.cdf(x),
-                &format!("Beta({a}, {b}), held noise"),
-            );
-        }
-    }
-
-    #[test]
-    fn finite_everywhere_on_the_grid_and_deterministic() {
-        no_non_finite(&Beta);
-        seeded_sampling_is_deterministic(&Beta);
-    }
-
-    #[test]
-    fn training_path_is_finite_and_normalised_at_extreme_heads() {
-        training_path_is_finite(&Beta);
-        training_path_quadrature_ab(&Beta, mean_x, mode_x);
-    }
-
-    #[test]
-    fn mean_and_mode() {
-        for &(a, b) in &[(2.0, 5.0), (1.5, 1.5), (50.0, 1.5)] {
-            let m = integrate_x(|x| x * reference_ln_pdf(a, b, x).exp(), mode_x(a, b));
-            assert_rel(mean_x(a, b), m, 1e-9);
-        }
-        assert_eq!(mode_x(2.0, 2.0), 0.5);
-        assert!(mode_x(1.0, 1.0).is_nan());
-    }
-
-    #[test]
-    fn median_halves_the_mass() {
-        // Quadrature of the reference density up to the median gives one half; symmetric
-        // shapes have it at 1/2; scipy.stats.beta(2, 5).median() = 0.26444998329566.
-        for &(a, b) in &[(2.0, 5.0), (1.5, 1.5), (50.0, 1.5), (1.0, 3.0)] {
-            let m = median_x(a, b);
-            let below = |x: f64| {
-                if x < m {
-                    reference_ln_pdf(a, b, x).exp()
-                } else {
-                    0.0
-                }
-            };
-            let half = integrate_x(below, m);
-            assert_rel(half, 0.5, 1e-7);
-        }
+    fn closed_form_moments() {
+        // scipy.stats.beta(2, 5).median() = 0.26444998329566; symmetric shapes at 1/2.
         assert_rel(median_x(2.0, 5.0), 0.26444998329566, 1e-9);
         assert_rel(median_x(3.0, 3.0), 0.5, 1e-12);
+        assert_eq!(mode_x(2.0, 2.0), 0.5);
     }
 }

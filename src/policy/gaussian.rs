@@ -330,9 +330,8 @@ mod tests {
     }
 
     #[test]
-    fn finite_everywhere_on_the_grid_and_deterministic() {
-        no_non_finite(&SquashedGaussian);
-        seeded_sampling_is_deterministic(&SquashedGaussian);
+    fn conforms() {
+        family_conformance(&SquashedGaussian);
         held_noise_is_sampling(&SquashedGaussian);
     }
 
@@ -340,8 +339,7 @@ mod tests {
     /// sech² u written independently as −2 ln cosh u), E[act] is the Gaussian-weight quadrature
     /// [`action_mean`], and −E[ln π] is [`action_entropy`] (the scalar formula `dist` shows).
     #[test]
-    fn training_path_is_finite_and_normalised_at_extreme_heads() {
-        training_path_is_finite(&SquashedGaussian);
+    fn training_path_is_normalised_at_extreme_heads() {
         let ln_sech2 = |u: f64| -2.0 * (u.abs() - LN_2 + (-2.0 * u.abs()).exp().ln_1p());
         for &mu in &[-999.0f64, -10.0, 0.0, 0.3, 3.0, 999.0] {
             for &log_std in &[-20.0, -3.0, 0.0, 2.0] {

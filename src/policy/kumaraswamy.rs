@@ -284,13 +284,8 @@ mod tests {
     use super::*;
     use crate::policy::testutil::*;
 
-    /// Natural parameters (a, b) as the raw heads that produce them.
-    fn raw(a: f64, b: f64) -> (f64, f64) {
-        (scalar::softplus_inv(a - 1.0), scalar::softplus_inv(b - 1.0))
-    }
-
     fn log_pdf_scalar(a: f64, b: f64, x: f64) -> f64 {
-        let (za, zb) = raw(a, b);
+        let (za, zb) = shape_heads(a, b);
         let lp = Kumaraswamy
             .log_prob(&t(za), &t(zb), &t(x.ln()))
             .unwrap()
@@ -300,7 +295,7 @@ mod tests {
     }
 
     fn entropy_scalar(a: f64, b: f64) -> f64 {
-        let (za, zb) = raw(a, b);
+        let (za, zb) = shape_heads(a, b);
         Kumaraswamy
             .entropy(&t(za), &t(zb))
             .unwrap()
@@ -350,87 +345,37 @@ mod tests {
         );
     }
 
-    /// The textbook density, written independently of [`log_pdf_x`].
-    fn reference_ln_pdf(a: f64, b: f64, x: f64) -> f64 {
-        a.ln() + b.ln() + (a - 1.0) * x.ln() + (b - 1.0) * (-x.powf(a)).ln_1p()
-    }
-
-    fn natural_entropy(a: f64, b: f64) -> f64 {
-        scalar_of(&entropy_x(&t(a - 1.0), &t(b - 1.0)).unwrap())
-    }
-
-    #[test]
-    fn log_pdf_matches_textbook_formula_on_the_grid() {
-        for &a in GRID {
-            for &b in GRID {
-                for &x in &[1e-9f64, 0.01, 0.3, 0.7, 0.99] {
-                    let got = scalar_of(&log_pdf_x(&t(a - 1.0), &t(b - 1.0), &t(x.ln())).unwrap());
-                    assert_close(
-                        got,
-                        reference_ln_pdf(a, b, x),
-                        1e-12,
-                        &format!("ln f({a}, {b}; {x})"),
-                    );
-                }
-            }
-        }
-    }
+    /// The textbook density and CDF, written independently of [`log_pdf_x`] and [`cdf_x`]; near
+    /// x = 1, 1 - x^a is -expm1(a ln x), which keeps its digits.
+    const REFERENCE: ShapeReference = ShapeReference {
+        family: &Kumaraswamy,
+        ln_pdf: |a, b, x| {
+            let ln_x = x.ln();
+            a.ln() + b.ln() + (a - 1.0) * ln_x + (b - 1.0) * (-(a * ln_x).exp_m1()).ln()
+        },
+        cdf: |a, b, x| 1.0 - (1.0 - x.powf(a)).powf(b),
+        log_pdf_x,
+        entropy_x,
+        mean_x,
+        mode_x,
+        median_x,
+        ln_pdf_tol: 1e-12,
+        seed: 11,
+    };
 
     #[test]
-    fn entropy_and_normalisation_against_quadrature() {
-        for &a in GRID {
-            for &b in GRID {
-                let lnf = |x: f64| reference_ln_pdf(a, b, x);
-                let m = mode_x(a, b);
-                let (mass, h) = mass_and_entropy(lnf, if m.is_nan() { 0.5 } else { m });
-                assert_rel(mass, 1.0, 1e-9);
-                assert_close(natural_entropy(a, b), h, 1e-8, &format!("H({a}, {b})"));
-            }
-        }
-    }
-
-    #[test]
-    fn samples_follow_the_cdf() {
-        for &(a, b) in &[
-            (1.0, 1.0),
-            (2.0, 5.0),
-            (50.0, 1.5),
-            (1.2, 300.0),
-            (1000.0, 1000.0),
-        ] {
-            let (za, zb) = raw(a, b);
-            let xs = draw_x(&Kumaraswamy, za, zb, 20_000, 11);
-            ks_test(&xs, |x| cdf_x(a, b, x), &format!("Kumaraswamy({a}, {b})"));
-        }
-    }
-
-    #[test]
-    fn finite_everywhere_on_the_grid_and_deterministic() {
-        no_non_finite(&Kumaraswamy);
-        seeded_sampling_is_deterministic(&Kumaraswamy);
+    fn conforms_to_its_reference() {
+        shape_conformance(&REFERENCE);
         held_noise_is_sampling(&Kumaraswamy);
     }
 
     #[test]
-    fn training_path_is_finite_and_normalised_at_extreme_heads() {
-        training_path_is_finite(&Kumaraswamy);
-        training_path_quadrature_ab(&Kumaraswamy, mean_x, mode_x);
-    }
-
-    #[test]
-    fn moments() {
-        // Mean against quadrature of x f(x); median through the CDF; mode is the density's max.
+    fn closed_form_moments() {
         for &(a, b) in &[(2.0, 5.0), (1.5, 1.5), (50.0, 1.5), (3.0, 300.0)] {
-            let m = integrate_x(|x| x * reference_ln_pdf(a, b, x).exp(), mode_x(a, b));
-            assert_rel(mean_x(a, b), m, 1e-9);
             assert_rel(cdf_x(a, b, median_x(a, b)), 0.5, 1e-12);
-            let mo = mode_x(a, b);
-            let f = |x: f64| log_pdf_scalar(a, b, x);
-            assert!(f(mo) > f(mo * (1.0 - 1e-4)) && f(mo) > f(mo + (1.0 - mo) * 1e-4));
         }
         assert_eq!(mode_x(1.0, 3.0), 0.0);
         assert_eq!(mode_x(3.0, 1.0), 1.0);
-        assert!(mode_x(1.0, 1.0).is_nan());
     }
 
     /// Inputs for comparing the paths: the grids' extreme heads, random ones, and latents at

@@ -373,3 +373,149 @@ pub fn training_path_quadrature_ab(
         }
     }
 }
+
+/// The checks every family passes through the trait alone: log-probs, entropies and their
+/// gradients finite on the grids (the composed path and the training path), seeded sampling
+/// repeatable, and held noise drawn from the same law as fresh draws.
+pub fn family_conformance(d: &dyn ActionDistribution) {
+    no_non_finite(d);
+    seeded_sampling_is_deterministic(d);
+    held_draws_follow_fresh_draws(d);
+    training_path_is_finite(d);
+}
+
+/// Two-sample Kolmogorov–Smirnov test at the 0.1 % level (critical value 1.949 √((n + m)/(nm))):
+/// `sample` and `draw_noise` + `sample_from_noise` give the same distribution of actions.
+pub fn held_draws_follow_fresh_draws(d: &dyn ActionDistribution) {
+    for (p0, p1) in [(0.3, 0.1), (-1.0, 0.5), (2.0, -0.7)] {
+        let mut fresh = draw_x(d, p0, p1, 20_000, 31);
+        let mut held = draw_x_from_noise(d, p0, p1, 20_000, 32);
+        fresh.sort_by(f64::total_cmp);
+        held.sort_by(f64::total_cmp);
+        let (n, m) = (fresh.len() as f64, held.len() as f64);
+        let (mut i, mut j, mut stat) = (0, 0, 0.0f64);
+        while i < fresh.len() && j < held.len() {
+            let x = fresh[i].min(held[j]);
+            while i < fresh.len() && fresh[i] <= x {
+                i += 1;
+            }
+            while j < held.len() && held[j] <= x {
+                j += 1;
+            }
+            stat = stat.max((i as f64 / n - j as f64 / m).abs());
+        }
+        let crit = 1.949 * ((n + m) / (n * m)).sqrt();
+        let what = format!("{} heads ({p0}, {p1}): held against fresh draws", d.name());
+        assert!(stat < crit, "{what}: KS statistic {stat:.4} ≥ {crit:.4}");
+    }
+}
+
+/// A family on x = (act + 1)/2 with shapes α, β ≥ 1 (the Kumaraswamy and the Beta), and the
+/// references its shape functions are checked against, written independently of them.
+pub struct ShapeReference {
+    pub family: &'static dyn ActionDistribution,
+    /// ln f(x) at natural parameters (α, β): the reference density.
+    pub ln_pdf: fn(f64, f64, f64) -> f64,
+    /// The reference CDF.
+    pub cdf: fn(f64, f64, f64) -> f64,
+    /// The family's ln f at (α - 1, β - 1) and its latent.
+    pub log_pdf_x: fn(&Tensor, &Tensor, &Tensor) -> candle_core::Result<Tensor>,
+    /// The family's entropy of x at (α - 1, β - 1).
+    pub entropy_x: fn(&Tensor, &Tensor) -> candle_core::Result<Tensor>,
+    pub mean_x: fn(f64, f64) -> f64,
+    pub mode_x: fn(f64, f64) -> f64,
+    pub median_x: fn(f64, f64) -> f64,
+    /// How close the family's ln f comes to the reference's, as in [`assert_close`].
+    pub ln_pdf_tol: f64,
+    /// The seed of the draws compared with the CDF.
+    pub seed: u64,
+}
+
+/// Raw heads (z_α, z_β) that make natural parameters (α, β).
+pub fn shape_heads(a: f64, b: f64) -> (f64, f64) {
+    use crate::nn::ops::scalar::softplus_inv;
+    (softplus_inv(a - 1.0), softplus_inv(b - 1.0))
+}
+
+/// The conformance suite of an (α, β) family: density, entropy, samples, moments and the
+/// training path, each against its reference.
+pub fn shape_conformance(r: &ShapeReference) {
+    family_conformance(r.family);
+    shape_density_and_entropy(r);
+    shape_samples(r);
+    shape_moments(r);
+    training_path_quadrature_ab(r.family, r.mean_x, r.mode_x);
+}
+
+/// Over [`GRID`]²: ln f against the reference at points up to 1e-9 from either end, and the
+/// entropy against −∫ f ln f of the reference density (which integrates to 1).
+fn shape_density_and_entropy(r: &ShapeReference) {
+    let d = r.family;
+    for &a in GRID {
+        for &b in GRID {
+            let (sa, sb) = (t(a - 1.0), t(b - 1.0));
+            for &x in &[1e-9f64, 0.01, 0.3, 0.7, 0.99, 1.0 - 1e-9] {
+                let latent = t(latent_of_x(d, x, 1.0 - x));
+                let got = scalar_of(&(r.log_pdf_x)(&sa, &sb, &latent).unwrap());
+                let what = format!("{} ln f({a}, {b}; {x})", d.name());
+                assert_close(got, (r.ln_pdf)(a, b, x), r.ln_pdf_tol, &what);
+            }
+            let m = (r.mode_x)(a, b);
+            let lnf = |x: f64| (r.ln_pdf)(a, b, x);
+            let (mass, h) = mass_and_entropy(lnf, if m.is_nan() { 0.5 } else { m });
+            assert_close(mass, 1.0, 1e-8, &format!("{} ∫ f({a}, {b})", d.name()));
+            let got = scalar_of(&(r.entropy_x)(&sa, &sb).unwrap());
+            assert_close(got, h, 1e-8, &format!("{} H({a}, {b})", d.name()));
+        }
+    }
+}
+
+/// Fresh and held draws both follow the reference CDF, from flat to very peaked shapes.
+fn shape_samples(r: &ShapeReference) {
+    let d = r.family;
+    for (a, b) in [
+        (1.0, 1.0),
+        (2.0, 5.0),
+        (50.0, 1.5),
+        (1.2, 300.0),
+        (1000.0, 1000.0),
+    ] {
+        let (za, zb) = shape_heads(a, b);
+        let cdf = |x| (r.cdf)(a, b, x);
+        let what = format!("{}({a}, {b})", d.name());
+        ks_test(&draw_x(d, za, zb, 20_000, r.seed), cdf, &what);
+        let held = draw_x_from_noise(d, za, zb, 20_000, r.seed);
+        ks_test(&held, cdf, &format!("{what}, held noise"));
+    }
+}
+
+/// The mean is ∫ x f, the median holds half the mass, the mode is where the reference density
+/// peaks; α = β = 1 has no mode.
+fn shape_moments(r: &ShapeReference) {
+    let name = r.family.name();
+    for (a, b) in [(2.0, 5.0), (1.5, 1.5), (50.0, 1.5), (3.0, 300.0)] {
+        let f = |x: f64| (r.ln_pdf)(a, b, x);
+        let mode = (r.mode_x)(a, b);
+        let mean = integrate_x(|x| x * f(x).exp(), mode);
+        assert_close(
+            (r.mean_x)(a, b),
+            mean,
+            1e-9,
+            &format!("{name} mean({a}, {b})"),
+        );
+        let median = (r.median_x)(a, b);
+        let below = integrate_x(|x| if x < median { f(x).exp() } else { 0.0 }, median);
+        assert_close(
+            below,
+            0.5,
+            1e-7,
+            &format!("{name} mass below the median({a}, {b})"),
+        );
+        let peak = f(mode) > f(mode * (1.0 - 1e-4)) && f(mode) > f(mode + (1.0 - mode) * 1e-4);
+        assert!(
+            peak,
+            "{name} mode({a}, {b}) = {mode} is not the density's peak"
+        );
+    }
+    assert!((r.mode_x)(1.0, 1.0).is_nan());
+}
