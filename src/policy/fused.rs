@@ -20,6 +20,7 @@ use std::sync::Mutex;
 
 use crate::nn::dense::contiguous;
 use crate::nn::gemm::Isa;
+use crate::nn::wide::wide_on;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, D};
 
 /// Log-prob and entropy of one element, with their partials with respect to the two raw heads.
@@ -80,6 +81,17 @@ impl Path {
         }
     }
 
+    /// The instruction set a vectorised path's loop is compiled for ([`wide_on`]); none for
+    /// the scalar path.
+    fn isa(self) -> Option<Isa> {
+        match self {
+            Path::Scalar => None,
+            Path::Portable => Some(Isa::Portable),
+            Path::Avx2Fma => Some(Isa::Avx2Fma),
+            Path::Avx512 => Some(Isa::Avx512),
+        }
+    }
+
     /// The path the fused op takes for kernel K.
     pub fn best<K: Kernel>() -> Path {
         if !K::VECTORISED {
@@ -125,7 +137,7 @@ fn elem<K: Kernel, const LANE: bool>(p0: f64, p1: f64, latent: f64) -> Elem {
     }
 }
 
-/// The loop bodies, by `lane` or by `eval`; inlined into each compiled path.
+/// The loop bodies, by `lane` or by `eval`; inlined into each compiled path ([`wide_on`]).
 #[inline(always)]
 fn values_loop<K: Kernel, const LANE: bool>(
     p0: &[f64],
@@ -168,83 +180,6 @@ fn all_loop<K: Kernel, const LANE: bool>(
     }
 }
 
-/// The vectorised loops compiled for the baseline target and, on x86-64, with AVX2 + FMA and
-/// with AVX-512 enabled (callers check the CPU first).
-mod compiled {
-    use super::*;
-
-    pub fn values_portable<K: Kernel>(
-        p0: &[f64],
-        p1: &[f64],
-        lat: &[f64],
-        lp: &mut [f64],
-        en: &mut [f64],
-    ) {
-        values_loop::<K, true>(p0, p1, lat, lp, en)
-    }
-
-    pub fn all_portable<K: Kernel>(
-        p0: &[f64],
-        p1: &[f64],
-        lat: &[f64],
-        lp: &mut [f64],
-        en: &mut [f64],
-        d: [&mut [f64]; 4],
-    ) {
-        all_loop::<K, true>(p0, p1, lat, lp, en, d)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    pub fn values_avx2<K: Kernel>(
-        p0: &[f64],
-        p1: &[f64],
-        lat: &[f64],
-        lp: &mut [f64],
-        en: &mut [f64],
-    ) {
-        values_loop::<K, true>(p0, p1, lat, lp, en)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    pub fn all_avx2<K: Kernel>(
-        p0: &[f64],
-        p1: &[f64],
-        lat: &[f64],
-        lp: &mut [f64],
-        en: &mut [f64],
-        d: [&mut [f64]; 4],
-    ) {
-        all_loop::<K, true>(p0, p1, lat, lp, en, d)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    pub fn values_avx512<K: Kernel>(
-        p0: &[f64],
-        p1: &[f64],
-        lat: &[f64],
-        lp: &mut [f64],
-        en: &mut [f64],
-    ) {
-        values_loop::<K, true>(p0, p1, lat, lp, en)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    pub fn all_avx512<K: Kernel>(
-        p0: &[f64],
-        p1: &[f64],
-        lat: &[f64],
-        lp: &mut [f64],
-        en: &mut [f64],
-        d: [&mut [f64]; 4],
-    ) {
-        all_loop::<K, true>(p0, p1, lat, lp, en, d)
-    }
-}
-
 /// Log-probs and entropies of n elements (all slices of length n) on the given path.
 ///
 /// # Panics
@@ -258,17 +193,14 @@ pub fn values_on<K: Kernel>(
     en: &mut [f64],
 ) {
     assert!(path.available(), "{path:?} is not available on this CPU");
-    match path {
-        Path::Scalar => return values_loop::<K, false>(p0, p1, lat, lp, en),
-        Path::Portable => compiled::values_portable::<K>(p0, p1, lat, lp, en),
-        // SAFETY: the CPU has the features (checked above).
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx2Fma => unsafe { compiled::values_avx2::<K>(p0, p1, lat, lp, en) },
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => unsafe { compiled::values_avx512::<K>(p0, p1, lat, lp, en) },
-        #[cfg(not(target_arch = "x86_64"))]
-        Path::Avx2Fma | Path::Avx512 => unreachable!(),
-    }
+    let Some(isa) = path.isa() else {
+        return values_loop::<K, false>(p0, p1, lat, lp, en);
+    };
+    wide_on(
+        isa,
+        #[inline(always)]
+        || values_loop::<K, true>(p0, p1, lat, lp, en),
+    );
     for i in 0..p0.len() {
         if !K::lane_ok(p0[i], p1[i], lat[i]) {
             let e = K::eval(p0[i], p1[i], lat[i]);
@@ -294,17 +226,23 @@ pub fn all_on<K: Kernel>(
 ) {
     assert!(path.available(), "{path:?} is not available on this CPU");
     let [d0, d1, d2, d3] = d;
-    match path {
-        Path::Scalar => return all_loop::<K, false>(p0, p1, lat, lp, en, [d0, d1, d2, d3]),
-        Path::Portable => compiled::all_portable::<K>(p0, p1, lat, lp, en, [d0, d1, d2, d3]),
-        // SAFETY: the CPU has the features (checked above).
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx2Fma => unsafe { compiled::all_avx2::<K>(p0, p1, lat, lp, en, [d0, d1, d2, d3]) },
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => unsafe { compiled::all_avx512::<K>(p0, p1, lat, lp, en, [d0, d1, d2, d3]) },
-        #[cfg(not(target_arch = "x86_64"))]
-        Path::Avx2Fma | Path::Avx512 => unreachable!(),
-    }
+    let Some(isa) = path.isa() else {
+        return all_loop::<K, false>(p0, p1, lat, lp, en, [d0, d1, d2, d3]);
+    };
+    wide_on(
+        isa,
+        #[inline(always)]
+        || {
+            all_loop::<K, true>(
+                p0,
+                p1,
+                lat,
+                lp,
+                en,
+                [&mut *d0, &mut *d1, &mut *d2, &mut *d3],
+            )
+        },
+    );
     for i in 0..p0.len() {
         if !K::lane_ok(p0[i], p1[i], lat[i]) {
             let e = K::eval(p0[i], p1[i], lat[i]);
