@@ -390,7 +390,21 @@ impl CraneRecording {
         let (x0, _) = side_px(SIDE_R_MIN_M, 0.0);
         let (_, z0) = side_px(0.0, 0.0);
         let ground_red = hit.obstacle("ground");
-        // Behind first, then the cuts, so what the boom's plane meets is on top.
+        self.draw_side_obstacles(s, u, hit);
+        s.rect(
+            x0,
+            z0,
+            VIEW_PX,
+            VIEW_TOP + VIEW_PX - z0,
+            Some(if ground_red { COLLISION } else { GROUND }),
+            None,
+        );
+        self.draw_side_motion(s, f, hit, k, u);
+    }
+
+    /// The obstacles in the side view: what lies behind the boom's plane first, then the cuts
+    /// through it, so that what the plane meets is on top.
+    fn draw_side_obstacles(&self, s: &mut Scene, u: [f64; 2], hit: &Collided) {
         for pass in [false, true] {
             for o in &self.obstacles {
                 let red = hit.obstacle(&o.name);
@@ -432,14 +446,17 @@ impl CraneRecording {
                 }
             }
         }
-        s.rect(
-            x0,
-            z0,
-            VIEW_PX,
-            VIEW_TOP + VIEW_PX - z0,
-            Some(if ground_red { COLLISION } else { GROUND }),
-            None,
-        );
+    }
+
+    /// The hook's path so far, the start, the goal and the crane, in the side view.
+    fn draw_side_motion(
+        &self,
+        s: &mut Scene,
+        f: &CraneFrame,
+        hit: &Collided,
+        k: usize,
+        u: [f64; 2],
+    ) {
         let radial = |p: &Point| side_px(p[0].hypot(p[1]), p[2]);
         let path: Vec<_> = self.frames[..=k].iter().map(|g| radial(&g.hook)).collect();
         s.polyline(&path, PATH, 1.5);

@@ -304,45 +304,58 @@ impl RowPanel {
             )))?;
         }
         for (i, r) in self.rows.iter().enumerate() {
-            let y = (n - 1 - i) as f64;
-            let c = r.colour;
-            let fill = if r.strong { c.mix(0.55) } else { c.mix(0.2) };
-            if let Some([q0, q1, q2, q3, q4]) = r.quartiles {
-                let h = 0.3;
-                chart.draw_series(std::iter::once(Rectangle::new(
-                    [(q1, y - h), (q3, y + h)],
-                    fill.filled(),
-                )))?;
-                chart.draw_series(std::iter::once(Rectangle::new(
-                    [(q1, y - h), (q3, y + h)],
-                    c.stroke_width(1),
-                )))?;
-                for seg in [
-                    vec![(q0, y), (q1, y)],
-                    vec![(q3, y), (q4, y)],
-                    vec![(q0, y - h / 2.0), (q0, y + h / 2.0)],
-                    vec![(q4, y - h / 2.0), (q4, y + h / 2.0)],
-                    vec![(q2, y - h), (q2, y + h)],
-                ] {
-                    chart.draw_series(std::iter::once(PathElement::new(seg, c.stroke_width(2))))?;
-                }
-            } else if r.low.is_finite() && r.high.is_finite() {
-                let h = 0.22;
-                chart.draw_series(std::iter::once(Rectangle::new(
-                    [(r.low, y - h), (r.high.max(r.low + 1e-12), y + h)],
-                    fill.filled(),
-                )))?;
-            }
-            if r.point.is_finite() {
-                chart.draw_series(std::iter::once(Circle::new(
-                    (r.point, y),
-                    5,
-                    BLACK.filled(),
-                )))?;
-            }
+            draw_row(&mut chart, r, (n - 1 - i) as f64)?;
         }
         Ok(())
     }
+}
+
+/// One row of a [`RowPanel`] at height y: its quartile box and whiskers (or its interval as a
+/// bar) and its point.
+fn draw_row<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, RowAxis>>,
+    r: &IntervalRow,
+    y: f64,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    let c = r.colour;
+    let fill = if r.strong { c.mix(0.55) } else { c.mix(0.2) };
+    if let Some([q0, q1, q2, q3, q4]) = r.quartiles {
+        let h = 0.3;
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(q1, y - h), (q3, y + h)],
+            fill.filled(),
+        )))?;
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(q1, y - h), (q3, y + h)],
+            c.stroke_width(1),
+        )))?;
+        for seg in [
+            vec![(q0, y), (q1, y)],
+            vec![(q3, y), (q4, y)],
+            vec![(q0, y - h / 2.0), (q0, y + h / 2.0)],
+            vec![(q4, y - h / 2.0), (q4, y + h / 2.0)],
+            vec![(q2, y - h), (q2, y + h)],
+        ] {
+            chart.draw_series(std::iter::once(PathElement::new(seg, c.stroke_width(2))))?;
+        }
+    } else if r.low.is_finite() && r.high.is_finite() {
+        let h = 0.22;
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(r.low, y - h), (r.high.max(r.low + 1e-12), y + h)],
+            fill.filled(),
+        )))?;
+    }
+    if r.point.is_finite() {
+        chart.draw_series(std::iter::once(Circle::new(
+            (r.point, y),
+            5,
+            BLACK.filled(),
+        )))?;
+    }
+    Ok(())
 }
 
 impl Draw for Grid<LinePanel> {
@@ -594,65 +607,83 @@ fn episode_lengths(env: &EnvReport) -> Result<Figure> {
     )
 }
 
-fn iqm_and_improvement(env: &EnvReport) -> Result<Figure> {
-    let (metric, x_desc) = test_metric(&env.env);
-    let cols = colours(env);
-    let b = stats::BOOTSTRAP_RESAMPLES;
-    let seed = stats::BOOTSTRAP_SEED;
-    let values = |g: &Group, mode: &str| -> Vec<f64> {
-        let cond = Cond {
-            model: "final".into(),
-            mode: mode.into(),
-        };
-        g.runs(&cond)
-            .iter()
-            .map(|r| r.metric(metric))
-            .filter(|v| !v.is_nan())
-            .collect()
+/// The final model's per-seed test metric over a group's runs, for one test mode.
+fn final_metric(g: &Group, metric: &str, mode: &str) -> Vec<f64> {
+    let cond = Cond {
+        model: "final".into(),
+        mode: mode.into(),
     };
-    let mut iqm_rows = Vec::new();
-    let mut poi_rows = Vec::new();
-    for mode in ["deterministic", "stochastic"] {
-        for (g, colour) in env.groups.iter().zip(&cols) {
-            let v = values(g, mode);
-            if v.is_empty() {
+    g.runs(&cond)
+        .iter()
+        .map(|r| r.metric(metric))
+        .filter(|v| !v.is_nan())
+        .collect()
+}
+
+/// One row per group: its interquartile mean across seeds with the bootstrap interval.
+fn iqm_rows(env: &EnvReport, metric: &str, mode: &str) -> Vec<IntervalRow> {
+    let (b, seed) = (stats::BOOTSTRAP_RESAMPLES, stats::BOOTSTRAP_SEED);
+    let mut rows = Vec::new();
+    for (g, colour) in env.groups.iter().zip(colours(env)) {
+        let v = final_metric(g, metric, mode);
+        if v.is_empty() {
+            continue;
+        }
+        let (low, high) = stats::iqm_ci95(std::slice::from_ref(&v), b, seed);
+        rows.push(IntervalRow {
+            label: format!("{} · {mode}", g.label()),
+            colour,
+            strong: mode == "deterministic",
+            point: stats::iqm(&v),
+            low,
+            high,
+            quartiles: None,
+        });
+    }
+    rows
+}
+
+/// One row per pair of groups: the probability that a seed of the first scores above one of
+/// the second, with the bootstrap interval.
+fn improvement_rows(env: &EnvReport, metric: &str, mode: &str) -> Vec<IntervalRow> {
+    let (b, seed) = (stats::BOOTSTRAP_RESAMPLES, stats::BOOTSTRAP_SEED);
+    let mut rows = Vec::new();
+    for (i, (gi, ci)) in env.groups.iter().zip(colours(env)).enumerate() {
+        for gj in env.groups.iter().skip(i + 1) {
+            let (x, y) = (
+                final_metric(gi, metric, mode),
+                final_metric(gj, metric, mode),
+            );
+            if x.is_empty() || y.is_empty() {
                 continue;
             }
-            let (low, high) = stats::iqm_ci95(std::slice::from_ref(&v), b, seed);
-            iqm_rows.push(IntervalRow {
-                label: format!("{} · {mode}", g.label()),
-                colour: *colour,
+            let (x1, y1) = (std::slice::from_ref(&x), std::slice::from_ref(&y));
+            let (low, high) = stats::prob_improvement_ci95(x1, y1, b, seed);
+            rows.push(IntervalRow {
+                label: format!("P({} > {}) · {mode}", gi.label(), gj.label()),
+                colour: ci,
                 strong: mode == "deterministic",
-                point: stats::iqm(&v),
+                point: stats::prob_improvement(&x, &y),
                 low,
                 high,
                 quartiles: None,
             });
         }
-        for (i, (gi, ci)) in env.groups.iter().zip(&cols).enumerate() {
-            for gj in env.groups.iter().skip(i + 1) {
-                let (x, y) = (values(gi, mode), values(gj, mode));
-                if x.is_empty() || y.is_empty() {
-                    continue;
-                }
-                let (low, high) = stats::prob_improvement_ci95(
-                    std::slice::from_ref(&x),
-                    std::slice::from_ref(&y),
-                    b,
-                    seed,
-                );
-                poi_rows.push(IntervalRow {
-                    label: format!("P({} > {}) · {mode}", gi.label(), gj.label()),
-                    colour: *ci,
-                    strong: mode == "deterministic",
-                    point: stats::prob_improvement(&x, &y),
-                    low,
-                    high,
-                    quartiles: None,
-                });
-            }
-        }
     }
+    rows
+}
+
+fn iqm_and_improvement(env: &EnvReport) -> Result<Figure> {
+    let (metric, x_desc) = test_metric(&env.env);
+    let modes = ["deterministic", "stochastic"];
+    let iqm_rows = modes
+        .iter()
+        .flat_map(|m| iqm_rows(env, metric, m))
+        .collect();
+    let poi_rows = modes
+        .iter()
+        .flat_map(|m| improvement_rows(env, metric, m))
+        .collect();
     let panels = vec![
         RowPanel {
             title: format!("{}: interquartile mean across seeds (final model)", env.env),
