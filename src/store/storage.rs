@@ -622,7 +622,28 @@ fn scoped_rows(db: &mut Db, study: i64, table: &str, cols: &str) -> DbResult<Vec
 }
 
 fn load_trials(db: &mut Db, study: i64) -> DbResult<Vec<TrialRecord>> {
-    let mut out: Vec<TrialRecord> = db
+    let mut out = trial_headers(db, study)?;
+    let index: TrialIndex = out
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (t.trial_id, i))
+        .collect();
+    load_values(db, study, &index, &mut out)?;
+    load_attributes(db, study, &index, &mut out)?;
+    Ok(out)
+}
+
+/// Where each trial id's record is in the study's list.
+type TrialIndex = BTreeMap<i64, usize>;
+
+/// The slot of the trial a row (trial id first) belongs to.
+fn slot(index: &TrialIndex, r: &[Val]) -> Option<usize> {
+    r[0].int().and_then(|id| index.get(&id).copied())
+}
+
+/// The study's trials in order of number, without their values, parameters or attributes.
+fn trial_headers(db: &mut Db, study: i64) -> DbResult<Vec<TrialRecord>> {
+    Ok(db
         .query(
             "SELECT trial_id, number, CAST(state AS TEXT), CAST(datetime_start AS TEXT),
                     CAST(datetime_complete AS TEXT)
@@ -645,26 +666,25 @@ fn load_trials(db: &mut Db, study: i64) -> DbResult<Vec<TrialRecord>> {
             datetime_start: r[3].text().map(str::to_owned),
             datetime_complete: r[4].text().map(str::to_owned),
         })
-        .collect();
-    let index: BTreeMap<i64, usize> = out
-        .iter()
-        .enumerate()
-        .map(|(i, t)| (t.trial_id, i))
-        .collect();
-    let slot = |r: &[Val]| r[0].int().and_then(|id| index.get(&id).copied());
-    for r in scoped_rows(
-        db,
-        study,
-        "trial_values",
-        "x.value, CAST(x.value_type AS TEXT)",
-    )? {
-        if let Some(i) = slot(&r) {
+        .collect())
+}
+
+/// Each trial's value, parameters and intermediate values.
+fn load_values(
+    db: &mut Db,
+    study: i64,
+    index: &TrialIndex,
+    out: &mut [TrialRecord],
+) -> DbResult<()> {
+    let cols = "x.value, CAST(x.value_type AS TEXT)";
+    for r in scoped_rows(db, study, "trial_values", cols)? {
+        if let Some(i) = slot(index, &r) {
             out[i].value = Some(loaded_float(&r[1], &r[2]));
         }
     }
     let cols = "x.param_name, x.param_value, x.distribution_json";
     for r in scoped_rows(db, study, "trial_params", cols)? {
-        if let (Some(i), Some(name), Some(json)) = (slot(&r), r[1].text(), r[3].text()) {
+        if let (Some(i), Some(name), Some(json)) = (slot(index, &r), r[1].text(), r[3].text()) {
             out[i].params.insert(
                 name.to_owned(),
                 StoredParam {
@@ -676,18 +696,29 @@ fn load_trials(db: &mut Db, study: i64) -> DbResult<Vec<TrialRecord>> {
     }
     let cols = "x.step, x.intermediate_value, CAST(x.intermediate_value_type AS TEXT)";
     for r in scoped_rows(db, study, "trial_intermediate_values", cols)? {
-        if let (Some(i), Some(step)) = (slot(&r), r[1].int()) {
+        if let (Some(i), Some(step)) = (slot(index, &r), r[1].int()) {
             out[i]
                 .intermediate
                 .insert(step as u64, loaded_float(&r[2], &r[3]));
         }
     }
+    Ok(())
+}
+
+/// Each trial's user and system attributes (JSON values; text that is not JSON as a string).
+fn load_attributes(
+    db: &mut Db,
+    study: i64,
+    index: &TrialIndex,
+    out: &mut [TrialRecord],
+) -> DbResult<()> {
     for (table, user) in [
         ("trial_user_attributes", true),
         ("trial_system_attributes", false),
     ] {
         for r in scoped_rows(db, study, table, "x.\"key\", x.value_json")? {
-            let (Some(i), Some(key), Some(text)) = (slot(&r), r[1].text(), r[2].text()) else {
+            let (Some(i), Some(key), Some(text)) = (slot(index, &r), r[1].text(), r[2].text())
+            else {
                 continue;
             };
             let v = serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.into()));
@@ -699,7 +730,7 @@ fn load_trials(db: &mut Db, study: i64) -> DbResult<Vec<TrialRecord>> {
             map.insert(key.to_owned(), v);
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 #[cfg(test)]

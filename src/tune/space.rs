@@ -301,23 +301,8 @@ fn header_name(line: &str) -> Option<String> {
     ok.then(|| inner.replace([' ', '"'], ""))
 }
 
-fn parse_tune(t: &toml::Table) -> std::result::Result<TuneConfig, String> {
-    const KEYS: &[&str] = &[
-        "metric",
-        "direction",
-        "total_timesteps",
-        "n_startup_trials",
-        "n_ei_candidates",
-        "multivariate",
-        "constant_liar",
-        "pruner",
-        "heartbeat_interval_s",
-        "grace_period_s",
-        "params",
-    ];
-    if let Some(k) = t.keys().find(|k| !KEYS.contains(&k.as_str())) {
-        return Err(format!("unknown key `{k}` (allowed: {})", KEYS.join(", ")));
-    }
+/// The tune table's `metric` and `direction` (by default the metric's natural one).
+fn parse_metric(t: &toml::Table) -> std::result::Result<(String, Direction), String> {
     let metric = match t.get("metric") {
         Some(toml::Value::String(s)) => s.clone(),
         Some(v) => return Err(format!("metric must be a string, not {v}")),
@@ -340,20 +325,47 @@ fn parse_tune(t: &toml::Table) -> std::result::Result<TuneConfig, String> {
         Some(Some("minimize")) => Direction::Minimize,
         Some(_) => return Err("direction must be \"maximize\" or \"minimize\"".into()),
     };
-    let uint = |k: &str, d: u64, min: u64| -> std::result::Result<u64, String> {
-        match t.get(k) {
-            None => Ok(d),
-            Some(toml::Value::Integer(i)) if *i >= min as i64 => Ok(*i as u64),
-            Some(v) => Err(format!("{k} = {v}: expected an integer ≥ {min}")),
-        }
-    };
-    let boolean = |k: &str| -> std::result::Result<bool, String> {
-        match t.get(k) {
-            None => Ok(true),
-            Some(toml::Value::Boolean(b)) => Ok(*b),
-            Some(v) => Err(format!("{k} = {v}: expected true or false")),
-        }
-    };
+    Ok((metric, direction))
+}
+
+/// An integer key of the table, at least `min`; `default` where it is absent.
+fn uint_key(t: &toml::Table, k: &str, default: u64, min: u64) -> std::result::Result<u64, String> {
+    match t.get(k) {
+        None => Ok(default),
+        Some(toml::Value::Integer(i)) if *i >= min as i64 => Ok(*i as u64),
+        Some(v) => Err(format!("{k} = {v}: expected an integer ≥ {min}")),
+    }
+}
+
+/// A boolean key of the table, true where it is absent.
+fn bool_key(t: &toml::Table, k: &str) -> std::result::Result<bool, String> {
+    match t.get(k) {
+        None => Ok(true),
+        Some(toml::Value::Boolean(b)) => Ok(*b),
+        Some(v) => Err(format!("{k} = {v}: expected true or false")),
+    }
+}
+
+fn parse_tune(t: &toml::Table) -> std::result::Result<TuneConfig, String> {
+    const KEYS: &[&str] = &[
+        "metric",
+        "direction",
+        "total_timesteps",
+        "n_startup_trials",
+        "n_ei_candidates",
+        "multivariate",
+        "constant_liar",
+        "pruner",
+        "heartbeat_interval_s",
+        "grace_period_s",
+        "params",
+    ];
+    if let Some(k) = t.keys().find(|k| !KEYS.contains(&k.as_str())) {
+        return Err(format!("unknown key `{k}` (allowed: {})", KEYS.join(", ")));
+    }
+    let (metric, direction) = parse_metric(t)?;
+    let uint = |k: &str, d: u64, min: u64| uint_key(t, k, d, min);
+    let boolean = |k: &str| bool_key(t, k);
     let total_timesteps = match t.get("total_timesteps") {
         None => None,
         Some(_) => Some(uint("total_timesteps", 0, 1)?),
