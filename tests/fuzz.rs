@@ -255,22 +255,7 @@ fn s(x: &str) -> String {
 
 /// A tiny crane run (model, best model, checkpoint) to mutate the files of.
 fn tiny_run(dir: &Path) -> PathBuf {
-    let run = dir.join("run");
-    let o = bin()
-        .args([
-            "train",
-            "--config",
-            "configs/crane-gaussian.toml",
-            "--no-progress",
-            "--out",
-        ])
-        .arg(&run)
-        .args(TINY_CRANE)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    run
+    common::train_tiny_crane("configs/crane-gaussian.toml", &dir.join("run"))
 }
 
 fn copy_dir(from: &Path, to: &Path) {

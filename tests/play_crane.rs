@@ -213,19 +213,7 @@ fn crane_bad_action_files_exit_2_naming_the_row() {
 #[test]
 fn crane_trace_with_a_critic_adds_its_values() {
     let dir = tmp("critic");
-    let run = dir.join("run");
-    let o = common::bin()
-        .args([
-            "train",
-            "--config",
-            "configs/crane-gaussian.toml",
-            "--no-progress",
-        ])
-        .args(["--out", run.to_str().unwrap()])
-        .args(common::TINY_CRANE)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", common::text(&o));
+    let run = common::train_tiny_crane("configs/crane-gaussian.toml", &dir.join("run"));
     let model = run.join("model.safetensors");
     let traced = |policy: &str, name: &str| {
         let trace = dir.join(name);
@@ -309,19 +297,7 @@ fn crane_trace_with_a_critic_adds_its_values() {
 #[test]
 fn a_trained_policys_deterministic_action_can_be_chosen_and_bad_kinds_are_refused() {
     let dir = tmp("play-kind");
-    let run = dir.join("run");
-    let o = common::bin()
-        .args([
-            "train",
-            "--config",
-            "configs/crane-kumaraswamy.toml",
-            "--no-progress",
-        ])
-        .args(["--out", run.to_str().unwrap()])
-        .args(common::TINY_CRANE)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", common::text(&o));
+    let run = common::train_tiny_crane("configs/crane-kumaraswamy.toml", &dir.join("run"));
     let model = run.join("model.safetensors");
     let play = |kind: &str| {
         let trace = dir.join(format!("{kind}.csv"));

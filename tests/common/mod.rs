@@ -80,6 +80,20 @@ pub const TINY_CRANE: [&str; 14] = [
     "train.final_eval_episodes=1",
 ];
 
+/// Trains `config` (a path from the repository's root) into `run` with [`TINY_CRANE`], and
+/// returns the run folder.
+pub fn train_tiny_crane(config: &str, run: &Path) -> PathBuf {
+    let o = bin()
+        .args(["train", "--config", config, "--no-progress", "--out"])
+        .arg(run)
+        .args(TINY_CRANE)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the binary runs");
+    assert!(o.status.success(), "{}", text(&o));
+    run.to_path_buf()
+}
+
 pub fn crane_rl(args: &[&str]) -> Output {
     bin().args(args).output().expect("the binary runs")
 }
