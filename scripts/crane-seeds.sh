@@ -2,7 +2,7 @@
 # The crane's regression check: trains a crane config on 10 seeds (1.2 M steps each, `--jobs`
 # as many as there are cores) and prints, per seed, the final model's success on the 25
 # validation episodes of its last evaluation and on 25 test episodes, deterministic and
-# sampled, and how many seeds never reach the goal. About 3 minutes for crane-gaussian on
+# sampled, and how many seeds never reach the goal. One to three minutes for crane-gaussian on
 # 2 cores (release build); the bounded families' larger networks take 10 to 15 minutes.
 #   scripts/crane-seeds.sh [CONFIG] [SEEDS] [OUT] [--set TABLE.KEY=VALUE ...]
 # CONFIG defaults to configs/crane-gaussian.toml, SEEDS to 10 (seeds 0..9; or a list such as
