@@ -368,3 +368,62 @@ fn study_names_with_quotes_semicolons_and_comments_reach_sql_only_as_parameters(
     assert!(s.has_study(name).unwrap());
     assert!(!s.has_study("a").unwrap());
 }
+
+/// With `seeds_per_trial = 2` each trial trains the config's seed and the next one, in
+/// `trials/NNNN/seedK`, and its value is the mean of their final metrics (kept per seed in
+/// the trial's `seed_values`); the pruner's intermediate values are the first seed's.
+#[test]
+fn a_trial_over_several_seeds_scores_their_mean() {
+    let dir = tmp("tune-seeds");
+    let cfg = tiny(&dir, SPACE);
+    let base = std::fs::read_to_string(&cfg).unwrap();
+    let text_cfg = base.replace("[tune]\n", "[tune]\nseeds_per_trial = 2\n");
+    std::fs::write(&cfg, text_cfg).unwrap();
+    let out = dir.join("study");
+    let o = bin()
+        .args(["tune", "--trials", "2", "--study", "s", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let final_return = |run: &Path| -> f64 {
+        let csv = std::fs::read_to_string(run.join("eval.csv")).unwrap();
+        let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+        let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+        assert_eq!(last[col("final")], "1", "{csv}");
+        last[col("return_mean")].parse().unwrap()
+    };
+    let mut s = Storage::open(&Location::Sqlite(out.join("study.db"))).unwrap();
+    let id = s.study("s", Direction::Maximize).unwrap();
+    let trials = s.trials(id).unwrap();
+    assert_eq!(trials.len(), 2);
+    for t in &trials {
+        assert_eq!(t.state, TrialState::Complete, "{t:?}");
+        let trial = out.join(format!("trials/{:04}", t.number));
+        let per_seed = [
+            final_return(&trial.join("seed0")),
+            final_return(&trial.join("seed1")),
+        ];
+        assert_ne!(per_seed[0], per_seed[1], "two seeds, two runs");
+        let value = t.value.unwrap();
+        assert!(
+            (value - (per_seed[0] + per_seed[1]) / 2.0).abs() < 1e-9,
+            "{value} {per_seed:?}"
+        );
+        let kept: Vec<f64> = t.user_attrs["seed_values"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert_eq!(kept, per_seed);
+        assert!(
+            !t.intermediate.is_empty(),
+            "the first seed reports to the pruner"
+        );
+        assert!(!trial.join("seed2").exists());
+    }
+}

@@ -152,6 +152,9 @@ pub struct TuneConfig {
     /// crashed (Optuna: grace period = 2 × interval unless given).
     pub heartbeat_interval_s: u64,
     pub grace_period_s: u64,
+    /// Training seeds per trial (the config's seed, then the next ones): the trial's value is
+    /// the mean of their final metrics, and the pruner watches the first seed's evaluations.
+    pub seeds_per_trial: usize,
     pub params: Vec<Param>,
 }
 
@@ -358,6 +361,7 @@ fn parse_tune(t: &toml::Table) -> std::result::Result<TuneConfig, String> {
         "pruner",
         "heartbeat_interval_s",
         "grace_period_s",
+        "seeds_per_trial",
         "params",
     ];
     if let Some(k) = t.keys().find(|k| !KEYS.contains(&k.as_str())) {
@@ -396,6 +400,7 @@ fn parse_tune(t: &toml::Table) -> std::result::Result<TuneConfig, String> {
         pruner,
         heartbeat_interval_s,
         grace_period_s,
+        seeds_per_trial: uint("seeds_per_trial", 1, 1)? as usize,
         params,
     })
 }

@@ -315,19 +315,40 @@ impl Study {
         })
     }
 
-    /// Trains one trial; `Err` holds a failure reason.
-    fn train(
-        &mut self,
-        c: &Claimed,
-        values: &[f64],
-        dir: &Path,
-    ) -> std::result::Result<(TrialState, Option<f64>, Option<String>), String> {
+    /// Trains one trial on its seeds; `Err` holds a failure reason.
+    fn train(&mut self, c: &Claimed, values: &[f64], dir: &Path) -> TrialOutcome {
         let cfg = self.trial_config(values, true).map_err(|e| e.to_string())?;
         if dir.exists() {
             // A folder left by an earlier study of the same name: keep it aside.
             let aside = dir.with_extension(format!("old-{}", std::process::id()));
             std::fs::rename(dir, &aside).map_err(|e| format!("{}: {e}", dir.display()))?;
         }
+        let seeds = self.file.tune.seeds_per_trial;
+        if seeds == 1 {
+            return self.train_seed(c, cfg, dir, true);
+        }
+        // Several seeds: each in trials/NNNN/seedK; the first one's evaluations feed the pruner.
+        let mut finals = Vec::with_capacity(seeds);
+        for j in 0..seeds as u64 {
+            let mut cfg_j = cfg.clone();
+            cfg_j.train.seed = cfg.train.seed.wrapping_add(j);
+            let run = dir.join(format!("seed{}", cfg_j.train.seed));
+            match self.train_seed(c, cfg_j, &run, j == 0)? {
+                (TrialState::Complete, Some(v), _) => finals.push(v),
+                other => return Ok(other),
+            }
+        }
+        let per_seed = Value::Array(finals.iter().map(|v| json_number(*v)).collect());
+        self.storage
+            .set_user_attr(c.trial_id, "seed_values", &per_seed)
+            .map_err(|e| e.to_string())?;
+        let mean = finals.iter().sum::<f64>() / finals.len() as f64;
+        Ok((TrialState::Complete, Some(mean), None))
+    }
+
+    /// Trains one seed of a trial into `dir`; `reports` sends its evaluations to the study and
+    /// the pruner.
+    fn train_seed(&mut self, c: &Claimed, cfg: Config, dir: &Path, reports: bool) -> TrialOutcome {
         let mut trainer = Trainer::start(cfg, dir).map_err(|e| e.to_string())?;
         let mut obs = TrialObserver {
             storage: &self.storage,
@@ -335,6 +356,7 @@ impl Study {
             trial_id: c.trial_id,
             tune: &self.file.tune,
             pruner: self.pruner.as_ref(),
+            reports,
             curve: Curve::new(),
             pruned: false,
             error: None,
@@ -637,6 +659,14 @@ fn best_trial(trials: &[TrialRecord], dir: space::Direction) -> Option<(u64, f64
         })
 }
 
+/// A trial's end: its state, value and failure reason; `Err` holds a reason it failed for.
+type TrialOutcome = std::result::Result<(TrialState, Option<f64>, Option<String>), String>;
+
+/// A finite value as a JSON number (null otherwise, which JSON cannot hold as a number).
+fn json_number(v: f64) -> Value {
+    serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number)
+}
+
 /// Reports evaluations to the study and decides pruning.
 struct TrialObserver<'a> {
     storage: &'a Storage,
@@ -644,6 +674,8 @@ struct TrialObserver<'a> {
     trial_id: i64,
     tune: &'a TuneConfig,
     pruner: Option<&'a MedianPruner>,
+    /// Whether this run's evaluations go to the study (the first seed of a trial).
+    reports: bool,
     curve: Curve,
     pruned: bool,
     error: Option<String>,
@@ -652,7 +684,7 @@ struct TrialObserver<'a> {
 impl TrialObserver<'_> {
     /// Records a periodic evaluation; true when the trial should stop.
     fn report(&mut self, timesteps: u64, s: &EvalSummary) -> bool {
-        if timesteps == 0 || self.pruned {
+        if timesteps == 0 || self.pruned || !self.reports {
             return self.pruned;
         }
         let step = self.curve.len() as u64 + 1;
