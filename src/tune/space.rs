@@ -331,6 +331,14 @@ fn parse_metric(t: &toml::Table) -> std::result::Result<(String, Direction), Str
     Ok((metric, direction))
 }
 
+/// Refuses the first key of the table that is not one of `keys`, naming those.
+fn known_keys(t: &toml::Table, keys: &[&str]) -> std::result::Result<(), String> {
+    match t.keys().find(|k| !keys.contains(&k.as_str())) {
+        Some(k) => Err(format!("unknown key `{k}` (allowed: {})", keys.join(", "))),
+        None => Ok(()),
+    }
+}
+
 /// An integer key of the table, at least `min`; `default` where it is absent.
 fn uint_key(t: &toml::Table, k: &str, default: u64, min: u64) -> std::result::Result<u64, String> {
     match t.get(k) {
@@ -364,9 +372,7 @@ fn parse_tune(t: &toml::Table) -> std::result::Result<TuneConfig, String> {
         "seeds_per_trial",
         "params",
     ];
-    if let Some(k) = t.keys().find(|k| !KEYS.contains(&k.as_str())) {
-        return Err(format!("unknown key `{k}` (allowed: {})", KEYS.join(", ")));
-    }
+    known_keys(t, KEYS)?;
     let (metric, direction) = parse_metric(t)?;
     let uint = |k: &str, d: u64, min: u64| uint_key(t, k, d, min);
     let boolean = |k: &str| bool_key(t, k);
@@ -413,16 +419,8 @@ fn parse_pruner(p: &toml::Table) -> std::result::Result<PrunerConfig, String> {
         "interval_steps",
         "n_min_trials",
     ];
-    if let Some(k) = p.keys().find(|k| !KEYS.contains(&k.as_str())) {
-        return Err(format!("unknown key `{k}` (allowed: {})", KEYS.join(", ")));
-    }
-    let int = |k: &str, min: i64| -> std::result::Result<Option<u64>, String> {
-        match p.get(k) {
-            None => Ok(None),
-            Some(toml::Value::Integer(i)) if *i >= min => Ok(Some(*i as u64)),
-            Some(v) => Err(format!("{k} = {v}: expected an integer ≥ {min}")),
-        }
-    };
+    known_keys(p, KEYS)?;
+    let int = |k: &str, min: u64| p.get(k).map(|_| uint_key(p, k, 0, min)).transpose();
     let d = PrunerConfig::default();
     let enabled = match p.get("kind").map(|v| v.as_str()) {
         None | Some(Some("median")) => true,

@@ -338,7 +338,7 @@ impl Study {
                 other => return Ok(other),
             }
         }
-        let per_seed = Value::Array(finals.iter().map(|v| json_number(*v)).collect());
+        let per_seed = Value::Array(finals.iter().map(|v| crate::json::number(*v)).collect());
         self.storage
             .set_user_attr(c.trial_id, "seed_values", &per_seed)
             .map_err(|e| e.to_string())?;
@@ -661,11 +661,6 @@ fn best_trial(trials: &[TrialRecord], dir: space::Direction) -> Option<(u64, f64
 
 /// A trial's end: its state, value and failure reason; `Err` holds a reason it failed for.
 type TrialOutcome = std::result::Result<(TrialState, Option<f64>, Option<String>), String>;
-
-/// A finite value as a JSON number (null otherwise, which JSON cannot hold as a number).
-fn json_number(v: f64) -> Value {
-    serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number)
-}
 
 /// Reports evaluations to the study and decides pruning.
 struct TrialObserver<'a> {
